@@ -1,0 +1,173 @@
+//! Mission parameters (SI, scenario-facing) and the canonical unit system the guidance
+//! works in (DU = R_LEO, TU = √(DU³/μ), so μ = 1).
+
+use frames::consts;
+use serde::{Deserialize, Serialize};
+
+use crate::dynamics::Model;
+
+/// Parameters of the minimum-time coplanar LEO→GEO transfer (paper eqs. 1, 8–9).
+/// Every default is the paper's value, or the stated choice where the paper is silent.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MissionParams {
+    /// [m³/s²] gravitational parameter of the guidance model; default 398600.4 km³/s² (paper).
+    pub mu_m3_s2: f64,
+    /// [m/s²] initial thrust acceleration n0; default 1e-4·g0 with g0 = 9.8 m/s² (paper).
+    pub n0_m_s2: f64,
+    /// [m/s] effective exhaust velocity c; default 30 km/s (paper).
+    pub c_m_s: f64,
+    /// [m] Earth equatorial radius; default 6378.1363 km (EGM2008 reference radius; the
+    /// paper does not state one).
+    pub r_earth_m: f64,
+    /// [m] initial circular orbit altitude; default 400 km (paper).
+    pub leo_altitude_m: f64,
+    /// [m] final circular orbit radius; default 42164.1696 km (not stated in the paper).
+    pub r_geo_m: f64,
+}
+
+impl Default for MissionParams {
+    fn default() -> Self {
+        Self {
+            mu_m3_s2: consts::MU_EARTH_M3_S2,
+            n0_m_s2: consts::N0_M_S2,
+            c_m_s: consts::C_EXHAUST_M_S,
+            r_earth_m: consts::R_EARTH_M,
+            leo_altitude_m: consts::LEO_ALTITUDE_M,
+            r_geo_m: consts::R_GEO_M,
+        }
+    }
+}
+
+/// A mission parameter that cannot describe a LEO→GEO raise.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("mission parameter `{key}` = {value} is invalid: {why}")]
+pub struct MissionError {
+    /// Key name as in the scenario file.
+    pub key: &'static str,
+    /// Offending value.
+    pub value: f64,
+    /// What is wrong.
+    pub why: &'static str,
+}
+
+impl MissionParams {
+    /// Checks that the parameters describe a transfer the solver can attack.
+    pub fn validate(&self) -> Result<(), MissionError> {
+        let pos = |key, value: f64| {
+            if value.is_finite() && value > 0.0 {
+                Ok(())
+            } else {
+                Err(MissionError {
+                    key,
+                    value,
+                    why: "must be finite and > 0",
+                })
+            }
+        };
+        pos("mu_m3_s2", self.mu_m3_s2)?;
+        pos("n0_m_s2", self.n0_m_s2)?;
+        pos("c_m_s", self.c_m_s)?;
+        pos("r_earth_m", self.r_earth_m)?;
+        pos("leo_altitude_m", self.leo_altitude_m)?;
+        if !(self.r_geo_m.is_finite() && self.r_geo_m > 1.05 * self.r_leo_m()) {
+            return Err(MissionError {
+                key: "r_geo_m",
+                value: self.r_geo_m,
+                why: "must exceed the LEO radius by at least 5 %",
+            });
+        }
+        Ok(())
+    }
+
+    /// [m] LEO radius R_E + altitude.
+    pub fn r_leo_m(&self) -> f64 {
+        self.r_earth_m + self.leo_altitude_m
+    }
+
+    /// The canonical unit system of this mission.
+    pub fn units(&self) -> Units {
+        let du = self.r_leo_m();
+        let tu = (du * du * du / self.mu_m3_s2).sqrt();
+        Units { du_m: du, tu_s: tu }
+    }
+
+    /// The guidance model in canonical units (μ = 1).
+    pub fn model(&self) -> Model {
+        let u = self.units();
+        Model {
+            mu: 1.0,
+            n0: self.n0_m_s2 * u.tu_s * u.tu_s / u.du_m,
+            c: self.c_m_s * u.tu_s / u.du_m,
+        }
+    }
+
+    /// Edelbaum-type (rocket-equation) estimate of the transfer time [s]: the time to spend
+    /// Δv = v_LEO − v_GEO at the constant mass flow of eq. 1, (c/n0)(1 − e^{−Δv/c}).
+    pub fn rocket_equation_tf_s(&self) -> f64 {
+        let dv = (self.mu_m3_s2 / self.r_leo_m()).sqrt() - (self.mu_m3_s2 / self.r_geo_m).sqrt();
+        self.c_m_s / self.n0_m_s2 * (1.0 - (-dv / self.c_m_s).exp())
+    }
+
+    /// Stable 64-bit hash of every parameter (FNV-1a over the IEEE bit patterns), the key
+    /// of the gain-table cache.
+    pub fn hash(&self) -> u64 {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for v in [
+            self.mu_m3_s2,
+            self.n0_m_s2,
+            self.c_m_s,
+            self.r_earth_m,
+            self.leo_altitude_m,
+            self.r_geo_m,
+        ] {
+            for b in v.to_bits().to_le_bytes() {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+        h
+    }
+}
+
+/// Canonical units: DU = R_LEO, TU = √(DU³/μ), VU = DU/TU.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Units {
+    /// [m] distance unit.
+    pub du_m: f64,
+    /// [s] time unit.
+    pub tu_s: f64,
+}
+
+impl Units {
+    /// [m/s] velocity unit.
+    pub fn vu_m_s(&self) -> f64 {
+        self.du_m / self.tu_s
+    }
+
+    /// SI polar state `[r m, ξ rad, φ rad, v_r, v_t, v_n m/s]` → canonical.
+    pub fn state_to_canonical(&self, x: &[f64; 6]) -> [f64; 6] {
+        let vu = self.vu_m_s();
+        [
+            x[0] / self.du_m,
+            x[1],
+            x[2],
+            x[3] / vu,
+            x[4] / vu,
+            x[5] / vu,
+        ]
+    }
+
+    /// Canonical polar state → SI.
+    pub fn state_to_si(&self, x: &[f64; 6]) -> [f64; 6] {
+        let vu = self.vu_m_s();
+        [
+            x[0] * self.du_m,
+            x[1],
+            x[2],
+            x[3] * vu,
+            x[4] * vu,
+            x[5] * vu,
+        ]
+    }
+}

@@ -1,0 +1,424 @@
+//! Guidance tables: the nominal and the VTD-NOG gains of one mission, computed once,
+//! stored in a versioned, checksummed binary file keyed by a hash of the mission
+//! parameters and the solver settings, and reused while valid.
+//!
+//! File layout (little-endian): magic `b"VTDNOGT\0"`, format version `u32`, key `u64`,
+//! payload length `u64`, payload FNV-1a-64 checksum `u64`, payload (bincode of
+//! [`GuidanceTables`]). A stale (other version), foreign (other key) or corrupt (bad magic,
+//! length, checksum or decode) file is reported in one line and recomputed.
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use nalgebra::{SymmetricEigen, Vector6};
+use serde::{Deserialize, Serialize};
+
+use crate::dynamics::{Model, SweepMatrices};
+use crate::hermite::HermiteTable;
+use crate::mission::{MissionError, MissionParams, Units};
+use crate::nominal::{self, default_guess, Extremal, ShootingError, ShootingOptions};
+use crate::ode::{OdeError, Tolerances};
+use crate::sweep::{self, Classical, Gains};
+
+/// Version of the file layout and of the table contents; bump on any change.
+pub const FORMAT_VERSION: u32 = 1;
+const MAGIC: &[u8; 8] = b"VTDNOGT\0";
+const HEADER_LEN: usize = 8 + 4 + 8 + 8 + 8;
+
+/// Solver settings that shape the tables (part of the cache key).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TableOptions {
+    /// Table nodes per orbital revolution (cubic Hermite); default 128.
+    pub nodes_per_rev: usize,
+    /// Switch between classical and modified sweep; default 0.99 (paper).
+    pub tau_sw: f64,
+    /// Integrator tolerance of the nominal; default 1e-12.
+    pub nominal_tol: f64,
+    /// Integrator tolerance of the sweep (relative); default 1e-10.
+    pub sweep_rtol: f64,
+}
+
+impl Default for TableOptions {
+    fn default() -> Self {
+        Self {
+            nodes_per_rev: 128,
+            tau_sw: 0.99,
+            nominal_tol: 1e-12,
+            sweep_rtol: 1e-10,
+        }
+    }
+}
+
+/// Figures of merit recorded when the tables were computed.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TableStats {
+    /// Revolutions of the nominal, (ξ_f − ξ_0)/2π.
+    pub revolutions: f64,
+    /// Largest scaled (canonical) terminal residual of the nominal.
+    pub bvp_residual: f64,
+    /// Newton iterations of the nominal.
+    pub iterations: usize,
+    /// H_t(t_f) after costate scaling (−1).
+    pub ht_final: f64,
+    /// Smallest eigenvalue of H_uu over the table nodes (canonical).
+    pub huu_min: f64,
+    /// Largest |Ŝ| entry over [0, τ_sw] (canonical).
+    pub gain_max_abs: f64,
+    /// Largest |Ŝ| entry over (τ_sw, τ_last], from the classical quantities (canonical).
+    pub gain_max_abs_final: f64,
+    /// τ_last = 1 − (3 min)/t_f, the last full fine sampling interval's start.
+    pub tau_last: f64,
+    /// Largest asymmetry |Ŝ − Ŝᵀ| / max|Ŝ| over the modified table.
+    pub s_hat_asymmetry: f64,
+    /// Wall time to compute [s].
+    pub compute_s: f64,
+}
+
+/// Everything the online guidance needs, for one mission.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GuidanceTables {
+    /// Mission parameters the tables were computed for.
+    pub params: MissionParams,
+    /// Solver settings.
+    pub options: TableOptions,
+    /// Canonical units.
+    pub units: Units,
+    /// Nominal t_f* [TU].
+    pub tf: f64,
+    /// Initial state (canonical).
+    pub x0: [f64; 6],
+    /// Initial costates, scaled to H_t(t_f) = −1.
+    pub lam0: [f64; 6],
+    /// `[x, λ]` against τ.
+    pub nominal: HermiteTable,
+    /// Classical sweep on [τ_sw, 1].
+    pub classical: HermiteTable,
+    /// Ŝ, W, γ on [0, τ_sw].
+    pub modified: HermiteTable,
+    /// Figures of merit.
+    pub stats: TableStats,
+}
+
+/// Why tables could not be computed or loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum TableError {
+    /// Invalid mission parameters.
+    #[error(transparent)]
+    Mission(#[from] MissionError),
+    /// The nominal did not converge.
+    #[error("nominal: {0}")]
+    Shooting(#[from] ShootingError),
+    /// The sweep integration failed.
+    #[error("sweep: {0}")]
+    Ode(#[from] OdeError),
+    /// File I/O.
+    #[error("{path}: {source}")]
+    Io {
+        /// File concerned.
+        path: PathBuf,
+        /// OS error.
+        source: std::io::Error,
+    },
+    /// A file that is not a valid table for this key.
+    #[error("{path}: {why}")]
+    Invalid {
+        /// File concerned.
+        path: PathBuf,
+        /// One-line reason.
+        why: String,
+    },
+}
+
+/// A nominal point at τ: state, costates (canonical) and optimal control.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NominalPoint {
+    /// Polar state (canonical).
+    pub x: Vector6<f64>,
+    /// Costates (scaled).
+    pub lam: Vector6<f64>,
+    /// Optimal control [α, β] [rad].
+    pub u: [f64; 2],
+}
+
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// Cache key of a mission + solver settings + format version.
+pub fn cache_key(params: &MissionParams, options: &TableOptions) -> u64 {
+    let mut bytes = Vec::with_capacity(64);
+    bytes.extend_from_slice(&params.hash().to_le_bytes());
+    bytes.extend_from_slice(&(options.nodes_per_rev as u64).to_le_bytes());
+    for v in [options.tau_sw, options.nominal_tol, options.sweep_rtol] {
+        bytes.extend_from_slice(&v.to_bits().to_le_bytes());
+    }
+    bytes.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    fnv1a(&bytes)
+}
+
+impl GuidanceTables {
+    /// Solves the nominal and runs the sweep from scratch.
+    pub fn compute(params: &MissionParams, options: &TableOptions) -> Result<Self, TableError> {
+        params.validate()?;
+        let start = Instant::now();
+        let units = params.units();
+        let model = params.model();
+        let x0 = [1.0, 0.0, 0.0, 0.0, (model.mu / 1.0f64).sqrt(), 0.0];
+        let r_geo = params.r_geo_m / units.du_m;
+        let shoot = ShootingOptions {
+            ode_tol: options.nominal_tol,
+            ..ShootingOptions::default()
+        };
+        let guess = default_guess(&model, &x0);
+        let tf_guess = params.rocket_equation_tf_s() / units.tu_s;
+        let ext = nominal::solve(&model, &x0, r_geo, &guess, tf_guess, &shoot)?;
+        let table = nominal::tabulate(&model, &ext, options.nodes_per_rev, options.nominal_tol)?;
+        let tol = Tolerances {
+            rtol: options.sweep_rtol,
+            atol: options.sweep_rtol,
+            ..Tolerances::uniform(1.0)
+        };
+        let sw = sweep::run_sweep(&model, ext.tf, &table, options.tau_sw, tol)?;
+        let mut tables = Self {
+            params: *params,
+            options: *options,
+            units,
+            tf: ext.tf,
+            x0,
+            lam0: ext.lam0,
+            nominal: table,
+            classical: sw.classical,
+            modified: sw.modified,
+            stats: TableStats {
+                revolutions: ext.yf[1] / std::f64::consts::TAU,
+                bvp_residual: ext.residual,
+                iterations: ext.iterations,
+                ht_final: ext.ht_final,
+                huu_min: f64::INFINITY,
+                gain_max_abs: 0.0,
+                gain_max_abs_final: 0.0,
+                tau_last: 1.0 - 180.0 / (ext.tf * units.tu_s),
+                s_hat_asymmetry: 0.0,
+                compute_s: 0.0,
+            },
+        };
+        tables.fill_stats(&ext);
+        tables.stats.compute_s = start.elapsed().as_secs_f64();
+        Ok(tables)
+    }
+
+    fn fill_stats(&mut self, _ext: &Extremal) {
+        let model = self.model();
+        let mut huu_min = f64::INFINITY;
+        for (i, &tau) in self.nominal.t.iter().enumerate() {
+            let y = self.nominal.node(i);
+            let x = Vector6::from_column_slice(&y[0..6]);
+            let lam = Vector6::from_column_slice(&y[6..12]);
+            let u = Model::optimal_control(&lam);
+            let so = crate::dynamics::second_order(&model, &x, &lam, &u, self.tf, tau);
+            let eig = SymmetricEigen::new(so.huu).eigenvalues;
+            huu_min = huu_min.min(eig.min());
+        }
+        let mut gmax: f64 = 0.0;
+        let mut asym: f64 = 0.0;
+        for i in 0..self.modified.len() {
+            let g = Gains::unpack(self.modified.node(i));
+            let m = g.s_hat.amax();
+            gmax = gmax.max(m);
+            asym = asym.max((g.s_hat - g.s_hat.transpose()).amax() / m.max(1e-300));
+        }
+        let mut gfin: f64 = 0.0;
+        for i in 0..self.classical.len() {
+            let tau = self.classical.t[i];
+            if tau <= self.stats.tau_last {
+                if let Some(g) = Classical::unpack(self.classical.node(i)).gains() {
+                    gfin = gfin.max(g.s_hat.amax());
+                }
+            }
+        }
+        self.stats.huu_min = huu_min;
+        self.stats.gain_max_abs = gmax;
+        self.stats.gain_max_abs_final = gfin;
+        self.stats.s_hat_asymmetry = asym;
+    }
+
+    /// The guidance model (canonical units).
+    pub fn model(&self) -> Model {
+        self.params.model()
+    }
+
+    /// Nominal t_f* [s].
+    pub fn tf_s(&self) -> f64 {
+        self.tf * self.units.tu_s
+    }
+
+    /// Nominal state, costates and control at τ (allocation-free).
+    pub fn nominal_at(&self, tau: f64) -> NominalPoint {
+        let mut y = [0.0; 12];
+        self.nominal.eval_into(tau, &mut y);
+        let x = Vector6::from_column_slice(&y[0..6]);
+        let lam = Vector6::from_column_slice(&y[6..12]);
+        NominalPoint {
+            x,
+            lam,
+            u: Model::optimal_control(&lam),
+        }
+    }
+
+    /// Sweep matrices A..F and feedback pieces at τ.
+    pub fn sweep_matrices_at(&self, tau: f64) -> SweepMatrices {
+        sweep::sweep_matrices_at(&self.model(), self.tf, &self.nominal, tau)
+    }
+
+    /// VTD-NOG gains at τ ∈ [0, 1): from the modified table on [0, τ_sw], from the
+    /// classical quantities at the exact τ beyond (vtd-nog.md §8: Ŝ and W grow like
+    /// 1/(1 − τ) there, the classical quantities stay smooth). `None` only at τ = 1, where
+    /// V is singular.
+    pub fn gains_at(&self, tau: f64) -> Option<Gains> {
+        if tau <= self.options.tau_sw {
+            let mut y = [0.0; sweep::MODIFIED_DIM];
+            self.modified.eval_into(tau, &mut y);
+            Some(Gains::unpack(&y))
+        } else {
+            self.classical_gains(tau)
+        }
+    }
+
+    /// Gains from the classical quantities interpolated at τ (None at τ = 1).
+    pub fn classical_gains(&self, tau: f64) -> Option<Gains> {
+        let mut y = [0.0; sweep::CLASSICAL_DIM];
+        self.classical.eval_into(tau, &mut y);
+        Classical::unpack(&y).gains()
+    }
+
+    /// Classical sweep quantities at τ ∈ [τ_sw, 1].
+    pub fn classical_at(&self, tau: f64) -> Classical {
+        let mut y = [0.0; sweep::CLASSICAL_DIM];
+        self.classical.eval_into(tau, &mut y);
+        Classical::unpack(&y)
+    }
+
+    /// Serialises to the file format described in the module docs.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let payload = bincode::serialize(self).unwrap_or_default();
+        let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        out.extend_from_slice(&cache_key(&self.params, &self.options).to_le_bytes());
+        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        out.extend_from_slice(&fnv1a(&payload).to_le_bytes());
+        out.extend_from_slice(&payload);
+        out
+    }
+
+    /// Parses [`Self::to_bytes`]'s format, requiring `expected_key`; `path` only names the
+    /// file in errors.
+    pub fn from_bytes(bytes: &[u8], expected_key: u64, path: &Path) -> Result<Self, TableError> {
+        let invalid = |why: String| TableError::Invalid {
+            path: path.to_path_buf(),
+            why,
+        };
+        if bytes.len() < HEADER_LEN || &bytes[0..8] != MAGIC {
+            return Err(invalid(
+                "not a guidance table file (bad magic or truncated header)".into(),
+            ));
+        }
+        let rd_u64 = |o: usize| u64::from_le_bytes(bytes[o..o + 8].try_into().unwrap_or([0; 8]));
+        let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap_or([0; 4]));
+        if version != FORMAT_VERSION {
+            return Err(invalid(format!(
+                "stale table format version {version} (this build reads {FORMAT_VERSION})"
+            )));
+        }
+        let key = rd_u64(12);
+        if key != expected_key {
+            return Err(invalid(format!(
+                "foreign table: key {key:016x} does not match the mission's key {expected_key:016x}"
+            )));
+        }
+        let len = rd_u64(20) as usize;
+        let sum = rd_u64(28);
+        let payload = &bytes[HEADER_LEN..];
+        if payload.len() != len {
+            return Err(invalid(format!(
+                "corrupt table: payload is {} bytes, header says {len}",
+                payload.len()
+            )));
+        }
+        if fnv1a(payload) != sum {
+            return Err(invalid("corrupt table: checksum mismatch".into()));
+        }
+        let t: Self =
+            bincode::deserialize(payload).map_err(|e| invalid(format!("corrupt table: {e}")))?;
+        if cache_key(&t.params, &t.options) != expected_key {
+            return Err(invalid(
+                "corrupt table: contents do not match the header key".into(),
+            ));
+        }
+        Ok(t)
+    }
+}
+
+/// How [`load_or_compute`] obtained the tables.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CacheOutcome {
+    /// A valid file was read.
+    Hit,
+    /// Computed; `reason` says why an existing file was not used (None: there was none).
+    Miss {
+        /// One-line reason an existing file was rejected.
+        reason: Option<String>,
+    },
+}
+
+/// Path of the table file of a mission in `cache_dir`.
+pub fn cache_path(cache_dir: &Path, params: &MissionParams, options: &TableOptions) -> PathBuf {
+    cache_dir.join(format!("vtdnog-{:016x}.bin", cache_key(params, options)))
+}
+
+/// Loads the tables from `cache_dir` when a valid file exists, otherwise computes and
+/// writes them (atomically: temporary file + rename).
+pub fn load_or_compute(
+    cache_dir: &Path,
+    params: &MissionParams,
+    options: &TableOptions,
+) -> Result<(GuidanceTables, CacheOutcome, PathBuf), TableError> {
+    let path = cache_path(cache_dir, params, options);
+    let key = cache_key(params, options);
+    let mut reason = None;
+    match fs::read(&path) {
+        Ok(bytes) => match GuidanceTables::from_bytes(&bytes, key, &path) {
+            Ok(t) => return Ok((t, CacheOutcome::Hit, path)),
+            Err(e) => reason = Some(e.to_string()),
+        },
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => reason = Some(format!("{}: {e}", path.display())),
+    }
+    let tables = GuidanceTables::compute(params, options)?;
+    write_atomic(&path, &tables.to_bytes())?;
+    Ok((tables, CacheOutcome::Miss { reason }, path))
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TableError> {
+    let io = |source| TableError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    if let Some(dir) = path.parent() {
+        fs::create_dir_all(dir).map_err(io)?;
+    }
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    let mut f = fs::File::create(&tmp).map_err(io)?;
+    f.write_all(bytes).map_err(io)?;
+    f.sync_all().map_err(io)?;
+    fs::rename(&tmp, path).map_err(io)?;
+    Ok(())
+}
