@@ -18,7 +18,7 @@ use crate::TimingError;
 /// How to run cyclictest.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct CyclictestOptions {
-    /// Wake-up rate [Hz]; the interval is `1e6 / rate_hz` µs (integer).
+    /// Wake-up rate (Hz); the interval is `1e6 / rate_hz` µs (integer).
     pub rate_hz: u32,
     /// Number of wake-ups (`-l`).
     pub loops: u64,
@@ -29,7 +29,7 @@ pub struct CyclictestOptions {
     pub mlockall: bool,
     /// Pin the measuring thread to this CPU (`-a N`).
     pub cpu: Option<usize>,
-    /// Histogram range [µs] (`-h`); larger samples count as overflows.
+    /// Histogram range (µs) (`-h`); larger samples count as overflows.
     pub histogram_max_us: u32,
     /// Let cyclictest tune the system (`/dev/cpu_dma_latency = 0`). `false` passes
     /// `--default-system`, so it runs on the machine as the rig finds it.
@@ -93,11 +93,11 @@ impl CyclictestOptions {
 /// What one cyclictest run measured.
 #[derive(Debug, Clone)]
 pub struct CyclictestResult {
-    /// Wake-up lateness [ns] (1 µs buckets, recorded at the bucket's value).
+    /// Wake-up lateness (ns) (1 µs buckets, recorded at the bucket's value).
     pub histogram: Histogram<u64>,
     /// Samples above the histogram range (recorded at `max_us`).
     pub overflows: u64,
-    /// cyclictest's own maximum [µs].
+    /// cyclictest's own maximum (µs).
     pub max_us: u64,
     /// The command line that was run.
     pub command: String,
@@ -145,8 +145,8 @@ pub fn run_cyclictest(opts: &CyclictestOptions) -> Result<CyclictestResult, Timi
 }
 
 /// Parse the output of `cyclictest -q -t1 -h US`: lines `LATENCY_US COUNT` and the summary
-/// comments `# Max Latencies: N`, `# Histogram Overflows: N`. Returns the histogram [ns],
-/// the overflow count and the maximum [µs]. Only the first thread's column is read.
+/// comments `# Max Latencies: N`, `# Histogram Overflows: N`. Returns the histogram (ns),
+/// the overflow count and the maximum (µs). Only the first thread's column is read.
 pub fn parse_cyclictest_histogram(text: &str) -> Result<(Histogram<u64>, u64, u64), TimingError> {
     let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
         .map_err(|e| TimingError::Baseline(format!("histogram: {e}")))?;
@@ -220,7 +220,7 @@ impl BaselineRatios {
         }
     }
 
-    /// A three-row table: rig, baseline [µs], ratio.
+    /// A three-row table: rig, baseline (µs), ratio.
     pub fn table(rig: &MetricSummary, baseline: &MetricSummary) -> String {
         let q = Self::new(rig, baseline);
         let mut s = format!(

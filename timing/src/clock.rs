@@ -11,7 +11,7 @@ use crate::{TimingError, NS_PER_S};
 /// of `CLOCK_MONOTONIC`, i.e. since boot). Methods take `&self` so a loop body can hold the same
 /// clock the pacer sleeps on (e.g. to inject a delay into a [`FakeClock`]).
 pub trait Clock {
-    /// Current time [ns], never decreasing.
+    /// Current time (ns), never decreasing.
     fn now_ns(&self) -> u64;
 
     /// Sleep until `now_ns() >= deadline_ns`. Returns at once if the deadline has passed.
@@ -63,7 +63,7 @@ impl MonotonicClock {
         Ok(MonotonicClock { _private: () })
     }
 
-    /// Resolution of `CLOCK_MONOTONIC` as reported by `clock_getres` [ns].
+    /// Resolution of `CLOCK_MONOTONIC` as reported by `clock_getres` (ns).
     pub fn resolution_ns(&self) -> Result<u64, TimingError> {
         let mut ts = libc::timespec {
             tv_sec: 0,
@@ -179,7 +179,7 @@ impl FakeClock {
         self.now_ns.fetch_max(t_ns, Ordering::SeqCst);
     }
 
-    /// Set how much later than its deadline every subsequent sleep wakes [ns].
+    /// Set how much later than its deadline every subsequent sleep wakes (ns).
     pub fn set_oversleep_ns(&self, oversleep_ns: u64) {
         self.oversleep_ns.store(oversleep_ns, Ordering::SeqCst);
     }
@@ -206,7 +206,7 @@ impl Clock for FakeClock {
     }
 }
 
-/// Set the calling thread's timer slack (`prctl(PR_SET_TIMERSLACK)`) [ns].
+/// Set the calling thread's timer slack (`prctl(PR_SET_TIMERSLACK)`) (ns).
 ///
 /// The kernel may delay a timer wake-up by up to the slack to batch wake-ups; the default is
 /// 50 µs. On this VM, slack 1 ns cut the 1 kHz wake-up lateness p50 from ~88 µs to 37 µs
@@ -231,7 +231,7 @@ pub fn set_timer_slack_ns(slack_ns: u64) -> Result<(), TimingError> {
     Ok(())
 }
 
-/// The calling thread's timer slack (`prctl(PR_GET_TIMERSLACK)`) [ns].
+/// The calling thread's timer slack (`prctl(PR_GET_TIMERSLACK)`) (ns).
 pub fn timer_slack_ns() -> Result<u64, TimingError> {
     // SAFETY: PR_GET_TIMERSLACK takes no arguments and returns the slack.
     let rc = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };

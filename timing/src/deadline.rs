@@ -51,7 +51,7 @@ pub struct DeadlineMonitor {
 }
 
 impl DeadlineMonitor {
-    /// A monitor that expects an input at least every `deadline_ns` [ns]. Not armed until the
+    /// A monitor that expects an input at least every `deadline_ns` (ns). Not armed until the
     /// first [`on_input`](DeadlineMonitor::on_input). Errors if `deadline_ns` is 0.
     pub fn new(deadline_ns: u64) -> Result<Self, TimingError> {
         if deadline_ns == 0 {
@@ -121,7 +121,7 @@ impl DeadlineMonitor {
         self.last_seen_ns.is_some()
     }
 
-    /// The deadline [ns].
+    /// The deadline (ns).
     pub fn deadline_ns(&self) -> u64 {
         self.deadline_ns
     }
@@ -131,7 +131,7 @@ impl DeadlineMonitor {
         self.last_seen_ns
     }
 
-    /// When the current deadline runs out [ns], if armed: `last_seen + deadline`.
+    /// When the current deadline runs out (ns), if armed: `last_seen + deadline`.
     pub fn due_ns(&self) -> Option<u64> {
         self.last_seen_ns
             .map(|t| t.saturating_add(self.deadline_ns))

@@ -20,6 +20,11 @@
 //! `LoopStats::record_*`) allocates nothing and logs nothing; `timing/tests/no_alloc.rs` checks it
 //! with a counting global allocator.
 //!
+//! The interval log was checked with the Java reference reader (Debian `libhdrhistogram-java`
+//! 2.1.11): `java -cp /usr/share/java/hdrhistogram.jar org.HdrHistogram.HistogramLogProcessor
+//! -i timing.hlog -tag lateness -outputValueUnitRatio 1000` prints the same count, p50, p90,
+//! p99.9 and max (µs) as [`TimingReport`]'s table.
+//!
 //! Measured on this rig's VM (see `shared/docs/iceoryx2-notes.md` §2(iii)): absolute
 //! `clock_nanosleep` with the timer slack at 1 ns wakes 37 µs late at p50 and 136 µs at p99 at
 //! 1 kHz, with ms-scale outliers; a WaitSet interval coalesces missed periods, so it is not used
@@ -53,7 +58,9 @@ pub mod pacer;
 pub mod rt;
 pub mod stats;
 
-pub use baseline::{BaselineRatios, CyclictestOptions, CyclictestResult};
+pub use baseline::{
+    cyclictest_available, run_cyclictest, BaselineRatios, CyclictestOptions, CyclictestResult,
+};
 pub use clock::{set_timer_slack_ns, timer_slack_ns, Clock, FakeClock, MonotonicClock, SimClock};
 pub use deadline::{DeadlineMonitor, DeadlineStatus};
 pub use pacer::{run_paced, OverrunPolicy, Pacer, Tick};
@@ -96,7 +103,7 @@ pub enum TimingError {
     /// A histogram could not be created with the configured bounds.
     #[error("cannot create histogram (highest_trackable_ns = {highest_trackable_ns}, significant_digits = {significant_digits}): {source}")]
     Histogram {
-        /// Configured highest trackable value [ns].
+        /// Configured highest trackable value (ns).
         highest_trackable_ns: u64,
         /// Configured significant digits.
         significant_digits: u8,

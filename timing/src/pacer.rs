@@ -48,7 +48,7 @@ pub struct Tick {
     pub deadline_ns: u64,
     /// When the tick started: the clock after the sleep returned [ns, clock axis].
     pub woke_ns: u64,
-    /// `woke_ns − deadline_ns` [ns] (≥ 0: absolute sleeps never return early).
+    /// `woke_ns − deadline_ns` (ns) (≥ 0: absolute sleeps never return early).
     pub lateness_ns: u64,
     /// Slots after this one whose deadlines had passed by `woke_ns` and that will get no tick.
     pub missed_slots: u64,
@@ -73,7 +73,7 @@ pub struct Pacer {
 }
 
 impl Pacer {
-    /// A pacer with period `period_ns` [ns] whose slot 0 is due at `first_deadline_ns`
+    /// A pacer with period `period_ns` (ns) whose slot 0 is due at `first_deadline_ns`
     /// [ns, clock axis]. Errors if `period_ns` is 0.
     pub fn new(
         period_ns: u64,
@@ -104,7 +104,7 @@ impl Pacer {
         Self::new(period_ns, clock.now_ns().saturating_add(period_ns), policy)
     }
 
-    /// Period [ns].
+    /// Period (ns).
     pub fn period_ns(&self) -> u64 {
         self.period_ns
     }
@@ -114,14 +114,14 @@ impl Pacer {
         self.policy
     }
 
-    /// Deadline of grid slot `slot` in the current phase: `origin + slot·period` [ns]
+    /// Deadline of grid slot `slot` in the current phase: `origin + slot·period` (ns)
     /// (saturating at `u64::MAX`).
     pub fn deadline_of_slot(&self, slot: u64) -> u64 {
         self.origin_ns
             .saturating_add(slot.saturating_mul(self.period_ns))
     }
 
-    /// The deadline the next [`wait`](Pacer::wait) sleeps to [ns].
+    /// The deadline the next [`wait`](Pacer::wait) sleeps to (ns).
     pub fn next_deadline_ns(&self) -> u64 {
         self.deadline_of_slot(self.next_slot)
     }

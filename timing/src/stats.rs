@@ -32,7 +32,7 @@ use crate::{TimingError, NS_PER_S, NS_PER_US};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LoopStatsConfig {
-    /// Largest value recorded as is [ns]; larger values are clamped to it and counted.
+    /// Largest value recorded as is (ns); larger values are clamped to it and counted.
     /// Default 60 s: anything longer is a stall, not jitter.
     pub highest_trackable_ns: u64,
     /// HdrHistogram significant decimal digits (1..=5). Default 3 (0.1 % value resolution).
@@ -51,11 +51,11 @@ impl Default for LoopStatsConfig {
 /// The measured quantities.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Metric {
-    /// Wake-up lateness: woke − deadline [ns] (period jitter).
+    /// Wake-up lateness: woke − deadline (ns) (period jitter).
     Lateness,
-    /// Compute time of one tick [ns].
+    /// Compute time of one tick (ns).
     Compute,
-    /// End-to-end latency, state published → torque applied [ns].
+    /// End-to-end latency, state published → torque applied (ns).
     EndToEnd,
 }
 
@@ -98,7 +98,7 @@ impl Series {
         })
     }
 
-    /// Record one value [ns]; no allocation (pre-sized, no auto-resize).
+    /// Record one value (ns); no allocation (pre-sized, no auto-resize).
     #[inline]
     fn record(&mut self, value_ns: u64) {
         let high = self.total.high();
@@ -129,7 +129,7 @@ pub struct LoopStats {
 }
 
 impl LoopStats {
-    /// Empty statistics for a loop of period `period_ns` [ns] whose first interval starts at
+    /// Empty statistics for a loop of period `period_ns` (ns) whose first interval starts at
     /// `start_ns` [ns, clock axis]. Allocates the six histograms now.
     pub fn new(cfg: &LoopStatsConfig, period_ns: u64, start_ns: u64) -> Result<Self, TimingError> {
         Ok(LoopStats {
@@ -164,19 +164,19 @@ impl LoopStats {
         self.lateness.record(tick.lateness_ns);
     }
 
-    /// Record a wake-up lateness [ns] without counting a tick. No allocation.
+    /// Record a wake-up lateness (ns) without counting a tick. No allocation.
     #[inline]
     pub fn record_lateness_ns(&mut self, lateness_ns: u64) {
         self.lateness.record(lateness_ns);
     }
 
-    /// Record a tick's compute time [ns]. No allocation.
+    /// Record a tick's compute time (ns). No allocation.
     #[inline]
     pub fn record_compute_ns(&mut self, compute_ns: u64) {
         self.compute.record(compute_ns);
     }
 
-    /// Record an end-to-end latency, state published → torque applied [ns]. No allocation.
+    /// Record an end-to-end latency, state published → torque applied (ns). No allocation.
     #[inline]
     pub fn record_e2e_ns(&mut self, e2e_ns: u64) {
         self.e2e.record(e2e_ns);
@@ -194,7 +194,7 @@ impl LoopStats {
         self.misses = self.misses.saturating_add(n);
     }
 
-    /// Loop period [ns].
+    /// Loop period (ns).
     pub fn period_ns(&self) -> u64 {
         self.period_ns
     }
@@ -214,11 +214,11 @@ impl LoopStats {
     pub fn overruns(&self) -> u64 {
         self.overruns
     }
-    /// The whole-run histogram of a metric [ns].
+    /// The whole-run histogram of a metric (ns).
     pub fn histogram(&self, m: Metric) -> &Histogram<u64> {
         &self.series(m).total
     }
-    /// The current interval's histogram of a metric [ns].
+    /// The current interval's histogram of a metric (ns).
     pub fn interval_histogram(&self, m: Metric) -> &Histogram<u64> {
         &self.series(m).interval
     }
@@ -251,23 +251,23 @@ impl LoopStats {
     }
 }
 
-/// Percentiles of one metric [µs] and its counts.
+/// Percentiles of one metric (µs) and its counts.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MetricSummary {
     /// Values recorded.
     pub count: u64,
-    /// Median [µs].
+    /// Median (µs).
     pub p50: f64,
-    /// 90th percentile [µs].
+    /// 90th percentile (µs).
     pub p90: f64,
-    /// 99th percentile [µs].
+    /// 99th percentile (µs).
     pub p99: f64,
-    /// 99.9th percentile [µs].
+    /// 99.9th percentile (µs).
     pub p999: f64,
-    /// Largest value [µs].
+    /// Largest value (µs).
     pub max: f64,
-    /// Mean [µs].
+    /// Mean (µs).
     pub mean: f64,
     /// Values clamped to the histogram's highest trackable value (so `max` is a lower bound
     /// when this is > 0).
@@ -309,7 +309,7 @@ impl MetricSummary {
 pub struct MonitorSummary {
     /// What is watched (e.g. the service name `wheels/telemetry`).
     pub name: String,
-    /// The deadline [µs].
+    /// The deadline (µs).
     pub deadline_us: f64,
     /// Inputs seen.
     pub inputs: u64,
@@ -341,9 +341,9 @@ impl MonitorSummary {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TimingReport {
-    /// Loop rate [Hz] = 1e9 / period_ns.
+    /// Loop rate (Hz) = 1e9 / period_ns.
     pub rate_hz: f64,
-    /// Loop period [µs].
+    /// Loop period (µs).
     pub period_us: f64,
     /// Ticks run.
     pub ticks: u64,
@@ -353,11 +353,11 @@ pub struct TimingReport {
     pub missed_slots: u64,
     /// Ticks that started without sleeping because the previous one overran.
     pub overruns: u64,
-    /// Wake-up lateness (period jitter) [µs].
+    /// Wake-up lateness (period jitter) (µs).
     pub lateness_us: MetricSummary,
-    /// Compute time per tick [µs].
+    /// Compute time per tick (µs).
     pub compute_us: MetricSummary,
-    /// End-to-end latency, state published → torque applied [µs].
+    /// End-to-end latency, state published → torque applied (µs).
     pub e2e_us: MetricSummary,
     /// Per-input deadline monitors.
     pub monitors: Vec<MonitorSummary>,
@@ -508,7 +508,7 @@ impl IntervalLog {
     }
 
     /// Append one interval histogram under `tag`, starting at `start_ns` [ns, clock axis] and
-    /// lasting `duration_ns` [ns].
+    /// lasting `duration_ns` (ns).
     pub fn append(
         &mut self,
         tag: &str,
