@@ -1,0 +1,287 @@
+//! Reaction-wheel models of the rig: the paper's `ideal` actuator (per-axis torque
+//! saturation, eq. 41, no wheel dynamics) and a `realistic` HR16-class assembly of three
+//! wheels along the body axes (speed, momentum, limits, friction, quantization, dead time,
+//! lag, over-speed fault).
+//!
+//! This crate is the model only: deterministic, allocation-free [`WheelModel::step`] over
+//! plain data; no IPC, no clock, no I/O.
+//!
+//! ## Sign convention
+//! The request is the torque the attitude controller wants **on the body** (body axes, N m).
+//! Wheel `i` spins about body axis `i`; its speed `Ω_i` is relative to the body and its
+//! momentum is `h_i = J_s Ω_i` (body axes). The motor applies `u_i` to the wheel and `−u_i` to
+//! the body; bearing friction applies `f_i` to the wheel and `−f_i` to the body. Hence the
+//! torque on the body is `−ḣ_w` (`h_w = (h_1, h_2, h_3)`), and a wheel answers a body-torque
+//! request `M` with the motor command `u = −M`. The plant couples the wheels into eq. 40 as
+//! `I ω̇ + ω×(I ω + h_w) = −ḣ_w + M_e` (`plant-models.md`), reading both
+//! [`WheelOutput::torque_b_nm`] (= `−Δh_w/Δt` over the step, exactly) and
+//! [`WheelOutput::wheel_momentum_nms`].
+//!
+//! ## I/O of the wheel service (one call of [`WheelModel::step`] per tick)
+//! | direction | data | unit, frame |
+//! |---|---|---|
+//! | in | `dt_s` — length of the step the request is held for (zero-order hold) | s |
+//! | in | `torque_request_b_nm` (from `attitude/torque_cmd`) | N m, body axes |
+//! | out | [`WheelOutput`] (to `wheels/telemetry`) | see its fields |
+//!
+//! ## Models
+//! - [`IdealWheels`]: `M = sat_M̄(M̃)` per axis (eq. 41, `M̄ = 0.5 N m`), `h_w = 0`. The
+//!   paper's (and the default) model.
+//! - [`RealisticWheels`]: see its documentation for the command path and the defaults.
+//!
+//! ```
+//! use wheels::{WheelModel, Wheels, WheelsConfig};
+//! let mut w = Wheels::new(&WheelsConfig::default()).unwrap(); // ideal, 0.5 N m
+//! let out = w.step(1.0, [0.2, -0.9, 0.0]);
+//! assert_eq!(out.torque_b_nm, [0.2, -0.5, 0.0]);
+//! assert_eq!(out.saturated_mask, 0b010);
+//! ```
+#![deny(missing_docs)]
+
+mod ideal;
+mod realistic;
+
+pub use ideal::{IdealConfig, IdealWheels};
+pub use realistic::{RealisticConfig, RealisticWheels, DELAY_CAPACITY};
+
+use serde::{Deserialize, Serialize};
+
+/// Number of wheels (one per body axis).
+pub const N_WHEELS: usize = 3;
+
+/// Fault bit: wheel `i` over-speed, latched until [`WheelModel::clear_faults`]
+/// (`FAULT_OVERSPEED[i]`).
+pub const FAULT_OVERSPEED: [u32; N_WHEELS] = [1 << 0, 1 << 1, 1 << 2];
+/// Fault bit (this step only): a non-finite request component was replaced by zero.
+pub const FAULT_INVALID_COMMAND: u32 = 1 << 8;
+/// Fault bit (this step only): `dt_s` was not finite and positive; nothing was integrated.
+pub const FAULT_INVALID_STEP: u32 = 1 << 9;
+/// Fault bit (this step only): the dead-time line was full and a command was applied early
+/// (more than [`DELAY_CAPACITY`] commands within one dead time).
+pub const FAULT_DELAY_OVERFLOW: u32 = 1 << 10;
+
+/// Limit flag: the torque clip at `u_max` acted.
+pub const LIMIT_CLIP: u8 = 1 << 0;
+/// Limit flag: a command below `u_min` was zeroed (deadband).
+pub const LIMIT_DEADBAND: u8 = 1 << 1;
+/// Limit flag: the power limit acted.
+pub const LIMIT_POWER: u8 = 1 << 2;
+/// Limit flag: the speed cut acted (torque that would spin the wheel beyond `Ω_max`).
+pub const LIMIT_SPEED: u8 = 1 << 3;
+/// Limit flag: the motor was disabled by a latched fault.
+pub const LIMIT_FAULT: u8 = 1 << 4;
+
+/// Errors of this crate (configuration only; the per-tick path is infallible).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WheelsError {
+    /// A configuration value is outside its domain.
+    #[error("wheels config: `{name}` = {value} is invalid ({reason})")]
+    InvalidConfig {
+        /// Key name, e.g. `realistic.max_torque_nm`.
+        name: &'static str,
+        /// Offending value.
+        value: f64,
+        /// What the value must satisfy.
+        reason: &'static str,
+    },
+}
+
+/// Telemetry of one step (what goes to `wheels/telemetry`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WheelOutput {
+    /// [N m] body axes — torque applied to the body, averaged over the step. For the
+    /// realistic model it is exactly `−(h_w(t+dt) − h_w(t))/dt`.
+    pub torque_b_nm: [f64; N_WHEELS],
+    /// [rad/s] wheel speeds relative to the body at the end of the step (0 for `ideal`).
+    pub wheel_speed_rad_s: [f64; N_WHEELS],
+    /// [N m s] body axes — wheel momenta `J_s Ω` at the end of the step (0 for `ideal`).
+    pub wheel_momentum_nms: [f64; N_WHEELS],
+    /// [N m] motor torque applied to each wheel about its spin axis, averaged over the step
+    /// (0 for `ideal`).
+    pub motor_torque_nm: [f64; N_WHEELS],
+    /// [N m] friction torque acting on each wheel about its spin axis (opposes the wheel's
+    /// rotation), averaged over the step (0 for `ideal`).
+    pub friction_nm: [f64; N_WHEELS],
+    /// Bit `i`: the torque of wheel/axis `i` was reduced by the clip, the power limit or the
+    /// speed cut during the step.
+    pub saturated_mask: u8,
+    /// Per wheel, the `LIMIT_*` flags that acted during the step.
+    pub limit_flags: [u8; N_WHEELS],
+    /// `FAULT_*` bits: latched faults plus this step's transient ones.
+    pub fault_bits: u32,
+}
+
+/// A wheel-assembly model: one `step` per tick with the request held over `dt_s`.
+pub trait WheelModel {
+    /// Advances the model by `dt_s` [s] with the body-torque request `torque_request_b_nm`
+    /// [N m, body axes] held constant. Allocation-free.
+    fn step(&mut self, dt_s: f64, torque_request_b_nm: [f64; N_WHEELS]) -> WheelOutput;
+    /// The "clear fault" command: unlatches every latched fault. A condition still present is
+    /// detected again (and latched again) by the next step.
+    fn clear_faults(&mut self);
+    /// Returns to the initial state of the configuration (speeds, lag, dead-time line, faults).
+    fn reset(&mut self);
+    /// [N m s] body axes — current wheel momenta.
+    fn wheel_momentum_nms(&self) -> [f64; N_WHEELS];
+}
+
+/// Which model the scenario selects.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WheelModelKind {
+    /// The paper's per-axis saturation, no momentum (default).
+    #[default]
+    Ideal,
+    /// Three HR16-class wheels along the body axes.
+    Realistic,
+}
+
+/// Configuration of the wheel assembly (scenario section `[wheels]`, with sub-sections
+/// `[wheels.ideal]` and `[wheels.realistic]`; only the one named by `model` is used).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WheelsConfig {
+    /// `"ideal"` (default, the paper's) or `"realistic"`.
+    pub model: WheelModelKind,
+    /// Parameters of the ideal model.
+    pub ideal: IdealConfig,
+    /// Parameters of the realistic model.
+    pub realistic: RealisticConfig,
+}
+
+impl WheelsConfig {
+    /// Checks the parameters of the selected model.
+    pub fn validate(&self) -> Result<(), WheelsError> {
+        match self.model {
+            WheelModelKind::Ideal => self.ideal.validate(),
+            WheelModelKind::Realistic => self.realistic.validate(),
+        }
+    }
+}
+
+/// The model selected by a [`WheelsConfig`].
+// The realistic variant carries its fixed-size dead-time line (about 2 KB) inline on purpose:
+// no heap, and the enum is built once per run.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone)]
+pub enum Wheels {
+    /// See [`IdealWheels`].
+    Ideal(IdealWheels),
+    /// See [`RealisticWheels`].
+    Realistic(RealisticWheels),
+}
+
+impl Wheels {
+    /// Builds the model named by `config.model` after validating its parameters.
+    pub fn new(config: &WheelsConfig) -> Result<Self, WheelsError> {
+        Ok(match config.model {
+            WheelModelKind::Ideal => Wheels::Ideal(IdealWheels::new(config.ideal)?),
+            WheelModelKind::Realistic => Wheels::Realistic(RealisticWheels::new(config.realistic)?),
+        })
+    }
+}
+
+impl WheelModel for Wheels {
+    fn step(&mut self, dt_s: f64, torque_request_b_nm: [f64; N_WHEELS]) -> WheelOutput {
+        match self {
+            Wheels::Ideal(w) => w.step(dt_s, torque_request_b_nm),
+            Wheels::Realistic(w) => w.step(dt_s, torque_request_b_nm),
+        }
+    }
+
+    fn clear_faults(&mut self) {
+        match self {
+            Wheels::Ideal(w) => w.clear_faults(),
+            Wheels::Realistic(w) => w.clear_faults(),
+        }
+    }
+
+    fn reset(&mut self) {
+        match self {
+            Wheels::Ideal(w) => w.reset(),
+            Wheels::Realistic(w) => w.reset(),
+        }
+    }
+
+    fn wheel_momentum_nms(&self) -> [f64; N_WHEELS] {
+        match self {
+            Wheels::Ideal(w) => w.wheel_momentum_nms(),
+            Wheels::Realistic(w) => w.wheel_momentum_nms(),
+        }
+    }
+}
+
+/// Validation helper: finite and `> 0`.
+fn check_positive(name: &'static str, value: f64) -> Result<(), WheelsError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(WheelsError::InvalidConfig {
+            name,
+            value,
+            reason: "must be finite and > 0",
+        })
+    }
+}
+
+/// Validation helper: finite and `>= 0`.
+fn check_non_negative(name: &'static str, value: f64) -> Result<(), WheelsError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(WheelsError::InvalidConfig {
+            name,
+            value,
+            reason: "must be finite and >= 0",
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_selects_the_model_and_rejects_unknown_keys() {
+        let cfg: WheelsConfig = toml::from_str(
+            "model = \"realistic\"\n[realistic]\nmax_torque_nm = 0.1\ndead_time_s = 0.002\n",
+        )
+        .unwrap();
+        assert_eq!(cfg.model, WheelModelKind::Realistic);
+        assert_eq!(cfg.realistic.max_torque_nm, 0.1);
+        assert_eq!(cfg.realistic.dead_time_s, 0.002);
+        assert_eq!(
+            cfg.realistic.coulomb_friction_nm,
+            RealisticConfig::default().coulomb_friction_nm
+        );
+        assert!(matches!(Wheels::new(&cfg).unwrap(), Wheels::Realistic(_)));
+        // Default: the paper's ideal model.
+        let cfg: WheelsConfig = toml::from_str("").unwrap();
+        assert_eq!(cfg, WheelsConfig::default());
+        assert!(matches!(Wheels::new(&cfg).unwrap(), Wheels::Ideal(_)));
+        assert_eq!(cfg.ideal.max_torque_nm, 0.5);
+        // Unknown keys and unknown models are refused, at every level.
+        assert!(toml::from_str::<WheelsConfig>("modle = \"ideal\"").is_err());
+        assert!(toml::from_str::<WheelsConfig>("model = \"perfect\"").is_err());
+        assert!(toml::from_str::<WheelsConfig>("[ideal]\nmax_torque = 0.5").is_err());
+        assert!(toml::from_str::<WheelsConfig>("[realistic]\nu_max = 0.5").is_err());
+    }
+
+    #[test]
+    fn invalid_parameters_are_reported_by_name() {
+        let mut cfg = WheelsConfig {
+            model: WheelModelKind::Realistic,
+            ..WheelsConfig::default()
+        };
+        cfg.realistic.max_speed_rad_s = -1.0;
+        match Wheels::new(&cfg) {
+            Err(WheelsError::InvalidConfig { name, .. }) => {
+                assert_eq!(name, "realistic.max_speed_rad_s")
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+        let mut cfg = WheelsConfig::default();
+        cfg.ideal.max_torque_nm = f64::NAN;
+        assert!(Wheels::new(&cfg).is_err());
+    }
+}

@@ -1,0 +1,516 @@
+//! Three HR16-class reaction wheels along the body axes (`plant-models.md`, "Reaction
+//! wheels"; the shape follows established wheel simulators such as Basilisk's reaction-wheel
+//! effector and flight wheel electronics).
+
+use crate::{
+    check_non_negative, check_positive, WheelModel, WheelOutput, WheelsError, FAULT_DELAY_OVERFLOW,
+    FAULT_INVALID_COMMAND, FAULT_INVALID_STEP, FAULT_OVERSPEED, LIMIT_CLIP, LIMIT_DEADBAND,
+    LIMIT_FAULT, LIMIT_POWER, LIMIT_SPEED, N_WHEELS,
+};
+use serde::{Deserialize, Serialize};
+
+/// Capacity of the dead-time line: at most this many commands can be in flight, i.e. the
+/// step must satisfy `dt_s > dead_time_s / (DELAY_CAPACITY − 1)` (0.08 ms for 5 ms).
+pub const DELAY_CAPACITY: usize = 64;
+
+/// [s] times closer than this are the same instant (dead-time bookkeeping).
+const TIME_EPS_S: f64 = 1e-12;
+
+/// Per sub-step constants shared by the three wheels (one `exp` each per segment).
+#[derive(Debug, Clone, Copy)]
+struct Substep {
+    /// [s] sub-step length.
+    h: f64,
+    /// `e^{−h/τ} − 1` of the lag (0 when the lag is off).
+    lag_em1: f64,
+    /// `1 − e^{−c_v h/J_s}` (0 without viscous friction).
+    visc_frac: f64,
+    /// [N m s/rad] `c_v/(1 − e^{−c_v h/J_s})`, or `J_s/h` without viscous friction.
+    cut_gain: f64,
+}
+
+/// [rad/s] 6000 rpm.
+const RPM_6000_RAD_S: f64 = 6000.0 * std::f64::consts::TAU / 60.0;
+
+/// Parameters of [`RealisticWheels`] (scenario section `[wheels.realistic]`); the three
+/// wheels share them. Defaults: an HR16-class wheel (`plant-models.md`); values marked
+/// "choice" are not datasheet figures but plausible values of this class, stated here.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealisticConfig {
+    /// [N m s] momentum capacity `H_max` at `max_speed_rad_s`. Default 100 (the largest of the
+    /// HR16's 50/75/100 N m s options). Sets the spin inertia `J_s = H_max/Ω_max`
+    /// (0.159 kg m² by default).
+    pub max_momentum_nms: f64,
+    /// [rad/s] speed limit `Ω_max` of the speed cut. Default 628.3 (6000 rpm, HR16).
+    pub max_speed_rad_s: f64,
+    /// [N m] motor torque clip `u_max`. Default 0.2 (HR16 class 0.1–0.2 N m; the upper value,
+    /// as in Basilisk's HR16 preset).
+    pub max_torque_nm: f64,
+    /// [N m] deadband `u_min`: smaller commands give no torque. Default 1e-5 (HR16 preset).
+    pub min_torque_nm: f64,
+    /// [W] mechanical power limit `|u Ω| ≤ P_max` (0 disables). Default 100 (choice: full
+    /// torque up to 4775 rpm, 0.159 N m at 6000 rpm).
+    pub max_power_w: f64,
+    /// [N m] Coulomb friction `F_c`. Default 5e-4 (HR16 preset).
+    pub coulomb_friction_nm: f64,
+    /// [N m] static (breakaway) friction `F_s ≥ F_c`; with `F_s > F_c` the kinetic friction
+    /// follows the Stribeck curve `F_c + (F_s − F_c) exp(−(Ω/Ω_st)²)`. Default 5e-4 (= F_c,
+    /// i.e. no Stribeck effect).
+    pub static_friction_nm: f64,
+    /// [rad/s] Stribeck speed `Ω_st`. Default 0.1 (choice; inactive while `F_s = F_c`).
+    pub stribeck_speed_rad_s: f64,
+    /// [N m s/rad] viscous friction coefficient `c_v`. Default 2e-5 (choice: 12.6 mN m and
+    /// 7.9 W of drag at 6000 rpm, the order of a wheel of this class).
+    pub viscous_friction_nm_s: f64,
+    /// [N m] torque command resolution (LSB; 0 disables). Default 0.2/2¹⁵ = 6.1035e-6
+    /// (choice: a 16-bit signed command word over ±`max_torque_nm`).
+    pub torque_lsb_nm: f64,
+    /// [s] command dead time (transport + processing). Default 0.005 (middle of the 2–10 ms
+    /// of `plant-models.md`).
+    pub dead_time_s: f64,
+    /// [s] time constant of the first-order lag of the motor torque (0 disables). Default 0.02
+    /// (choice).
+    pub lag_time_constant_s: f64,
+    /// [rad/s] over-speed fault threshold: above it the fault latches and the motor is
+    /// disabled until a clear-fault command. Default 691.2 (choice: 110 % of 6000 rpm).
+    pub overspeed_fault_rad_s: f64,
+    /// [s] longest internal integration sub-step. Default 0.01 (limits and friction are
+    /// re-evaluated every sub-step; lag, dead time and friction are otherwise exact).
+    pub max_substep_s: f64,
+    /// [rad/s] wheel speeds at start and after a reset. Default 0.
+    pub initial_speed_rad_s: [f64; N_WHEELS],
+}
+
+impl Default for RealisticConfig {
+    fn default() -> Self {
+        Self {
+            max_momentum_nms: 100.0,
+            max_speed_rad_s: RPM_6000_RAD_S,
+            max_torque_nm: 0.2,
+            min_torque_nm: 1e-5,
+            max_power_w: 100.0,
+            coulomb_friction_nm: 5e-4,
+            static_friction_nm: 5e-4,
+            stribeck_speed_rad_s: 0.1,
+            viscous_friction_nm_s: 2e-5,
+            torque_lsb_nm: 0.2 / 32768.0,
+            dead_time_s: 0.005,
+            lag_time_constant_s: 0.02,
+            overspeed_fault_rad_s: 1.1 * RPM_6000_RAD_S,
+            max_substep_s: 0.01,
+            initial_speed_rad_s: [0.0; N_WHEELS],
+        }
+    }
+}
+
+impl RealisticConfig {
+    /// Checks every parameter.
+    pub fn validate(&self) -> Result<(), WheelsError> {
+        check_positive("realistic.max_momentum_nms", self.max_momentum_nms)?;
+        check_positive("realistic.max_speed_rad_s", self.max_speed_rad_s)?;
+        check_positive("realistic.max_torque_nm", self.max_torque_nm)?;
+        check_non_negative("realistic.min_torque_nm", self.min_torque_nm)?;
+        check_non_negative("realistic.max_power_w", self.max_power_w)?;
+        check_non_negative("realistic.coulomb_friction_nm", self.coulomb_friction_nm)?;
+        check_non_negative("realistic.static_friction_nm", self.static_friction_nm)?;
+        check_positive("realistic.stribeck_speed_rad_s", self.stribeck_speed_rad_s)?;
+        check_non_negative(
+            "realistic.viscous_friction_nm_s",
+            self.viscous_friction_nm_s,
+        )?;
+        check_non_negative("realistic.torque_lsb_nm", self.torque_lsb_nm)?;
+        check_non_negative("realistic.dead_time_s", self.dead_time_s)?;
+        check_non_negative("realistic.lag_time_constant_s", self.lag_time_constant_s)?;
+        check_positive(
+            "realistic.overspeed_fault_rad_s",
+            self.overspeed_fault_rad_s,
+        )?;
+        check_positive("realistic.max_substep_s", self.max_substep_s)?;
+        if self.static_friction_nm < self.coulomb_friction_nm {
+            return Err(WheelsError::InvalidConfig {
+                name: "realistic.static_friction_nm",
+                value: self.static_friction_nm,
+                reason: "must be >= coulomb_friction_nm",
+            });
+        }
+        if self.min_torque_nm >= self.max_torque_nm {
+            return Err(WheelsError::InvalidConfig {
+                name: "realistic.min_torque_nm",
+                value: self.min_torque_nm,
+                reason: "must be < max_torque_nm",
+            });
+        }
+        for &w in &self.initial_speed_rad_s {
+            if !w.is_finite() {
+                return Err(WheelsError::InvalidConfig {
+                    name: "realistic.initial_speed_rad_s",
+                    value: w,
+                    reason: "must be finite",
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// [kg m²] spin-axis inertia `J_s = H_max/Ω_max`.
+    pub fn spin_inertia_kg_m2(&self) -> f64 {
+        self.max_momentum_nms / self.max_speed_rad_s
+    }
+}
+
+/// Three wheels, wheel `i` along body axis `i`.
+///
+/// Per wheel and per step, the body-torque request `M_i` becomes the motor torque through:
+///
+/// 1. motor command `u = −M_i` (sign convention of the crate doc); a non-finite request is
+///    replaced by 0 (`FAULT_INVALID_COMMAND`);
+/// 2. quantization of the command word to `torque_lsb_nm` (round to nearest);
+/// 3. dead time: the command takes effect `dead_time_s` after the start of the step
+///    (the previous command applies until then; exact, the step is split there);
+/// 4. first-order lag `τ ẋ = u_cmd − x` (integrated exactly);
+/// 5. torque clip at `±u_max` → deadband (`|u| < u_min` gives 0) → power limit
+///    (`|u| ≤ P_max/|Ω|`) → one-sided speed cut (torque that would drive `|Ω|` beyond
+///    `Ω_max` within the sub-step is removed; braking torque is never cut);
+/// 6. a latched over-speed fault disables the motor (`u = 0`).
+///
+/// The wheel obeys `J_s Ω̇ = u − f(Ω)` with `f = sgn(Ω)(F_c + (F_s − F_c) e^{−(Ω/Ω_st)²}) +
+/// c_v Ω` while it turns, and sticks at `Ω = 0` while `|u| ≤ F_s`. Within a sub-step the
+/// motor torque and the Coulomb/Stribeck level are held and the linear ODE is solved in
+/// closed form, including a zero crossing; so for a constant torque, Coulomb and viscous
+/// friction are exact at any sub-step. Limits and the Stribeck level are re-evaluated each
+/// sub-step (at most `max_substep_s`).
+#[derive(Debug, Clone)]
+pub struct RealisticWheels {
+    config: RealisticConfig,
+    j_s: f64,
+    omega_rad_s: [f64; N_WHEELS],
+    lag_nm: [f64; N_WHEELS],
+    active_cmd_nm: [f64; N_WHEELS],
+    pending_s: [f64; DELAY_CAPACITY],
+    pending_cmd: [[f64; N_WHEELS]; DELAY_CAPACITY],
+    pending_head: usize,
+    pending_len: usize,
+    latched: u32,
+}
+
+impl RealisticWheels {
+    /// Validates `config` and starts at `initial_speed_rad_s`, with no command in flight.
+    pub fn new(config: RealisticConfig) -> Result<Self, WheelsError> {
+        config.validate()?;
+        Ok(Self {
+            j_s: config.spin_inertia_kg_m2(),
+            omega_rad_s: config.initial_speed_rad_s,
+            lag_nm: [0.0; N_WHEELS],
+            active_cmd_nm: [0.0; N_WHEELS],
+            pending_s: [0.0; DELAY_CAPACITY],
+            pending_cmd: [[0.0; N_WHEELS]; DELAY_CAPACITY],
+            pending_head: 0,
+            pending_len: 0,
+            latched: 0,
+            config,
+        })
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &RealisticConfig {
+        &self.config
+    }
+
+    /// [kg m²] spin inertia `J_s` of each wheel.
+    pub fn spin_inertia_kg_m2(&self) -> f64 {
+        self.j_s
+    }
+
+    /// [rad/s] current wheel speeds relative to the body.
+    pub fn wheel_speed_rad_s(&self) -> [f64; N_WHEELS] {
+        self.omega_rad_s
+    }
+
+    /// Latched fault bits (`FAULT_OVERSPEED`).
+    pub fn latched_faults(&self) -> u32 {
+        self.latched
+    }
+
+    fn quantize(&self, u: f64) -> f64 {
+        let lsb = self.config.torque_lsb_nm;
+        if lsb > 0.0 {
+            (u / lsb).round() * lsb
+        } else {
+            u
+        }
+    }
+
+    fn push_command(&mut self, cmd: [f64; N_WHEELS]) -> bool {
+        let mut overflow = false;
+        if self.pending_len == DELAY_CAPACITY {
+            // Apply the oldest command early rather than lose the newest one.
+            self.active_cmd_nm = self.pending_cmd[self.pending_head];
+            self.pending_head = (self.pending_head + 1) % DELAY_CAPACITY;
+            self.pending_len -= 1;
+            overflow = true;
+        }
+        let k = (self.pending_head + self.pending_len) % DELAY_CAPACITY;
+        self.pending_s[k] = self.config.dead_time_s;
+        self.pending_cmd[k] = cmd;
+        self.pending_len += 1;
+        overflow
+    }
+
+    /// Kinetic friction level [N m] at speed magnitude `s` [rad/s] (Coulomb + Stribeck).
+    fn kinetic_nm(&self, s: f64) -> f64 {
+        let c = &self.config;
+        let bump = c.static_friction_nm - c.coulomb_friction_nm;
+        if bump > 0.0 {
+            let x = s / c.stribeck_speed_rad_s;
+            c.coulomb_friction_nm + bump * (-x * x).exp()
+        } else {
+            c.coulomb_friction_nm
+        }
+    }
+
+    fn substep_consts(&self, h: f64) -> Substep {
+        let c = &self.config;
+        let lag_em1 = if c.lag_time_constant_s > 0.0 {
+            (-h / c.lag_time_constant_s).exp_m1()
+        } else {
+            0.0
+        };
+        let cv = c.viscous_friction_nm_s;
+        let (visc_frac, cut_gain) = if cv > 0.0 {
+            let frac = self.visc_frac(h);
+            (frac, cv / frac)
+        } else {
+            (0.0, self.j_s / h)
+        };
+        Substep {
+            h,
+            lag_em1,
+            visc_frac,
+            cut_gain,
+        }
+    }
+
+    /// Speed after `h` [s] of `J_s Ω̇ = a − c_v Ω` from `w0` (closed form); `visc_frac` is
+    /// `1 − e^{−c_v h/J_s}` for this `h`.
+    fn linear(&self, w0: f64, a_nm: f64, h: f64, visc_frac: f64) -> f64 {
+        let cv = self.config.viscous_friction_nm_s;
+        if cv > 0.0 {
+            w0 + (a_nm / cv - w0) * visc_frac
+        } else {
+            w0 + a_nm * h / self.j_s
+        }
+    }
+
+    /// `1 − e^{−c_v h/J_s}` for an arbitrary `h` [s].
+    fn visc_frac(&self, h: f64) -> f64 {
+        -(-(self.config.viscous_friction_nm_s / self.j_s) * h).exp_m1()
+    }
+
+    /// Time [s] at which `J_s Ω̇ = a − c_v Ω` from `w0` reaches 0 (`a` opposes `w0`).
+    fn crossing_time(&self, w0: f64, a_nm: f64) -> f64 {
+        let cv = self.config.viscous_friction_nm_s;
+        if cv > 0.0 {
+            let w_inf = a_nm / cv;
+            (-w0 / w_inf).ln_1p() * self.j_s / cv
+        } else {
+            -w0 * self.j_s / a_nm
+        }
+    }
+
+    /// Wheel speed after `h` [s] with motor torque `u` held, friction included (closed form,
+    /// with the zero crossing and stiction handled).
+    fn integrate(&self, w0: f64, u: f64, sub: &Substep) -> f64 {
+        let fs = self.config.static_friction_nm;
+        if w0 == 0.0 {
+            if u.abs() <= fs {
+                return 0.0;
+            }
+            let a = u - u.signum() * self.kinetic_nm(0.0);
+            return self.linear(0.0, a, sub.h, sub.visc_frac);
+        }
+        let d = w0.signum();
+        let a = u - d * self.kinetic_nm(w0.abs());
+        let w1 = self.linear(w0, a, sub.h, sub.visc_frac);
+        if w1 * d > 0.0 {
+            return w1;
+        }
+        let rest = sub.h - self.crossing_time(w0, a).min(sub.h);
+        if u.abs() <= fs || rest <= 0.0 {
+            return 0.0;
+        }
+        let a = u - u.signum() * self.kinetic_nm(0.0);
+        self.linear(0.0, a, rest, self.visc_frac(rest))
+    }
+
+    /// Largest torque magnitude [N m] along the rotation that keeps `|Ω|` ≤ `Ω_max` at the end
+    /// of a sub-step `h` [s], from the speed magnitude `s` [rad/s] (same closed form as
+    /// [`Self::integrate`]); never negative.
+    fn speed_cut_allowance_nm(&self, s: f64, sub: &Substep) -> f64 {
+        let cv = self.config.viscous_friction_nm_s;
+        let allowance =
+            self.kinetic_nm(s) + cv * s + (self.config.max_speed_rad_s - s) * sub.cut_gain;
+        allowance.max(0.0)
+    }
+
+    fn check_overspeed(&mut self, i: usize) {
+        if self.omega_rad_s[i].abs() > self.config.overspeed_fault_rad_s {
+            self.latched |= FAULT_OVERSPEED[i];
+        }
+    }
+
+    /// One sub-step of wheel `i`; accumulates `∫u dt` and `∫f dt` [N m s].
+    fn substep(
+        &mut self,
+        i: usize,
+        sub: &Substep,
+        motor: &mut f64,
+        friction: &mut f64,
+        flags: &mut u8,
+    ) {
+        let c = self.config;
+        let h = sub.h;
+        let cmd = self.active_cmd_nm[i];
+        let x0 = self.lag_nm[i];
+        let mut u = if c.lag_time_constant_s > 0.0 {
+            let em1 = sub.lag_em1; // e^{−h/τ} − 1
+            self.lag_nm[i] = cmd + (x0 - cmd) * (1.0 + em1);
+            cmd - (x0 - cmd) * (c.lag_time_constant_s / h) * em1
+        } else {
+            self.lag_nm[i] = cmd;
+            cmd
+        };
+        let w = self.omega_rad_s[i];
+        if u.abs() > c.max_torque_nm {
+            u = c.max_torque_nm.copysign(u);
+            *flags |= LIMIT_CLIP;
+        }
+        if u.abs() < c.min_torque_nm {
+            if u != 0.0 {
+                *flags |= LIMIT_DEADBAND;
+            }
+            u = 0.0;
+        }
+        if c.max_power_w > 0.0 && (u * w).abs() > c.max_power_w {
+            u = (c.max_power_w / w.abs()).copysign(u);
+            *flags |= LIMIT_POWER;
+        }
+        if u * w > 0.0 {
+            let allow = self.speed_cut_allowance_nm(w.abs(), sub);
+            if u.abs() > allow {
+                u = allow.copysign(u);
+                *flags |= LIMIT_SPEED;
+            }
+        }
+        self.check_overspeed(i);
+        if self.latched & FAULT_OVERSPEED[i] != 0 {
+            if u != 0.0 {
+                *flags |= LIMIT_FAULT;
+            }
+            u = 0.0;
+        }
+        let w1 = self.integrate(w, u, sub);
+        *motor += u * h;
+        *friction += self.j_s * (w1 - w) - u * h;
+        self.omega_rad_s[i] = w1;
+        self.check_overspeed(i);
+    }
+
+    fn telemetry(&self) -> WheelOutput {
+        WheelOutput {
+            wheel_speed_rad_s: self.omega_rad_s,
+            wheel_momentum_nms: self.omega_rad_s.map(|w| self.j_s * w),
+            fault_bits: self.latched,
+            ..WheelOutput::default()
+        }
+    }
+}
+
+impl WheelModel for RealisticWheels {
+    fn step(&mut self, dt_s: f64, torque_request_b_nm: [f64; N_WHEELS]) -> WheelOutput {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            let mut out = self.telemetry();
+            out.fault_bits |= FAULT_INVALID_STEP;
+            return out;
+        }
+        let mut transient = 0;
+        let mut cmd = [0.0; N_WHEELS];
+        for (c, &req) in cmd.iter_mut().zip(torque_request_b_nm.iter()) {
+            if req.is_finite() {
+                *c = self.quantize(-req);
+            } else {
+                transient |= FAULT_INVALID_COMMAND;
+            }
+        }
+        if self.push_command(cmd) {
+            transient |= FAULT_DELAY_OVERFLOW;
+        }
+
+        let omega0 = self.omega_rad_s;
+        let mut motor = [0.0; N_WHEELS];
+        let mut friction = [0.0; N_WHEELS];
+        let mut flags = [0u8; N_WHEELS];
+        let mut t = 0.0;
+        loop {
+            while self.pending_len > 0 && self.pending_s[self.pending_head] <= t + TIME_EPS_S {
+                self.active_cmd_nm = self.pending_cmd[self.pending_head];
+                self.pending_head = (self.pending_head + 1) % DELAY_CAPACITY;
+                self.pending_len -= 1;
+            }
+            let next = if self.pending_len > 0 {
+                self.pending_s[self.pending_head]
+            } else {
+                f64::INFINITY
+            };
+            let seg_end = if next < dt_s - TIME_EPS_S { next } else { dt_s };
+            let seg = seg_end - t;
+            let n = (seg / self.config.max_substep_s).ceil().max(1.0) as usize;
+            let sub = self.substep_consts(seg / n as f64);
+            for _ in 0..n {
+                for i in 0..N_WHEELS {
+                    self.substep(i, &sub, &mut motor[i], &mut friction[i], &mut flags[i]);
+                }
+            }
+            t = seg_end;
+            if seg_end >= dt_s {
+                break;
+            }
+        }
+        for k in 0..self.pending_len {
+            self.pending_s[(self.pending_head + k) % DELAY_CAPACITY] -= dt_s;
+        }
+
+        let mut out = self.telemetry();
+        out.fault_bits |= transient;
+        for i in 0..N_WHEELS {
+            out.torque_b_nm[i] = -self.j_s * (self.omega_rad_s[i] - omega0[i]) / dt_s;
+            out.motor_torque_nm[i] = motor[i] / dt_s;
+            out.friction_nm[i] = friction[i] / dt_s;
+            out.limit_flags[i] = flags[i];
+            if flags[i] & (LIMIT_CLIP | LIMIT_POWER | LIMIT_SPEED) != 0 {
+                out.saturated_mask |= 1 << i;
+            }
+        }
+        out
+    }
+
+    fn clear_faults(&mut self) {
+        self.latched = 0;
+    }
+
+    fn reset(&mut self) {
+        self.omega_rad_s = self.config.initial_speed_rad_s;
+        self.lag_nm = [0.0; N_WHEELS];
+        self.active_cmd_nm = [0.0; N_WHEELS];
+        self.pending_head = 0;
+        self.pending_len = 0;
+        self.latched = 0;
+    }
+
+    fn wheel_momentum_nms(&self) -> [f64; N_WHEELS] {
+        self.omega_rad_s.map(|w| self.j_s * w)
+    }
+}
+
+#[cfg(test)]
+mod tests;
