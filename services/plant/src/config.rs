@@ -9,7 +9,7 @@ use crate::error::PlantError;
 use crate::geopotential::egm2008;
 use frames::consts;
 
-/// [s] the paper's nominal time of flight, 50.33 days (used as the default period `t_f*`
+/// (s) the paper's nominal time of flight, 50.33 days (used as the default period `t_f*`
 /// of the thrust fluctuation series, eq. 54; a runner should pass the nominal `t_f` of
 /// its guidance tables instead).
 pub const PAPER_TF_S: f64 = 50.33 * consts::DAY_S;
@@ -20,7 +20,7 @@ pub const PAPER_TF_S: f64 = 50.33 * consts::DAY_S;
 pub struct PlantConfig {
     /// Epoch of `t = 0` (default 2020-01-01 12:00 UTC, the paper's).
     pub epoch: EpochConfig,
-    /// [m³/s²] gravitational parameter of the central term (default the paper's
+    /// (m³/s²) gravitational parameter of the central term (default the paper's
     /// 398600.4 km³/s², `frames::consts::MU_EARTH_M3_S2`). Also used by the
     /// gravity-gradient torque. Zero gives field-free space (used by tests).
     pub mu_earth_m3_s2: f64,
@@ -65,12 +65,12 @@ pub struct EpochConfig {
     pub hour: u32,
     /// Minute 0–59, default 0.
     pub minute: u32,
-    /// [s] seconds of the minute, 0 ≤ s < 61, default 0.
+    /// (s) seconds of the minute, 0 ≤ s < 61, default 0.
     pub second_s: f64,
-    /// [s] UT1 − UTC at the epoch (default −0.1774 s, IERS value for 2020-01-01), used
+    /// (s) UT1 − UTC at the epoch (default −0.1774 s, IERS value for 2020-01-01), used
     /// by the sidereal time.
     pub ut1_minus_utc_s: f64,
-    /// [s] TT − UTC (default 69.184 s = 37 leap seconds + 32.184 s), used by the Moon
+    /// (s) TT − UTC (default 69.184 s = 37 leap seconds + 32.184 s), used by the Moon
     /// and Sun mean elements.
     pub tt_minus_utc_s: f64,
 }
@@ -108,20 +108,20 @@ pub struct PerturbationConfig {
     pub moon: bool,
     /// Sun third body, circular Earth orbit (eqs. 21–22; default on).
     pub sun: bool,
-    /// [m³/s²] GM multiplying the harmonic terms (default EGM2008's own,
+    /// (m³/s²) GM multiplying the harmonic terms (default EGM2008's own,
     /// 398600.4415 km³/s², with which its coefficients were estimated).
     pub harmonics_gm_m3_s2: f64,
-    /// [m] reference radius of the harmonics (default EGM2008's, 6378.1363 km).
+    /// (m) reference radius of the harmonics (default EGM2008's, 6378.1363 km).
     pub harmonics_radius_m: f64,
-    /// [m³/s²] GM of the Moon (default 4902.800076 km³/s²).
+    /// (m³/s²) GM of the Moon (default 4902.800076 km³/s²).
     pub moon_gm_m3_s2: f64,
-    /// [m] radius of the circular lunar orbit (default 384400 km, the paper's).
+    /// (m) radius of the circular lunar orbit (default 384400 km, the paper's).
     pub moon_orbit_radius_m: f64,
-    /// [m³/s²] GM of the Sun (default 1.32712440041e11 km³/s²).
+    /// (m³/s²) GM of the Sun (default 1.32712440041e11 km³/s²).
     pub sun_gm_m3_s2: f64,
-    /// [m] Earth–Sun distance (default 1 AU = 149597870.7 km, the paper's).
+    /// (m) Earth–Sun distance (default 1 AU = 149597870.7 km, the paper's).
     pub sun_distance_m: f64,
-    /// [deg] obliquity of the ecliptic δ_E (default 23.45°, the paper's), used for the
+    /// (deg) obliquity of the ecliptic δ_E (default 23.45°, the paper's), used for the
     /// Sun and to rotate the lunar elements to the equator.
     pub obliquity_deg: f64,
 }
@@ -167,16 +167,16 @@ impl PerturbationConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ThrustConfig {
-    /// [m/s²] thrust acceleration at the initial mass, n0 (default 1e−4 g0, g0 = 9.8 m/s²).
+    /// (m/s²) thrust acceleration at the initial mass, n0 (default 1e−4 g0, g0 = 9.8 m/s²).
     pub n0_m_s2: f64,
-    /// [m/s] effective exhaust velocity c (default 30 km/s).
+    /// (m/s) effective exhaust velocity c (default 30 km/s).
     pub exhaust_velocity_m_s: f64,
-    /// [kg] reference mass m̃0 of eq. 55: thrust force = n0ᵖ m̃0 (default 2400 kg).
+    /// (kg) reference mass m̃0 of eq. 55: thrust force = n0ᵖ m̃0 (default 2400 kg).
     pub reference_mass_kg: f64,
-    /// [-] fluctuation coefficients ã1…ã10 of eq. 54: ã1…ã5 multiply sin(2kπt/t_f*),
+    /// (-) fluctuation coefficients ã1…ã10 of eq. 54: ã1…ã5 multiply sin(2kπt/t_f*),
     /// ã6…ã10 multiply cos(2kπt/t_f*) (default zeros: the nominal thrust).
     pub fluctuation_coeffs: [f64; 10],
-    /// [s] period t_f* of the fluctuation series (default 50.33 d, the paper's nominal
+    /// (s) period t_f* of the fluctuation series (default 50.33 d, the paper's nominal
     /// time of flight; pass the guidance's nominal t_f).
     pub fluctuation_period_s: f64,
 }
@@ -203,17 +203,17 @@ impl Default for ThrustConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InertiaConfig {
-    /// [kg m²] I_x at t = 0 (default 1200).
+    /// (kg m²) I_x at t = 0 (default 1200).
     pub ix0_kg_m2: f64,
-    /// [kg m²] I_y at t = 0 (default 800).
+    /// (kg m²) I_y at t = 0 (default 800).
     pub iy0_kg_m2: f64,
-    /// [kg m²] I_z at t = 0 (default 800).
+    /// (kg m²) I_z at t = 0 (default 800).
     pub iz0_kg_m2: f64,
-    /// [kg m²/s] dI_x/dt (default −3.92e−4).
+    /// (kg m²/s) dI_x/dt (default −3.92e−4).
     pub ix_rate_kg_m2_s: f64,
-    /// [kg m²/s] dI_y/dt (default −2.61e−4).
+    /// (kg m²/s) dI_y/dt (default −2.61e−4).
     pub iy_rate_kg_m2_s: f64,
-    /// [kg m²/s] dI_z/dt (default −2.61e−4).
+    /// (kg m²/s) dI_z/dt (default −2.61e−4).
     pub iz_rate_kg_m2_s: f64,
 }
 
@@ -231,7 +231,7 @@ impl Default for InertiaConfig {
 }
 
 impl InertiaConfig {
-    /// [kg m²] principal moments `[I_x, I_y, I_z]` at time `t_s` [s] (eq. 49).
+    /// (kg m²) principal moments `[I_x, I_y, I_z]` at time `t_s` (s) (eq. 49).
     #[inline]
     pub fn at(&self, t_s: f64) -> [f64; 3] {
         [

@@ -1,26 +1,26 @@
 //! Time scales, Greenwich sidereal time and the paper's circular Moon and Sun models
 //! (eqs. 20–22), with epoch values computed from the epoch (`plant-models.md`).
 //!
-//! Time `t` [s] everywhere is elapsed time since the epoch; it is used as elapsed TT for
+//! Time `t` (s) everywhere is elapsed time since the epoch; it is used as elapsed TT for
 //! the Moon and Sun and as elapsed UT1 for the Earth's rotation (their difference in rate
 //! is nil over a mission).
 
 use crate::config::EpochConfig;
 use std::f64::consts::TAU;
 
-/// [m³/s²] GM of the Moon (4902.800076 km³/s²).
+/// (m³/s²) GM of the Moon (4902.800076 km³/s²).
 pub const MOON_GM_M3_S2: f64 = 4902.800076e9;
-/// [m] radius of the paper's circular lunar orbit (384400 km).
+/// (m) radius of the paper's circular lunar orbit (384400 km).
 pub const MOON_ORBIT_RADIUS_M: f64 = 384_400.0e3;
-/// [m³/s²] GM of the Sun (1.32712440041e11 km³/s²).
+/// (m³/s²) GM of the Sun (1.32712440041e11 km³/s²).
 pub const SUN_GM_M3_S2: f64 = 1.327_124_400_41e20;
-/// [m] astronomical unit (149597870.7 km), the paper's Earth–Sun distance.
+/// (m) astronomical unit (149597870.7 km), the paper's Earth–Sun distance.
 pub const AU_M: f64 = 149_597_870_700.0;
-/// [deg] the paper's obliquity of the ecliptic δ_E.
+/// (deg) the paper's obliquity of the ecliptic δ_E.
 pub const OBLIQUITY_PAPER_DEG: f64 = 23.45;
-/// [deg] mean inclination of the lunar orbit on the ecliptic (Meeus).
+/// (deg) mean inclination of the lunar orbit on the ecliptic (Meeus).
 pub const MOON_INCLINATION_ECLIPTIC_DEG: f64 = 5.145396;
-/// [s] seconds per Julian century.
+/// (s) seconds per Julian century.
 pub const JULIAN_CENTURY_S: f64 = 36525.0 * 86400.0;
 
 /// Number of days of a month of the Gregorian calendar.
@@ -53,11 +53,11 @@ pub fn julian_day_number(year: i32, month: u32, day: u32) -> i64 {
 /// The epoch expressed in the time arguments the models need.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EpochTimes {
-    /// [d] days of UTC since J2000.0 (2000-01-01 12:00) at the epoch.
+    /// (d) days of UTC since J2000.0 (2000-01-01 12:00) at the epoch.
     pub days_j2000_utc: f64,
-    /// [Julian centuries] UT1 since J2000.0 (argument of the GMST formula).
+    /// (Julian centuries) UT1 since J2000.0 (argument of the GMST formula).
     pub t_ut1_centuries: f64,
-    /// [Julian centuries] TT since J2000.0 (argument of the Meeus mean elements).
+    /// (Julian centuries) TT since J2000.0 (argument of the Meeus mean elements).
     pub t_tt_centuries: f64,
 }
 
@@ -75,7 +75,7 @@ impl EpochTimes {
     }
 }
 
-/// [rad] Greenwich mean sidereal time, IAU-1982 (Aoki et al. 1982), in `[0, 2π)`:
+/// (rad) Greenwich mean sidereal time, IAU-1982 (Aoki et al. 1982), in `[0, 2π)`:
 /// `GMST = 67310.54841 s + (876600 h + 8640184.812866 s) T + 0.093104 s T² − 6.2e−6 s T³`,
 /// `T` in Julian centuries of UT1 from J2000.0.
 pub fn gmst_iau1982_rad(t_ut1_centuries: f64) -> f64 {
@@ -86,7 +86,7 @@ pub fn gmst_iau1982_rad(t_ut1_centuries: f64) -> f64 {
     sec / 86400.0 * TAU
 }
 
-/// Meeus' mean lunar elements on the ecliptic of date: `(Ω_L, F)` [rad], the longitude
+/// Meeus' mean lunar elements on the ecliptic of date: `(Ω_L, F)` (rad), the longitude
 /// of the ascending node and the argument of latitude, `T` in Julian centuries of TT.
 pub fn moon_mean_elements_ecliptic_rad(t_tt_centuries: f64) -> (f64, f64) {
     let t = t_tt_centuries;
@@ -124,7 +124,7 @@ pub fn moon_meeus_unit_vectors_eci(
     (p, h)
 }
 
-/// Equatorial elements of the circular lunar orbit (eq. 20) [rad].
+/// Equatorial elements of the circular lunar orbit (eq. 20) (rad).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MoonElements {
     /// Right ascension of the ascending node on the equator, Ω_M, in `[0, 2π)`.
@@ -162,13 +162,13 @@ pub fn moon_equatorial_elements(t_tt_centuries: f64, obliquity_rad: f64) -> Moon
 pub struct MoonModel {
     /// Elements at the epoch.
     pub elements0: MoonElements,
-    /// [rad/s] dΩ_M/dt.
+    /// (rad/s) dΩ_M/dt.
     pub raan_rate_rad_s: f64,
-    /// [rad/s] di_M/dt.
+    /// (rad/s) di_M/dt.
     pub inclination_rate_rad_s: f64,
-    /// [rad/s] dθ_M/dt.
+    /// (rad/s) dθ_M/dt.
     pub arg_latitude_rate_rad_s: f64,
-    /// [m] orbit radius r_M.
+    /// (m) orbit radius r_M.
     pub radius_m: f64,
 }
 
@@ -197,7 +197,7 @@ impl MoonModel {
         }
     }
 
-    /// Elements at `t_s` [s] after the epoch (angles not wrapped).
+    /// Elements at `t_s` (s) after the epoch (angles not wrapped).
     #[inline]
     pub fn elements_at(&self, t_s: f64) -> MoonElements {
         MoonElements {
@@ -207,7 +207,7 @@ impl MoonModel {
         }
     }
 
-    /// [m] Moon position from the Earth in ECI at `t_s` [s] (eq. 20).
+    /// (m) Moon position from the Earth in ECI at `t_s` (s) (eq. 20).
     #[inline]
     pub fn position_eci_m(&self, t_s: f64) -> [f64; 3] {
         let e = self.elements_at(t_s);
@@ -227,11 +227,11 @@ impl MoonModel {
 /// the Earth `θ_E = θ_E0 + θ̇_E t` with θ_E0 = Meeus' mean longitude of the Sun + 180°.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SunModel {
-    /// [rad] Earth's ecliptic longitude θ_E0 at the epoch, in `[0, 2π)`.
+    /// (rad) Earth's ecliptic longitude θ_E0 at the epoch, in `[0, 2π)`.
     pub theta0_rad: f64,
-    /// [rad/s] θ̇_E.
+    /// (rad/s) θ̇_E.
     pub rate_rad_s: f64,
-    /// [m] Earth–Sun distance r_E.
+    /// (m) Earth–Sun distance r_E.
     pub distance_m: f64,
     cos_obl: f64,
     sin_obl: f64,
@@ -254,7 +254,7 @@ impl SunModel {
         }
     }
 
-    /// [m] Sun position from the Earth in ECI at `t_s` [s]: `−r_E` with
+    /// (m) Sun position from the Earth in ECI at `t_s` (s): `−r_E` with
     /// `r_E = r_E [cos θ_E, cos δ_E sin θ_E, sin δ_E sin θ_E]` (eqs. 21–22).
     #[inline]
     pub fn position_eci_m(&self, t_s: f64) -> [f64; 3] {
@@ -269,7 +269,7 @@ mod tests {
     use super::*;
     use crate::config::EpochConfig;
 
-    /// [deg] the doc quotes its angles to 1e−7° (GMST) and 1e−6° (elements).
+    /// (deg) the doc quotes its angles to 1e−7° (GMST) and 1e−6° (elements).
     const DOC_GMST_TOL_DEG: f64 = 1e-7;
     const DOC_ELEMENT_TOL_DEG: f64 = 1e-6;
     /// Relative agreement with the doc's rounded rates (5 significant digits).

@@ -27,7 +27,7 @@ pub enum PlantError {
     /// `step` was called with a step that is not finite and positive.
     #[error("plant step dt_s = {dt_s}: must be finite and > 0")]
     InvalidStep {
-        /// [s] the step that was refused.
+        /// (s) the step that was refused.
         dt_s: f64,
     },
     /// A step input (torque or wheel momentum) is not finite.
@@ -44,16 +44,16 @@ pub enum PlantError {
     InertiaNotPositive {
         /// Body axis: 'x', 'y' or 'z'.
         axis: char,
-        /// [kg m²] the value reached.
+        /// (kg m²) the value reached.
         inertia_kg_m2: f64,
-        /// [s] the time at which it was reached.
+        /// (s) the time at which it was reached.
         t_s: f64,
     },
     /// The integrated state became non-finite or the mass non-positive; the state was
     /// left as it was before the call.
     #[error("plant state diverged at t = {t_s} s (non-finite value or mass <= 0)")]
     Diverged {
-        /// [s] time at the start of the refused step.
+        /// (s) time at the start of the refused step.
         t_s: f64,
     },
 }

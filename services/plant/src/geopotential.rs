@@ -17,9 +17,9 @@
 /// EGM2008 (tide-free, fully normalized) coefficients used by the paper's cut
 /// `|J| > 1e−6`, with the model's own GM and reference radius.
 pub mod egm2008 {
-    /// [m³/s²] GM of EGM2008 (398600.4415 km³/s²).
+    /// (m³/s²) GM of EGM2008 (398600.4415 km³/s²).
     pub const GM_M3_S2: f64 = 3.986_004_415e14;
-    /// [m] reference radius of EGM2008 (6378.1363 km).
+    /// (m) reference radius of EGM2008 (6378.1363 km).
     pub const RADIUS_M: f64 = 6_378_136.3;
     /// C̄20.
     pub const C20_BAR: f64 = -4.84165143790815e-4;
@@ -56,11 +56,11 @@ pub struct HarmonicCoefficients {
     pub j4: f64,
     /// J22 = hypot(C22, S22).
     pub j22: f64,
-    /// [rad] λ22 = atan2(S22, C22)/2.
+    /// (rad) λ22 = atan2(S22, C22)/2.
     pub lambda22_rad: f64,
     /// J31 = hypot(C31, S31).
     pub j31: f64,
-    /// [rad] λ31 = atan2(S31, C31).
+    /// (rad) λ31 = atan2(S31, C31).
     pub lambda31_rad: f64,
 }
 
@@ -138,8 +138,8 @@ pub struct Geopotential {
 }
 
 impl Geopotential {
-    /// Builds the selected terms of `coeffs` with the harmonics' GM [m³/s²] and
-    /// reference radius [m].
+    /// Builds the selected terms of `coeffs` with the harmonics' GM (m³/s²) and
+    /// reference radius (m).
     pub fn new(
         coeffs: &HarmonicCoefficients,
         sel: HarmonicSelection,
@@ -166,7 +166,7 @@ impl Geopotential {
         }
     }
 
-    /// [m²/s²] perturbing potential (eq. 17 without `μ/r`) at `r_ecef_m` [m].
+    /// (m²/s²) perturbing potential (eq. 17 without `μ/r`) at `r_ecef_m` (m).
     pub fn potential_ecef(&self, r_ecef_m: &[f64; 3]) -> f64 {
         let x = r_ecef_m[0] * self.inv_radius_m;
         let y = r_ecef_m[1] * self.inv_radius_m;
@@ -186,8 +186,8 @@ impl Geopotential {
         self.gm_m3_s2 * self.inv_radius_m * (w2 * p5 + (w3 + w4 * inv_rho2) * p5 * inv_rho2)
     }
 
-    /// [m/s²] perturbing acceleration `∇U` (eq. 18 minus the central term) in ECEF at
-    /// `r_ecef_m` [m], in Cartesian form (see the module doc).
+    /// (m/s²) perturbing acceleration `∇U` (eq. 18 minus the central term) in ECEF at
+    /// `r_ecef_m` (m), in Cartesian form (see the module doc).
     #[inline]
     pub fn acceleration_ecef(&self, r_ecef_m: &[f64; 3]) -> [f64; 3] {
         let x = r_ecef_m[0] * self.inv_radius_m;
@@ -242,12 +242,12 @@ impl Geopotential {
         [g[0] * scale, g[1] * scale, g[2] * scale]
     }
 
-    /// [m³/s²] GM of the harmonic terms.
+    /// (m³/s²) GM of the harmonic terms.
     pub fn gm_m3_s2(&self) -> f64 {
         self.gm_m3_s2
     }
 
-    /// [m] reference radius.
+    /// (m) reference radius.
     pub fn radius_m(&self) -> f64 {
         self.radius_m
     }
@@ -283,8 +283,8 @@ pub fn assoc_legendre(l: u32, m: u32, u: f64, condon_shortley: bool) -> f64 {
     phase * p
 }
 
-/// [m²/s²] eq. 17 literally, in spherical form: `mu_central/r` plus the selected
-/// harmonics with GM `gm_harmonics` and radius `radius_m`, at ECEF `r_ecef_m` [m]
+/// (m²/s²) eq. 17 literally, in spherical form: `mu_central/r` plus the selected
+/// harmonics with GM `gm_harmonics` and radius `radius_m`, at ECEF `r_ecef_m` (m)
 /// (latitude φ and geographic longitude λ_g computed from it). Reference for tests;
 /// `condon_shortley` applies the `(−1)^m` phase that must *not* be used with EGM2008.
 pub fn potential_eq17(
@@ -328,14 +328,14 @@ mod tests {
 
     /// Relative agreement with the doc's J values (quoted to 11–14 digits).
     const DOC_J_REL_TOL: f64 = 1e-10;
-    /// [deg] agreement with the doc's λ values (quoted to 1e−6°).
+    /// (deg) agreement with the doc's λ values (quoted to 1e−6°).
     const DOC_LAMBDA_TOL_DEG: f64 = 1e-6;
     /// Relative agreement of the Cartesian and spherical potentials (round-off only).
     const POTENTIAL_FORMS_REL_TOL: f64 = 1e-12;
     /// Relative agreement of the analytic gradient with the central finite difference of
     /// eq. 17, per term (FD truncation ~1e−14, round-off ~1e−9 of the J31 term at h = 10 m).
     const GRADIENT_FD_REL_TOL: f64 = 1e-7;
-    /// [m] finite-difference step.
+    /// (m) finite-difference step.
     const FD_STEP_M: f64 = 10.0;
 
     fn points() -> [[f64; 3]; 6] {

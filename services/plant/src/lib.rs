@@ -14,6 +14,7 @@
 //! | circular Moon, (Ω_M, i_M, θ_M) linear in time | eq. 20 | [`ephemeris::MoonModel`] |
 //! | circular Earth orbit, Sun = −r_E | eqs. 21–22 | [`ephemeris::SunModel`] |
 //! | thrust along body x̂, `T/m = n0ᵖ m̃0/m`, `ṁ = −m̃0 n0ᵖ/c` | eqs. 1, 54–55 | `Model::n0p_m_s2` |
+//! | ideal pointing option: thrust along (α, β) in `(r̂, t̂, n̂)` | eqs. 2, 35 | [`ThrustPointing`] |
 //! | kinematics `Ṙ = −ω× R` | eq. 39 | [`rigid_body::dcm_rate`] |
 //! | `I ω̇ + ω×(I ω + h_w) = M` | eq. 40 (+ wheel momentum) | [`rigid_body::omega_rate`] |
 //! | `I(t) = I0 + İ t` | eqs. 49–50 | [`InertiaConfig::at`] |
@@ -82,17 +83,17 @@ use std::f64::consts::TAU;
 /// The integrated state of the spacecraft.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PlantState {
-    /// [s] time since the epoch.
+    /// (s) time since the epoch.
     pub t_s: f64,
-    /// [m] ECI position.
+    /// (m) ECI position.
     pub r_eci_m: [f64; 3],
-    /// [m/s] ECI velocity.
+    /// (m/s) ECI velocity.
     pub v_eci_m_s: [f64; 3],
-    /// [kg] spacecraft mass m̃.
+    /// (kg) spacecraft mass m̃.
     pub mass_kg: f64,
-    /// [-] attitude matrix ECI→body: row `i` is body axis `i` (x̂_b, ŷ_b, ẑ_b) in ECI (eq. 38).
+    /// (-) attitude matrix ECI→body: row `i` is body axis `i` (x̂_b, ŷ_b, ẑ_b) in ECI (eq. 38).
     pub dcm_body_eci: [[f64; 3]; 3],
-    /// [rad/s] body angular velocity in body axes.
+    /// (rad/s) body angular velocity in body axes.
     pub omega_b_rad_s: [f64; 3],
 }
 
@@ -149,28 +150,45 @@ impl PlantState {
 /// What the plant publishes each tick: the state plus derived navigation quantities.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Navigation {
-    /// [s] time since the epoch.
+    /// (s) time since the epoch.
     pub t_s: f64,
     /// Polar state `[r, ξ, φ, v_r, v_t, v_n]` (m, rad, rad, m/s, m/s, m/s): ξ is the
     /// absolute longitude, unwrapped (continuous over revolutions), φ the latitude,
     /// velocity components along `(r̂, t̂, n̂)` of eq. 2.
     pub polar: [f64; 6],
-    /// [m] ECI position.
+    /// (m) ECI position.
     pub r_eci_m: [f64; 3],
-    /// [m/s] ECI velocity.
+    /// (m/s) ECI velocity.
     pub v_eci_m_s: [f64; 3],
-    /// [kg] mass.
+    /// (kg) mass.
     pub mass_kg: f64,
-    /// [-] attitude matrix, rows = body axes in ECI.
+    /// (-) attitude matrix, rows = body axes in ECI.
     pub dcm_body_eci: [[f64; 3]; 3],
-    /// [rad/s] body rates in body axes.
+    /// (rad/s) body rates in body axes.
     pub omega_b_rad_s: [f64; 3],
-    /// [kg m²] principal inertia `[I_x, I_y, I_z]` at `t_s` (eq. 49).
+    /// (kg m²) principal inertia `[I_x, I_y, I_z]` at `t_s` (eq. 49).
     pub inertia_kg_m2: [f64; 3],
-    /// [m/s²] thrust acceleration magnitude T/m̃ (eq. 55; 0 when thrust is off).
+    /// (m/s²) thrust acceleration magnitude T/m̃ (eq. 55; 0 when thrust is off).
     pub thrust_accel_m_s2: f64,
     /// Thrust on.
     pub thrust_on: bool,
+}
+
+/// Where the thrust points.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum ThrustPointing {
+    /// Along body x̂ (row 0 of R), the paper's spacecraft (default).
+    BodyX,
+    /// Ideal pointing: along `(cos β sin α, cos β cos α, sin β)` in the local frame
+    /// `(r̂, t̂, n̂)` of eq. 2 (eq. 35), evaluated at each integrator stage from the stage
+    /// position. For open-loop checks of the orbit dynamics against the guidance's model;
+    /// the attitude is still integrated but no longer steers the thrust.
+    LocalAngles {
+        /// (rad) in-plane angle α (from t̂ towards r̂).
+        alpha_rad: f64,
+        /// (rad) out-of-plane angle β (towards n̂).
+        beta_rad: f64,
+    },
 }
 
 /// Largest `|R Rᵀ − I|` entry accepted for an initial attitude.
@@ -182,6 +200,7 @@ pub struct Plant {
     model: Model,
     state: PlantState,
     thrust_on: bool,
+    pointing: ThrustPointing,
     xi_unwrapped_rad: f64,
     cache: Option<Env>,
 }
@@ -206,14 +225,15 @@ impl Plant {
             model,
             state: initial,
             thrust_on: true,
+            pointing: ThrustPointing::BodyX,
             xi_unwrapped_rad: xi,
             cache: None,
         })
     }
 
-    /// Integrates over `dt_s` [s] (> 0, any value: the last step of a run is partial) in
-    /// `substeps` RK4 steps, with the body torque `torque_b_nm` [N m] and the wheel
-    /// momentum `h_wheel_b_nms` [N m s] (body axes) held constant; R is re-orthonormalised
+    /// Integrates over `dt_s` (s) (> 0, any value: the last step of a run is partial) in
+    /// `substeps` RK4 steps, with the body torque `torque_b_nm` (N m) and the wheel
+    /// momentum `h_wheel_b_nms` (N m s) (body axes) held constant; R is re-orthonormalised
     /// after each sub-step. On error the state is left unchanged.
     pub fn step(
         &mut self,
@@ -234,10 +254,22 @@ impl Plant {
                 input: "h_wheel_b_nms",
             });
         }
+        let pointing = match self.pointing {
+            ThrustPointing::BodyX => None,
+            ThrustPointing::LocalAngles {
+                alpha_rad,
+                beta_rad,
+            } => {
+                let (sa, ca) = alpha_rad.sin_cos();
+                let (sb, cb) = beta_rad.sin_cos();
+                Some([cb * sa, cb * ca, sb])
+            }
+        };
         let inputs = Inputs {
             torque_b_nm,
             h_wheel_b_nms,
             thrust_on: self.thrust_on,
+            pointing_local: pointing,
         };
         let n = self.model.substeps;
         let t_start = self.state.t_s;
@@ -280,6 +312,32 @@ impl Plant {
         self.thrust_on = on;
     }
 
+    /// Thrust pointing mode ([`ThrustPointing::BodyX`] at construction), held from the
+    /// next step on. The angles must be finite.
+    pub fn set_thrust_pointing(&mut self, pointing: ThrustPointing) -> Result<(), PlantError> {
+        if let ThrustPointing::LocalAngles {
+            alpha_rad,
+            beta_rad,
+        } = pointing
+        {
+            if !(alpha_rad.is_finite() && beta_rad.is_finite()) {
+                return Err(PlantError::NonFiniteInput {
+                    input: "thrust pointing angles",
+                });
+            }
+        }
+        self.pointing = pointing;
+        Ok(())
+    }
+
+    /// Unwraps the reported longitude ξ to the branch nearest `xi_ref_rad` (rad) (e.g. the
+    /// last ξ of a run this plant continues from a checkpoint); later steps keep it
+    /// continuous.
+    pub fn set_longitude_reference(&mut self, xi_ref_rad: f64) {
+        let xi0 = self.state.r_eci_m[1].atan2(self.state.r_eci_m[0]);
+        self.xi_unwrapped_rad = frames::unwrap_near(xi0, xi_ref_rad);
+    }
+
     /// Whether thrust is on.
     pub fn thrust_on(&self) -> bool {
         self.thrust_on
@@ -315,34 +373,34 @@ impl Plant {
         }
     }
 
-    /// [m/s²] sum of all enabled gravitational perturbations (harmonics, Moon, Sun; not
-    /// the central term) at time `t_s` [s] and ECI position `r_eci_m` [m], in ECI.
+    /// (m/s²) sum of all enabled gravitational perturbations (harmonics, Moon, Sun; not
+    /// the central term) at time `t_s` (s) and ECI position `r_eci_m` (m), in ECI.
     pub fn perturbing_acceleration_eci(&self, t_s: f64, r_eci_m: &[f64; 3]) -> [f64; 3] {
         self.model.perturbing_accel(&self.model.env(t_s), r_eci_m)
     }
 
-    /// [m/s²] perturbed thrust parameter n0ᵖ(t) of eq. 54 at `t_s` [s].
+    /// (m/s²) perturbed thrust parameter n0ᵖ(t) of eq. 54 at `t_s` (s).
     pub fn n0p_m_s2(&self, t_s: f64) -> f64 {
         self.model.n0p_m_s2(t_s)
     }
 
-    /// [m/s²] thrust acceleration magnitude `n0ᵖ m̃0 / m̃` (eq. 55) at `t_s` for `mass_kg`.
+    /// (m/s²) thrust acceleration magnitude `n0ᵖ m̃0 / m̃` (eq. 55) at `t_s` for `mass_kg`.
     pub fn thrust_accel_m_s2(&self, t_s: f64, mass_kg: f64) -> f64 {
         self.model.n0p_m_s2(t_s) * self.model.ref_mass_kg / mass_kg
     }
 
-    /// [rad] Greenwich sidereal angle θ_G(t) = θ_G0 + ω_E t (not wrapped).
+    /// (rad) Greenwich sidereal angle θ_G(t) = θ_G0 + ω_E t (not wrapped).
     pub fn theta_g_rad(&self, t_s: f64) -> f64 {
         self.model.theta_g0_rad + frames::consts::OMEGA_EARTH_RAD_S * t_s
     }
 
-    /// [m] Moon position from the Earth in ECI at `t_s` (eq. 20), whether or not the Moon
+    /// (m) Moon position from the Earth in ECI at `t_s` (eq. 20), whether or not the Moon
     /// perturbation is enabled.
     pub fn moon_position_eci_m(&self, t_s: f64) -> [f64; 3] {
         self.model.moon.position_eci_m(t_s)
     }
 
-    /// [m] Sun position from the Earth in ECI at `t_s` (eqs. 21–22), whether or not the
+    /// (m) Sun position from the Earth in ECI at `t_s` (eqs. 21–22), whether or not the
     /// Sun perturbation is enabled.
     pub fn sun_position_eci_m(&self, t_s: f64) -> [f64; 3] {
         self.model.sun.position_eci_m(t_s)
@@ -422,6 +480,8 @@ struct Inputs {
     torque_b_nm: [f64; 3],
     h_wheel_b_nms: [f64; 3],
     thrust_on: bool,
+    /// Thrust direction in `(r̂, t̂, n̂)` for ideal pointing, `None` for body x̂.
+    pointing_local: Option<[f64; 3]>,
 }
 
 /// Everything that depends on time only, evaluated once per distinct stage time.
@@ -511,7 +571,7 @@ impl Model {
         Ok(())
     }
 
-    /// [m/s²] eq. 54: `n0 [1 + Σ ã_k sin(kθ) + Σ ã_{k+5} cos(kθ)]`, θ = 2πt/t_f*; the
+    /// (m/s²) eq. 54: `n0 [1 + Σ ã_k sin(kθ) + Σ ã_{k+5} cos(kθ)]`, θ = 2πt/t_f*; the
     /// multiples by the angle-addition recurrence (one sin_cos per evaluation).
     #[inline]
     fn n0p_m_s2(&self, t_s: f64) -> f64 {
@@ -599,12 +659,27 @@ impl Model {
         ];
         let mut mdot = 0.0;
         if u.thrust_on {
-            // Thrust force n0ᵖ m̃0 along x̂_b (row 0 of R), eq. 55.
+            // Thrust force n0ᵖ m̃0 (eq. 55) along x̂_b (row 0 of R) or, for ideal pointing,
+            // along the eq. 35 direction in the local frame of eq. 2 at this stage.
+            let dir = match u.pointing_local {
+                None => dcm[0],
+                Some(d) => {
+                    let rn = r2.sqrt();
+                    let rho = (r[0] * r[0] + r[1] * r[1]).sqrt();
+                    let (cx, sx) = (r[0] / rho, r[1] / rho);
+                    let (cp, sp) = (rho / rn, r[2] / rn);
+                    [
+                        d[0] * cp * cx - d[1] * sx - d[2] * sp * cx,
+                        d[0] * cp * sx + d[1] * cx - d[2] * sp * sx,
+                        d[0] * sp + d[2] * cp,
+                    ]
+                }
+            };
             let force_per_ref = env.n0p_m_s2 * self.ref_mass_kg;
             let at = force_per_ref / x[IM];
-            a[0] += at * dcm[0][0];
-            a[1] += at * dcm[0][1];
-            a[2] += at * dcm[0][2];
+            a[0] += at * dir[0];
+            a[1] += at * dir[1];
+            a[2] += at * dir[2];
             mdot = -force_per_ref / self.exhaust_m_s;
         }
         let w = [x[IW], x[IW + 1], x[IW + 2]];

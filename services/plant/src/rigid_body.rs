@@ -4,8 +4,8 @@
 //! Attitude matrix `dcm_body_eci`: row `i` is body axis `i` expressed in ECI (eq. 38),
 //! so body components of an ECI vector `a` are `dcm · a`.
 
-/// [1/s] `Ṙ = −ω× R` (eq. 39) for `dcm` (rows = body axes in ECI) and body rates
-/// `omega_b_rad_s` [rad/s]; returned row-major like `dcm`.
+/// (1/s) `Ṙ = −ω× R` (eq. 39) for `dcm` (rows = body axes in ECI) and body rates
+/// `omega_b_rad_s` (rad/s); returned row-major like `dcm`.
 #[inline]
 pub fn dcm_rate(dcm: &[[f64; 3]; 3], omega_b_rad_s: &[f64; 3]) -> [[f64; 3]; 3] {
     let [wx, wy, wz] = *omega_b_rad_s;
@@ -19,9 +19,9 @@ pub fn dcm_rate(dcm: &[[f64; 3]; 3], omega_b_rad_s: &[f64; 3]) -> [[f64; 3]; 3] 
     out
 }
 
-/// [rad/s²] `ω̇` from `I ω̇ + ω×(I ω + h_w) = M` (eq. 40 with the wheels' stored momentum
-/// `h_wheel_b_nms` [N m s] in body axes), principal inertia `inertia_kg_m2` [kg m²],
-/// total body torque `torque_b_nm` [N m].
+/// (rad/s²) `ω̇` from `I ω̇ + ω×(I ω + h_w) = M` (eq. 40 with the wheels' stored momentum
+/// `h_wheel_b_nms` (N m s) in body axes), principal inertia `inertia_kg_m2` (kg m²),
+/// total body torque `torque_b_nm` (N m).
 #[inline]
 pub fn omega_rate(
     inertia_kg_m2: &[f64; 3],
@@ -48,8 +48,8 @@ pub fn omega_rate(
     ]
 }
 
-/// [N m] gravity-gradient torque in body axes, `3μ/r⁵ (r_b × I r_b)` with `r_b = R r`
-/// (Sidi 1997; the paper's bound is eq. 52). `mu_m3_s2` [m³/s²], `r_eci_m` [m].
+/// (N m) gravity-gradient torque in body axes, `3μ/r⁵ (r_b × I r_b)` with `r_b = R r`
+/// (Sidi 1997; the paper's bound is eq. 52). `mu_m3_s2` (m³/s²), `r_eci_m` (m).
 #[inline]
 pub fn gravity_gradient_torque_b_nm(
     mu_m3_s2: f64,

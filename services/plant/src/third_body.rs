@@ -1,7 +1,7 @@
 //! Third-body perturbation by the Battin–Giorgi formula (paper eq. 19).
 
-/// [m/s²] perturbing acceleration of a third body of GM `mu3_m3_s2` [m³/s²] at `s_m` [m]
-/// (from the Earth) on a spacecraft at `r_m` [m], both in the same inertial frame:
+/// (m/s²) perturbing acceleration of a third body of GM `mu3_m3_s2` (m³/s²) at `s_m` (m)
+/// (from the Earth) on a spacecraft at `r_m` (m), both in the same inertial frame:
 ///
 /// `a = −μ3 / (s³ (1+q)^(3/2)) [ r + s q (3 + 3q + q²) / (1 + (1+q)^(3/2)) ]`,
 /// `q = (r² − 2 r·s)/s²` (eq. 19).
@@ -26,7 +26,7 @@ pub fn battin_giorgi(mu3_m3_s2: f64, r_m: &[f64; 3], s_m: &[f64; 3]) -> [f64; 3]
     ]
 }
 
-/// [m/s²] the direct difference formula `−μ3 [(r − s)/|r − s|³ + s/s³]` (reference for
+/// (m/s²) the direct difference formula `−μ3 [(r − s)/|r − s|³ + s/s³]` (reference for
 /// tests; it loses digits when `r ≪ s`).
 pub fn direct_difference(mu3_m3_s2: f64, r_m: &[f64; 3], s_m: &[f64; 3]) -> [f64; 3] {
     let d = [r_m[0] - s_m[0], r_m[1] - s_m[1], r_m[2] - s_m[2]];

@@ -2,7 +2,9 @@
 //! Measured figures are printed (run with `--nocapture` to see them).
 
 use plant::geopotential::{self, egm2008, HarmonicCoefficients, HarmonicSelection};
-use plant::{InertiaConfig, PerturbationConfig, Plant, PlantConfig, PlantError, PlantState};
+use plant::{
+    InertiaConfig, PerturbationConfig, Plant, PlantConfig, PlantError, PlantState, ThrustPointing,
+};
 
 const MU: f64 = frames::consts::MU_EARTH_M3_S2;
 const R_LEO_M: f64 = frames::consts::R_EARTH_M + frames::consts::LEO_ALTITUDE_M;
@@ -688,4 +690,95 @@ fn config_toml_round_trip_and_unknown_keys() {
     assert!(!partial.perturbations.moon && partial.perturbations.sun && partial.substeps == 1);
     assert!(toml::from_str::<PlantConfig>("[perturbations]\nmoonn = false\n").is_err());
     assert!(toml::from_str::<PlantConfig>("substep = 2\n").is_err());
+}
+
+/// The paper's polar equations of motion (eqs. 3–6, a_r = a_t = a_n = 0) with the thrust
+/// acceleration of eq. 1, written here independently of the plant and of frames.
+fn polar_rate(x: &[f64; 6], t: f64, alpha: f64, beta: f64, n0: f64, c: f64) -> [f64; 6] {
+    let [r, _xi, phi, vr, vt, vn] = *x;
+    let a = n0 * c / (c - n0 * t);
+    let tp = phi.tan();
+    [
+        vr,
+        vt / (r * phi.cos()),
+        vn / r,
+        -MU / (r * r) + (vt * vt + vn * vn) / r + a * alpha.sin() * beta.cos(),
+        vt / r * (vn * tp - vr) + a * alpha.cos() * beta.cos(),
+        -vt * vt / r * tp - vr * vn / r + a * beta.sin(),
+    ]
+}
+
+#[test]
+fn cartesian_plant_matches_polar_equations_of_motion() {
+    // Truth: eqs. 3–6 with eq. 1 integrated in polar coordinates by a separate RK4 (above),
+    // against the Cartesian plant with ideal pointing at the same (α, β), no perturbations,
+    // over one day at dt = 1 s from a 30°-inclined LEO. The two differ by their integration errors (≈ 1e−4 m, from
+    // the step-halving test) and round-off only.
+    const POLAR_POS_TOL_M: f64 = 1e-2;
+    const POLAR_VEL_TOL_M_S: f64 = 1e-5;
+    let cfg = central_only();
+    let (n0, c) = (cfg.thrust.n0_m_s2, cfg.thrust.exhaust_velocity_m_s);
+    let (alpha, beta) = (0.1, 0.05);
+    let v0 = (MU / R_LEO_M).sqrt();
+    // 30° inclination, so that φ sweeps ±30° and the tan φ terms of eqs. 5–6 matter.
+    let inc = 30f64.to_radians();
+    let x0 = [R_LEO_M, 0.2, 0.0, 0.0, v0 * inc.cos(), v0 * inc.sin()];
+    let mut p = Plant::new(
+        &cfg,
+        PlantState::from_polar(0.0, &x0, 2400.0, dcm_along(&[0.0, 1.0, 0.0]), [0.0; 3]),
+    )
+    .unwrap();
+    p.set_thrust_pointing(ThrustPointing::LocalAngles {
+        alpha_rad: alpha,
+        beta_rad: beta,
+    })
+    .unwrap();
+    let mut x = x0;
+    let h = 1.0;
+    for k in 0..86_400 {
+        let t = k as f64 * h;
+        let add = |x: &[f64; 6], k: &[f64; 6], s: f64| [0, 1, 2, 3, 4, 5].map(|i| x[i] + s * k[i]);
+        let k1 = polar_rate(&x, t, alpha, beta, n0, c);
+        let k2 = polar_rate(&add(&x, &k1, 0.5 * h), t + 0.5 * h, alpha, beta, n0, c);
+        let k3 = polar_rate(&add(&x, &k2, 0.5 * h), t + 0.5 * h, alpha, beta, n0, c);
+        let k4 = polar_rate(&add(&x, &k3, h), t + h, alpha, beta, n0, c);
+        x = [0, 1, 2, 3, 4, 5]
+            .map(|i| x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]));
+        p.step(h, [0.0; 3], [0.0; 3]).unwrap();
+    }
+    let y = p.navigation().polar;
+    let dpos = [
+        y[0] - x[0],
+        x[0] * (y[1] - x[1]) * x[2].cos(),
+        x[0] * (y[2] - x[2]),
+    ];
+    let dvel = [y[3] - x[3], y[4] - x[4], y[5] - x[5]];
+    eprintln!(
+        "Cartesian plant vs polar eqs. 3–6 after 1 d ({:.1} revolutions): Δ(r, r cosφ Δξ, r Δφ) = ({:.2e}, {:.2e}, {:.2e}) m, \
+         Δ(v_r, v_t, v_n) = ({:.2e}, {:.2e}, {:.2e}) m/s; r grew by {:.1} km, final φ {:.2}°",
+        x[1] / std::f64::consts::TAU,
+        dpos[0],
+        dpos[1],
+        dpos[2],
+        dvel[0],
+        dvel[1],
+        dvel[2],
+        (x[0] - R_LEO_M) / 1e3,
+        x[2].to_degrees()
+    );
+    assert!(norm(&dpos) < POLAR_POS_TOL_M && norm(&dvel) < POLAR_VEL_TOL_M_S);
+}
+
+#[test]
+fn longitude_reference_for_a_restarted_plant() {
+    // Truth: a plant rebuilt from a checkpointed state with the checkpoint's ξ as
+    // reference reports the same continuous ξ as the plant it replaces.
+    let mut a = Plant::new(&central_only(), leo_state([0.0; 3])).unwrap();
+    run(&mut a, 10.0, 2000, [0.0; 3], [0.0; 3]);
+    let nav = a.navigation();
+    assert!(nav.polar[1] > std::f64::consts::TAU * 3.0);
+    let mut b = Plant::new(&central_only(), *a.state()).unwrap();
+    assert!((b.navigation().polar[1] - nav.polar[1]).abs() > 1.0);
+    b.set_longitude_reference(nav.polar[1]);
+    assert_eq!(b.navigation().polar[1], nav.polar[1]);
 }
