@@ -9,6 +9,7 @@
 pub mod dynamics;
 pub mod hermite;
 pub mod mission;
+pub mod neighboring;
 pub mod nominal;
 pub mod ode;
 pub mod sweep;

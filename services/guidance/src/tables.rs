@@ -35,7 +35,7 @@ pub struct TableOptions {
     pub nodes_per_rev: usize,
     /// Switch between classical and modified sweep; default 0.99 (paper).
     pub tau_sw: f64,
-    /// Integrator tolerance of the nominal; default 1e-12.
+    /// Integrator tolerance of the nominal; default 1e-13.
     pub nominal_tol: f64,
     /// Integrator tolerance of the sweep (relative); default 1e-10.
     pub sweep_rtol: f64,
@@ -46,7 +46,7 @@ impl Default for TableOptions {
         Self {
             nodes_per_rev: 128,
             tau_sw: 0.99,
-            nominal_tol: 1e-12,
+            nominal_tol: 1e-13,
             sweep_rtol: 1e-10,
         }
     }
@@ -115,12 +115,12 @@ pub enum TableError {
     #[error("sweep: {0}")]
     Ode(#[from] OdeError),
     /// File I/O.
-    #[error("{path}: {source}")]
+    #[error("{path}: {err}")]
     Io {
         /// File concerned.
         path: PathBuf,
         /// OS error.
-        source: std::io::Error,
+        err: std::io::Error,
     },
     /// A file that is not a valid table for this key.
     #[error("{path}: {why}")]
@@ -186,6 +186,8 @@ impl GuidanceTables {
             atol: options.sweep_rtol,
             ..Tolerances::uniform(1.0)
         };
+        let mut sw_last_node = [0.0; 12];
+        sw_last_node.copy_from_slice(table.node(table.len() - 1));
         let sw = sweep::run_sweep(&model, ext.tf, &table, options.tau_sw, tol)?;
         let mut tables = Self {
             params: *params,
@@ -199,7 +201,13 @@ impl GuidanceTables {
             modified: sw.modified,
             stats: TableStats {
                 revolutions: ext.yf[1] / std::f64::consts::TAU,
-                bvp_residual: ext.residual,
+                // The larger of Newton's residual and the residual of the stored (re-integrated)
+                // path: the table is what the guidance uses.
+                bvp_residual: ext.residual.max(
+                    nominal::terminal_residual(&model, r_geo, &sw_last_node)
+                        .iter()
+                        .fold(0.0, |m: f64, v| m.max(v.abs())),
+                ),
                 iterations: ext.iterations,
                 ht_final: ext.ht_final,
                 huu_min: f64::INFINITY,
@@ -306,6 +314,45 @@ impl GuidanceTables {
         Classical::unpack(&y)
     }
 
+    /// Interpolation error of the nominal table against the integrator: at `samples`
+    /// interval midpoints spread over [0, 1], the state and costates integrated from the
+    /// preceding node (tolerance 1e-13) are compared with the Hermite interpolant.
+    pub fn interpolation_error(&self, samples: usize) -> InterpolationError {
+        let model = self.model();
+        let n = self.nominal.len();
+        let mut out = InterpolationError {
+            r_m: 0.0,
+            v_m_s: 0.0,
+            lam_rel: 0.0,
+        };
+        for k in 0..samples.max(1) {
+            let i = (k * (n - 2)) / samples.max(1).saturating_sub(1).max(1);
+            let (ta, tb) = (self.nominal.t[i], self.nominal.t[i + 1]);
+            let tm = 0.5 * (ta + tb);
+            let mut y0 = [0.0; 12];
+            y0.copy_from_slice(self.nominal.node(i));
+            let mut f = |t: f64, y: &nominal::Augmented, d: &mut nominal::Augmented| {
+                nominal::augmented_rhs(&model, t, y, d)
+            };
+            let mut st =
+                crate::ode::Dopri5::new(&mut f, ta * self.tf, y0, 1e-4, Tolerances::uniform(1e-13));
+            if st.advance_to(&mut f, tm * self.tf).is_err() {
+                continue;
+            }
+            let mut yi = [0.0; 12];
+            self.nominal.eval_into(tm, &mut yi);
+            let y = &st.y;
+            let dr = (y[0] - yi[0]).abs() + y[0] * ((y[1] - yi[1]).abs() + (y[2] - yi[2]).abs());
+            let dv = (3..6).map(|j| (y[j] - yi[j]).abs()).fold(0.0, f64::max);
+            let lam_norm = (6..12).map(|j| y[j] * y[j]).sum::<f64>().sqrt();
+            let dl = (6..12).map(|j| (y[j] - yi[j]).abs()).fold(0.0, f64::max) / lam_norm;
+            out.r_m = out.r_m.max(dr * self.units.du_m);
+            out.v_m_s = out.v_m_s.max(dv * self.units.vu_m_s());
+            out.lam_rel = out.lam_rel.max(dl);
+        }
+        out
+    }
+
     /// Serialises to the file format described in the module docs.
     pub fn to_bytes(&self) -> Vec<u8> {
         let payload = bincode::serialize(self).unwrap_or_default();
@@ -367,6 +414,17 @@ impl GuidanceTables {
     }
 }
 
+/// Largest table interpolation errors found by [`GuidanceTables::interpolation_error`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InterpolationError {
+    /// Position [m] (radial plus along-track and cross-track arcs).
+    pub r_m: f64,
+    /// Velocity component [m/s].
+    pub v_m_s: f64,
+    /// Costate, relative to |λ|.
+    pub lam_rel: f64,
+}
+
 /// How [`load_or_compute`] obtained the tables.
 #[derive(Clone, Debug, PartialEq)]
 pub enum CacheOutcome {
@@ -408,9 +466,9 @@ pub fn load_or_compute(
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TableError> {
-    let io = |source| TableError::Io {
+    let io = |err| TableError::Io {
         path: path.to_path_buf(),
-        source,
+        err,
     };
     if let Some(dir) = path.parent() {
         fs::create_dir_all(dir).map_err(io)?;

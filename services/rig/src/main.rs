@@ -1,0 +1,100 @@
+//! `rig`: the command line of the HIL rig.
+//!
+//! - `rig nominal [--scenario FILE] [--json]`: compute or load the guidance tables.
+//! - `rig check-neighboring [--scenario FILE] [--json]`: the neighboring-optimal law against
+//!   re-solved optimal paths and the linear neighboring extremal.
+//!
+//! Errors print one line and exit with status 2 (bad input) or 1 (failure).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod neighboring;
+mod nominal;
+mod scenario;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "rig",
+    version,
+    about = "HIL rig for VTD-NOG + PD-RM low-thrust LEO->GEO guidance and control"
+)]
+struct Cli {
+    /// Folder of the guidance-table cache (default: $HIL_RIG_CACHE or ./cache).
+    #[arg(long, global = true)]
+    cache_dir: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Compute (or load from the cache) the nominal trajectory and the VTD-NOG gain tables.
+    Nominal {
+        /// Scenario file (TOML); the paper's mission when omitted.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Print one JSON object instead of the text summary.
+        #[arg(long)]
+        json: bool,
+        /// Recompute from scratch even when a valid cache file exists.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Check the first-order time-of-flight law against re-solved optimal paths, and the
+    /// linear neighboring extremal against the terminal conditions.
+    CheckNeighboring {
+        /// Scenario file (TOML); the paper's mission when omitted.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Print one JSON object instead of the text table.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// An error that is the user's input (exit status 2), as opposed to a failure (1).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+fn cache_dir(cli: &Cli) -> PathBuf {
+    cli.cache_dir
+        .clone()
+        .or_else(|| std::env::var_os("HIL_RIG_CACHE").map(PathBuf::from))
+        .unwrap_or_else(|| PathBuf::from("cache"))
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let cache = cache_dir(&cli);
+    let result = match &cli.command {
+        Command::Nominal {
+            scenario,
+            json,
+            force,
+        } => nominal::run(scenario.as_deref(), &cache, *json, *force),
+        Command::CheckNeighboring { scenario, json } => {
+            neighboring::run(scenario.as_deref(), &cache, *json)
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let usage = e.downcast_ref::<UsageError>().is_some()
+                || e.downcast_ref::<scenario::ScenarioError>().is_some();
+            eprintln!("rig: error: {e:#}");
+            ExitCode::from(if usage { 2 } else { 1 })
+        }
+    }
+}
+
+/// Loads the scenario named on the command line, or the defaults.
+pub fn load_scenario(path: Option<&std::path::Path>) -> anyhow::Result<scenario::Scenario> {
+    match path {
+        Some(p) => Ok(scenario::Scenario::load(p)?),
+        None => Ok(scenario::Scenario::default()),
+    }
+}
