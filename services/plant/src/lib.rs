@@ -13,7 +13,8 @@
 //! | third body by Battin–Giorgi | eq. 19 | [`third_body::battin_giorgi`] |
 //! | circular Moon, (Ω_M, i_M, θ_M) linear in time | eq. 20 | [`ephemeris::MoonModel`] |
 //! | circular Earth orbit, Sun = −r_E | eqs. 21–22 | [`ephemeris::SunModel`] |
-//! | thrust along body x̂, `T/m = n0ᵖ m̃0/m`, `ṁ = −m̃0 n0ᵖ/c` | eqs. 1, 54–55 | `Model::n0p_m_s2` |
+//! | thrust along body x̂, `T/m = n0ᵖ m̃0/m` | eqs. 1, 54–55 | [`Plant::n0p_m_s2`] |
+//! | mass `ṁ = −m̃0 n0ᵖ/c` in closed form, `m = m_on − (m̃0/c)∫n0ᵖ dt` | eq. 55 | [`Plant::thrust_integral_m_s`] |
 //! | ideal pointing option: thrust along (α, β) in `(r̂, t̂, n̂)` | eqs. 2, 35 | [`ThrustPointing`] |
 //! | kinematics `Ṙ = −ω× R` | eq. 39 | [`rigid_body::dcm_rate`] |
 //! | `I ω̇ + ω×(I ω + h_w) = M` | eq. 40 (+ wheel momentum) | [`rigid_body::omega_rate`] |
@@ -29,6 +30,9 @@
 //!   nutation or polar motion). Earth rate ω_E = 7.292115e−5 rad/s.
 //! - Thrust is on from t = 0 until [`Plant::set_thrust`]`(false)`; the runner cuts it at
 //!   the guidance's final time with a partial last step.
+//! - The mass equation depends on time only and is evaluated in closed form rather than
+//!   integrated (no accumulated rounding bias; see [`Plant::step`]).
+//! - [`PlantCheckpoint`] carries what a plant needs to continue bit for bit.
 //! - The inertia follows eq. 49 in time with the paper's printed rates; these make `I_x`
 //!   vanish at t ≈ 35.4 d (see [`InertiaConfig`]): the step then fails with
 //!   [`PlantError::InertiaNotPositive`] rather than integrate nonsense.
@@ -202,7 +206,32 @@ pub struct Plant {
     thrust_on: bool,
     pointing: ThrustPointing,
     xi_unwrapped_rad: f64,
+    /// Mass anchor: time and mass at the last thrust switch-on (or construction), and the
+    /// thrust integral P = ∫n0ᵖ dt there; the mass is `m_on − (m̃0/c)(P(t) − P_on)`.
+    mass_anchor_t_s: f64,
+    mass_anchor_kg: f64,
+    mass_anchor_p_m_s: f64,
     cache: Option<Env>,
+}
+
+/// Everything a plant needs to continue bit for bit from where it was (serde), e.g. to
+/// start a run segment from a checkpoint. A plant rebuilt from its bare [`PlantState`]
+/// continues too, but its mass re-anchors (see [`Plant::step`]) and its ξ restarts on the
+/// principal branch.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlantCheckpoint {
+    /// The state.
+    pub state: PlantState,
+    /// Thrust on.
+    pub thrust_on: bool,
+    /// Thrust pointing mode.
+    pub pointing: ThrustPointing,
+    /// (rad) the unwrapped longitude ξ of the state.
+    pub xi_unwrapped_rad: f64,
+    /// (s) time of the mass anchor (last thrust switch-on or construction).
+    pub mass_anchor_t_s: f64,
+    /// (kg) mass at the anchor.
+    pub mass_anchor_kg: f64,
 }
 
 impl Plant {
@@ -221,20 +250,67 @@ impl Plant {
             }
         }
         let xi = initial.r_eci_m[1].atan2(initial.r_eci_m[0]);
+        let p_on = model.thrust_profile(initial.t_s).1;
         Ok(Plant {
             model,
             state: initial,
             thrust_on: true,
             pointing: ThrustPointing::BodyX,
             xi_unwrapped_rad: xi,
+            mass_anchor_t_s: initial.t_s,
+            mass_anchor_kg: initial.mass_kg,
+            mass_anchor_p_m_s: p_on,
             cache: None,
         })
+    }
+
+    /// Rebuilds a plant that continues bit for bit from `ckpt` (see [`Plant::checkpoint`]).
+    pub fn from_checkpoint(cfg: &PlantConfig, ckpt: &PlantCheckpoint) -> Result<Plant, PlantError> {
+        let mut p = Plant::new(cfg, ckpt.state)?;
+        if !(ckpt.mass_anchor_t_s.is_finite() && ckpt.mass_anchor_t_s <= ckpt.state.t_s) {
+            return Err(PlantError::InvalidState {
+                field: "mass_anchor_t_s",
+                reason: "not finite or later than the state",
+            });
+        }
+        if !(ckpt.mass_anchor_kg.is_finite() && ckpt.mass_anchor_kg >= ckpt.state.mass_kg) {
+            return Err(PlantError::InvalidState {
+                field: "mass_anchor_kg",
+                reason: "not finite or below the current mass",
+            });
+        }
+        p.set_thrust_pointing(ckpt.pointing)?;
+        p.thrust_on = ckpt.thrust_on;
+        p.xi_unwrapped_rad = ckpt.xi_unwrapped_rad;
+        p.set_longitude_reference(ckpt.xi_unwrapped_rad);
+        p.mass_anchor_t_s = ckpt.mass_anchor_t_s;
+        p.mass_anchor_kg = ckpt.mass_anchor_kg;
+        p.mass_anchor_p_m_s = p.model.thrust_profile(ckpt.mass_anchor_t_s).1;
+        Ok(p)
+    }
+
+    /// Everything needed to continue bit for bit ([`Plant::from_checkpoint`]).
+    pub fn checkpoint(&self) -> PlantCheckpoint {
+        PlantCheckpoint {
+            state: self.state,
+            thrust_on: self.thrust_on,
+            pointing: self.pointing,
+            xi_unwrapped_rad: self.xi_unwrapped_rad,
+            mass_anchor_t_s: self.mass_anchor_t_s,
+            mass_anchor_kg: self.mass_anchor_kg,
+        }
     }
 
     /// Integrates over `dt_s` (s) (> 0, any value: the last step of a run is partial) in
     /// `substeps` RK4 steps, with the body torque `torque_b_nm` (N m) and the wheel
     /// momentum `h_wheel_b_nms` (N m s) (body axes) held constant; R is re-orthonormalised
     /// after each sub-step. On error the state is left unchanged.
+    ///
+    /// The mass is not integrated: its equation (eq. 55) depends on time only, so it is
+    /// evaluated in closed form, `m(t) = m_on − (m̃0/c) ∫_{t_on}^t n0ᵖ dt'` from the last
+    /// thrust switch-on, at every stage. Integrating it step by step would accumulate a
+    /// systematic rounding bias (every step rounds the same `m − ṁ h`): ~1e−10 of the mass
+    /// over 50 days, which the spiral's phase amplifies to tens of metres.
     pub fn step(
         &mut self,
         dt_s: f64,
@@ -270,6 +346,8 @@ impl Plant {
             h_wheel_b_nms,
             thrust_on: self.thrust_on,
             pointing_local: pointing,
+            mass_on_kg: self.mass_anchor_kg,
+            p_on_m_s: self.mass_anchor_p_m_s,
         };
         let n = self.model.substeps;
         let t_start = self.state.t_s;
@@ -293,6 +371,7 @@ impl Plant {
             let em = self.model.env(t0 + 0.5 * h);
             let e1 = self.model.env(t1);
             x = self.model.rk4(&x, h, &e0, &em, &e1, &inputs);
+            x[IM] = self.model.mass_kg(&e1, &inputs, x[IM]);
             orthonormalize_packed(&mut x);
             cache = Some(e1);
             t0 = t1;
@@ -307,8 +386,14 @@ impl Plant {
         Ok(())
     }
 
-    /// Thrust on or off (on at construction). Takes effect from the next step.
+    /// Thrust on or off (on at construction). Takes effect from the next step; switching
+    /// on re-anchors the closed-form mass at the current time and mass.
     pub fn set_thrust(&mut self, on: bool) {
+        if on && !self.thrust_on {
+            self.mass_anchor_t_s = self.state.t_s;
+            self.mass_anchor_kg = self.state.mass_kg;
+            self.mass_anchor_p_m_s = self.model.thrust_profile(self.state.t_s).1;
+        }
         self.thrust_on = on;
     }
 
@@ -381,12 +466,18 @@ impl Plant {
 
     /// (m/s²) perturbed thrust parameter n0ᵖ(t) of eq. 54 at `t_s` (s).
     pub fn n0p_m_s2(&self, t_s: f64) -> f64 {
-        self.model.n0p_m_s2(t_s)
+        self.model.thrust_profile(t_s).0
+    }
+
+    /// (m/s) thrust integral `P(t) = ∫_0^t n0ᵖ dt'` of eq. 54 in closed form,
+    /// `n0 [t + Σ ã_k (1 − cos kωt)/(kω) + Σ ã_{k+5} sin(kωt)/(kω)]`, ω = 2π/t_f*.
+    pub fn thrust_integral_m_s(&self, t_s: f64) -> f64 {
+        self.model.thrust_profile(t_s).1
     }
 
     /// (m/s²) thrust acceleration magnitude `n0ᵖ m̃0 / m̃` (eq. 55) at `t_s` for `mass_kg`.
     pub fn thrust_accel_m_s2(&self, t_s: f64, mass_kg: f64) -> f64 {
-        self.model.n0p_m_s2(t_s) * self.model.ref_mass_kg / mass_kg
+        self.model.thrust_profile(t_s).0 * self.model.ref_mass_kg / mass_kg
     }
 
     /// (rad) Greenwich sidereal angle θ_G(t) = θ_G0 + ω_E t (not wrapped).
@@ -410,7 +501,8 @@ impl Plant {
 // ---------------------------------------------------------------------------------------
 // Model and integrator.
 
-/// Packed state layout: r (0..3), v (3..6), m (6), R row-major (7..16), ω (16..19).
+/// Packed state layout: r (0..3), v (3..6), m (6, carried, set in closed form after each
+/// step), R row-major (7..16), ω (16..19).
 const N: usize = 19;
 const IR: usize = 0;
 const IV: usize = 3;
@@ -482,6 +574,10 @@ struct Inputs {
     thrust_on: bool,
     /// Thrust direction in `(r̂, t̂, n̂)` for ideal pointing, `None` for body x̂.
     pointing_local: Option<[f64; 3]>,
+    /// (kg) mass at the anchor of the closed-form mass.
+    mass_on_kg: f64,
+    /// (m/s) thrust integral at the anchor.
+    p_on_m_s: f64,
 }
 
 /// Everything that depends on time only, evaluated once per distinct stage time.
@@ -493,6 +589,8 @@ struct Env {
     moon_eci_m: [f64; 3],
     sun_eci_m: [f64; 3],
     n0p_m_s2: f64,
+    /// (m/s) ∫_0^t n0ᵖ dt'.
+    p_m_s: f64,
     inertia_kg_m2: [f64; 3],
 }
 
@@ -508,7 +606,8 @@ struct Model {
     n0_m_s2: f64,
     exhaust_m_s: f64,
     ref_mass_kg: f64,
-    fluct: Option<([f64; 10], f64)>,
+    /// Fluctuation coefficients ã, ω = 2π/t_f* and 1/(kω) for k = 1..5, when any ã ≠ 0.
+    fluct: Option<([f64; 10], f64, [f64; 5])>,
     inertia: InertiaConfig,
     gravity_gradient: bool,
     substeps: u32,
@@ -535,11 +634,14 @@ impl Model {
             )
         });
         let t = &cfg.thrust;
-        let fluct = t
-            .fluctuation_coeffs
-            .iter()
-            .any(|a| *a != 0.0)
-            .then_some((t.fluctuation_coeffs, TAU / t.fluctuation_period_s));
+        let fluct = t.fluctuation_coeffs.iter().any(|a| *a != 0.0).then(|| {
+            let w = TAU / t.fluctuation_period_s;
+            (
+                t.fluctuation_coeffs,
+                w,
+                [1, 2, 3, 4, 5].map(|k| 1.0 / (k as f64 * w)),
+            )
+        });
         Self {
             mu: cfg.mu_earth_m3_s2,
             geo,
@@ -571,24 +673,39 @@ impl Model {
         Ok(())
     }
 
-    /// (m/s²) eq. 54: `n0 [1 + Σ ã_k sin(kθ) + Σ ã_{k+5} cos(kθ)]`, θ = 2πt/t_f*; the
+    /// Eq. 54 and its integral: `(n0ᵖ(t), P(t))` with
+    /// `n0ᵖ = n0 [1 + Σ ã_k sin(kθ) + Σ ã_{k+5} cos(kθ)]`, θ = ωt = 2πt/t_f*, and
+    /// `P = n0 [t + Σ ã_k (1 − cos kθ)/(kω) + Σ ã_{k+5} sin(kθ)/(kω)]` (m/s², m/s); the
     /// multiples by the angle-addition recurrence (one sin_cos per evaluation).
     #[inline]
-    fn n0p_m_s2(&self, t_s: f64) -> f64 {
+    fn thrust_profile(&self, t_s: f64) -> (f64, f64) {
         match &self.fluct {
-            None => self.n0_m_s2,
-            Some((a, w)) => {
+            None => (self.n0_m_s2, self.n0_m_s2 * t_s),
+            Some((a, w, inv_kw)) => {
                 let (s1, c1) = (w * t_s).sin_cos();
                 let (mut s, mut c) = (s1, c1);
                 let mut sum = 1.0;
+                let mut integral = t_s;
                 for k in 0..5 {
                     sum += a[k] * s + a[k + 5] * c;
+                    integral += (a[k] * (1.0 - c) + a[k + 5] * s) * inv_kw[k];
                     let (sn, cn) = (s * c1 + c * s1, c * c1 - s * s1);
                     s = sn;
                     c = cn;
                 }
-                self.n0_m_s2 * sum
+                (self.n0_m_s2 * sum, self.n0_m_s2 * integral)
             }
+        }
+    }
+
+    /// (kg) mass at the time of `env`: closed form from the anchor when thrusting, else
+    /// `coasting_kg` (the mass does not change).
+    #[inline]
+    fn mass_kg(&self, env: &Env, u: &Inputs, coasting_kg: f64) -> f64 {
+        if u.thrust_on {
+            u.mass_on_kg - self.ref_mass_kg / self.exhaust_m_s * (env.p_m_s - u.p_on_m_s)
+        } else {
+            coasting_kg
         }
     }
 
@@ -598,6 +715,7 @@ impl Model {
         } else {
             (0.0, 1.0)
         };
+        let (n0p, p) = self.thrust_profile(t_s);
         Env {
             t_s,
             cos_g,
@@ -612,7 +730,8 @@ impl Model {
             } else {
                 [0.0; 3]
             },
-            n0p_m_s2: self.n0p_m_s2(t_s),
+            n0p_m_s2: n0p,
+            p_m_s: p,
             inertia_kg_m2: self.inertia.at(t_s),
         }
     }
@@ -657,7 +776,6 @@ impl Model {
             [x[IQ + 3], x[IQ + 4], x[IQ + 5]],
             [x[IQ + 6], x[IQ + 7], x[IQ + 8]],
         ];
-        let mut mdot = 0.0;
         if u.thrust_on {
             // Thrust force n0ᵖ m̃0 (eq. 55) along x̂_b (row 0 of R) or, for ideal pointing,
             // along the eq. 35 direction in the local frame of eq. 2 at this stage.
@@ -675,12 +793,11 @@ impl Model {
                     ]
                 }
             };
-            let force_per_ref = env.n0p_m_s2 * self.ref_mass_kg;
-            let at = force_per_ref / x[IM];
+            // Mass at this stage in closed form (see `Plant::step`).
+            let at = env.n0p_m_s2 * self.ref_mass_kg / self.mass_kg(env, u, x[IM]);
             a[0] += at * dir[0];
             a[1] += at * dir[1];
             a[2] += at * dir[2];
-            mdot = -force_per_ref / self.exhaust_m_s;
         }
         let w = [x[IW], x[IW + 1], x[IW + 2]];
         let mut torque = u.torque_b_nm;
@@ -693,7 +810,7 @@ impl Model {
         let mut d = [0.0; N];
         d[IR..IR + 3].copy_from_slice(&x[IV..IV + 3]);
         d[IV..IV + 3].copy_from_slice(&a);
-        d[IM] = mdot;
+        // d[IM] stays 0: the mass is evaluated in closed form, not integrated.
         for i in 0..3 {
             d[IQ + 3 * i..IQ + 3 * i + 3].copy_from_slice(&rd[i]);
         }

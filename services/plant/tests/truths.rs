@@ -256,9 +256,10 @@ fn step_halving_one_day_all_perturbations_and_thrust() {
 fn thrust_and_mass_closed_form_eq1() {
     // Truth: eq. 1 and eq. 55 with ã = 0: m = m0 (1 − n0 t/c) (linear, so RK4 is exact) and
     // T/m = n0 c/(c − n0 t). Attitude frozen (ω = 0, no torque) with x̂_b along the initial
-    // velocity; central gravity on. Tolerance: round-off of 14400 additions, 14400 ε ≈ 1.6e−12.
-    const MASS_REL_TOL: f64 = 14_400.0 * f64::EPSILON;
-    const ACCEL_REL_TOL: f64 = 14_400.0 * f64::EPSILON;
+    // velocity; central gravity on. The plant evaluates the mass in closed form (no
+    // accumulation), so both agree to a few ulps after 14400 steps.
+    const MASS_REL_TOL: f64 = 4.0 * f64::EPSILON;
+    const ACCEL_REL_TOL: f64 = 8.0 * f64::EPSILON;
     let cfg = central_only();
     let (n0, c, m0) = (
         cfg.thrust.n0_m_s2,
@@ -332,10 +333,12 @@ fn rocket_equation_in_field_free_space() {
 
 #[test]
 fn thrust_fluctuation_series_and_mass_closed_form_eq54_55() {
-    // Truth: eq. 54 evaluated term by term with sin/cos, and the mass from its integral:
+    // Truth: eq. 54 evaluated term by term with sin/cos; its integral P(t) against
+    // composite Simpson quadrature of the series; the mass from its integral:
     // m = m0 − (m0 n0/c)[t + Σ ã_k (1 − cos kωt)/(kω) + Σ ã_{k+5} sin(kωt)/(kω)].
     const SERIES_REL_TOL: f64 = 1e-14;
-    const MASS_REL_TOL: f64 = 1e-11;
+    const INTEGRAL_REL_TOL: f64 = 1e-12;
+    const MASS_REL_TOL: f64 = 4.0 * f64::EPSILON;
     let mut cfg = central_only();
     let a = [
         0.01, -0.02, 0.005, 0.01, -0.004, 0.015, 0.0, -0.01, 0.008, -0.003,
@@ -361,6 +364,26 @@ fn thrust_fluctuation_series_and_mass_closed_form_eq54_55() {
             "t {t}: {got} vs {want}"
         );
     }
+    // Simpson over [0, 3 d] with 30000 intervals (error ~ (h ω k)^4 ≈ 1e−15).
+    let t_q = 3.0 * 86_400.0;
+    let nq = 30_000;
+    let hq = t_q / nq as f64;
+    let simpson: f64 = (0..=nq)
+        .map(|i| {
+            let w_i = if i == 0 || i == nq {
+                1.0
+            } else if i % 2 == 1 {
+                4.0
+            } else {
+                2.0
+            };
+            w_i * p.n0p_m_s2(i as f64 * hq)
+        })
+        .sum::<f64>()
+        * hq
+        / 3.0;
+    let q_err = (p.thrust_integral_m_s(t_q) / simpson - 1.0).abs();
+    assert!(q_err < INTEGRAL_REL_TOL, "P(t) vs Simpson: {q_err:e}");
     run(&mut p, 10.0, 8640, [0.0; 3], [0.0; 3]);
     let t = p.state().t_s;
     let mut integral = t;
@@ -370,7 +393,7 @@ fn thrust_fluctuation_series_and_mass_closed_form_eq54_55() {
     }
     let m_want = m0 - m0 * n0 / c * integral;
     let err = (p.state().mass_kg / m_want - 1.0).abs();
-    eprintln!("fluctuating thrust, 1 d at dt 10 s: mass rel err {err:.1e}");
+    eprintln!("fluctuating thrust: P(3 d) vs Simpson rel err {q_err:.1e}; 1 d at dt 10 s: mass rel err {err:.1e}");
     assert!(err < MASS_REL_TOL);
 }
 
@@ -422,23 +445,36 @@ fn substeps_equal_shorter_calls() {
 
 #[test]
 fn deterministic_and_cache_transparent() {
-    // Truth: the model is a pure function of (config, state, inputs). Two runs give the
-    // same bits, and rebuilding the plant from its state each step (no cached environment)
-    // gives the same bits as stepping one plant.
+    // Truth: the model is a pure function of (config, checkpoint, inputs). Two runs give
+    // the same bits, and rebuilding the plant from its checkpoint each step (no cached
+    // environment) gives the same bits as stepping one plant. Rebuilding from the bare
+    // state re-anchors the closed-form mass: equal to rounding.
+    const BARE_REBUILD_REL_TOL: f64 = 1e-13;
     let cfg = halving_config();
     let mut a = Plant::new(&cfg, leo_state([1e-3, 2e-3, 0.0])).unwrap();
     let mut b = Plant::new(&cfg, leo_state([1e-3, 2e-3, 0.0])).unwrap();
     let mut c = Plant::new(&cfg, leo_state([1e-3, 2e-3, 0.0])).unwrap();
+    let mut d = Plant::new(&cfg, leo_state([1e-3, 2e-3, 0.0])).unwrap();
     for k in 0..500 {
         let tq = [1e-3 * (k as f64 * 0.1).sin(), 0.0, 2e-4];
         a.step(1.0, tq, [0.0; 3]).unwrap();
         b.step(1.0, tq, [0.0; 3]).unwrap();
-        let s = *c.state();
-        c = Plant::new(&cfg, s).unwrap();
+        let ck = c.checkpoint();
+        c = Plant::from_checkpoint(&cfg, &ck).unwrap();
         c.step(1.0, tq, [0.0; 3]).unwrap();
+        let s = *d.state();
+        d = Plant::new(&cfg, s).unwrap();
+        d.step(1.0, tq, [0.0; 3]).unwrap();
     }
     assert_eq!(a.state(), b.state());
     assert_eq!(a.state(), c.state());
+    assert_eq!(a.navigation(), c.navigation());
+    let dm = (a.state().mass_kg / d.state().mass_kg - 1.0).abs();
+    let dr = norm(&sub(&a.state().r_eci_m, &d.state().r_eci_m)) / norm(&a.state().r_eci_m);
+    assert!(
+        dm < BARE_REBUILD_REL_TOL && dr < BARE_REBUILD_REL_TOL,
+        "{dm:e} {dr:e}"
+    );
 }
 
 #[test]
@@ -781,4 +817,29 @@ fn longitude_reference_for_a_restarted_plant() {
     assert!((b.navigation().polar[1] - nav.polar[1]).abs() > 1.0);
     b.set_longitude_reference(nav.polar[1]);
     assert_eq!(b.navigation().polar[1], nav.polar[1]);
+}
+
+#[test]
+fn coasting_keeps_mass_and_thrust_resumes_from_it() {
+    // Truth: eq. 55 with thrust off gives ṁ = 0; after switching on again the mass follows
+    // m_cut − (m̃0 n0/c)(t − t_on) (closed form, ã = 0).
+    const MASS_REL_TOL: f64 = 4.0 * f64::EPSILON;
+    let cfg = central_only();
+    let q = cfg.thrust.reference_mass_kg * cfg.thrust.n0_m_s2 / cfg.thrust.exhaust_velocity_m_s;
+    let mut p = Plant::new(&cfg, leo_state([0.0; 3])).unwrap();
+    run(&mut p, 1.0, 1000, [0.0; 3], [0.0; 3]);
+    p.set_thrust(false);
+    let m_cut = p.state().mass_kg;
+    run(&mut p, 1.0, 500, [0.0; 3], [0.0; 3]);
+    assert_eq!(p.state().mass_kg, m_cut);
+    assert_eq!(p.navigation().thrust_accel_m_s2, 0.0);
+    p.set_thrust(true);
+    let t_on = p.state().t_s;
+    run(&mut p, 1.0, 700, [0.0; 3], [0.0; 3]);
+    let want = m_cut - q * (p.state().t_s - t_on);
+    assert!((p.state().mass_kg / want - 1.0).abs() < MASS_REL_TOL);
+    // The checkpoint round-trips through serde and carries the anchor.
+    let ck = p.checkpoint();
+    assert_eq!(ck.mass_anchor_t_s, t_on);
+    assert_eq!(ck.mass_anchor_kg, m_cut);
 }
