@@ -52,12 +52,16 @@
 //! ```
 //! use ipc_types::{create_node, open_plant_state, rig_config};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! let config = rig_config(&format!("doc_{}_", std::process::id()))?;
+//! # let prefix = format!("doc_{}_", std::process::id());
+//! let config = rig_config(&prefix)?;      // e.g. "rigA_": isolates this rig on the host
 //! let node = create_node(&config, "hil-plant")?;
 //! let state = open_plant_state(&node)?;
 //! let publisher = state.publisher()?;
 //! let subscriber = state.subscriber()?;
-//! # let _ = (publisher, subscriber);
+//! # drop((publisher, subscriber, state, node));
+//! # for e in std::fs::read_dir("/dev/shm")?.flatten() {
+//! #     if e.file_name().to_string_lossy().starts_with(&prefix) { std::fs::remove_file(e.path())?; }
+//! # }
 //! # Ok(())
 //! # }
 //! ```
