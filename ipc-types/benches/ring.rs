@@ -93,7 +93,23 @@ fn cpus_for(args: &Args) -> (Option<usize>, Option<usize>, Option<usize>) {
     }
 }
 
+/// [ns] mean cost of one `validate()` of `msg`, over `n` calls.
+fn validate_ns<T: WirePayload>(msg: &T, n: u32) -> f64 {
+    let t0 = Instant::now();
+    for _ in 0..n {
+        let _ = std::hint::black_box(std::hint::black_box(msg).validate());
+    }
+    t0.elapsed().as_nanos() as f64 / n as f64
+}
+
 fn driver(args: &Args) -> Result<(), BoxError> {
+    println!(
+        "validate() cost, ns/call: PlantState {:.1}, TorqueCommand {:.1}, WheelTelemetry {:.1}, GuidanceCommand {:.1}",
+        validate_ns(&PlantState::example(), 1_000_000),
+        validate_ns(&TorqueCommand::example(), 1_000_000),
+        validate_ns(&WheelTelemetry::example(), 1_000_000),
+        validate_ns(&ipc_types::GuidanceCommand::example(), 100_000),
+    );
     let prefix = format!("ring{}_", std::process::id());
     let (plant_cpu, ctrl_cpu, wheel_cpu) = cpus_for(args);
     let mut children: Vec<Child> = Vec::new();

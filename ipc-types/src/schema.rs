@@ -33,9 +33,9 @@ pub struct FieldLayout {
     pub name: &'static str,
     /// Field type as written in the struct (e.g. `"[f64; 3]"`); also part of the descriptor.
     pub ty: &'static str,
-    /// [bytes] offset from the start of the struct (`core::mem::offset_of!`).
+    /// \[bytes\] offset from the start of the struct (`core::mem::offset_of!`).
     pub offset: usize,
-    /// [bytes] size of the field's type.
+    /// \[bytes\] size of the field's type.
     pub size: usize,
 }
 
@@ -54,9 +54,9 @@ pub trait WireLayout: Sized {
 pub struct TypeLayout {
     /// The struct's descriptor ([`WireLayout::DESCRIPTOR`]).
     pub descriptor: &'static str,
-    /// [bytes] `size_of`.
+    /// \[bytes\] `size_of`.
     pub size: usize,
-    /// [bytes] `align_of`.
+    /// \[bytes\] `align_of`.
     pub align: usize,
     /// Every field ([`WireLayout::FIELDS`]).
     pub fields: &'static [FieldLayout],

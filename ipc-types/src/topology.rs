@@ -122,14 +122,14 @@ pub const fn service_name(topic: Topic) -> &'static str {
 /// pub-sub service and its event service (see [`open_topic`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Qos {
-    /// [samples] subscriber buffer (service maximum, and the size every subscriber port uses).
+    /// \[samples\] subscriber buffer (service maximum, and the size every subscriber port uses).
     pub subscriber_buffer_size: usize,
-    /// [samples] history kept for late-joining subscribers (delivered on the publisher's next
+    /// \[samples\] history kept for late-joining subscribers (delivered on the publisher's next
     /// send or [`TopicPublisher::update_connections`]).
     pub history_size: usize,
-    /// [samples] samples a subscriber may hold at once.
+    /// \[samples\] samples a subscriber may hold at once.
     pub subscriber_max_borrowed_samples: usize,
-    /// [samples] samples a publisher may have loaned at once.
+    /// \[samples\] samples a publisher may have loaned at once.
     pub publisher_max_loaned_samples: usize,
     /// Publishers (and notifiers) allowed: 1 everywhere, so a second writer on a topic (e.g. an
     /// emulator and a hardware driver at once) is refused.
@@ -152,12 +152,12 @@ pub struct Qos {
 /// Nodes allowed per service: the five roles, the rig's monitor/recorder and tools, with room.
 pub const MAX_NODES: usize = 16;
 
-/// [s] event deadline of the per-tick topics: twice the default control period (1 s), so a
+/// \[s\] event deadline of the per-tick topics: twice the default control period (1 s), so a
 /// real-time run at 1× never trips it and a lockstep run (ticks of ~15 µs) trips it only on a
 /// hang. Runs set tighter per-input deadlines with `RunControl::input_deadline_s`.
 pub const TICK_EVENT_DEADLINE: Duration = Duration::from_secs(2);
 
-/// [s] event deadline of the heartbeats: ten periods of the nominal 10 Hz rate.
+/// \[s\] event deadline of the heartbeats: ten periods of the nominal 10 Hz rate.
 pub const HEARTBEAT_EVENT_DEADLINE: Duration = Duration::from_secs(1);
 
 /// QoS of the per-tick topics (plant state, torque command, wheel telemetry): buffer 4 (slack
@@ -319,9 +319,9 @@ pub enum OpenError {
         service: &'static str,
         /// This build's type name.
         ours: &'static str,
-        /// [bytes] this build's size.
+        /// \[bytes\] this build's size.
         size: usize,
-        /// [bytes] this build's alignment.
+        /// \[bytes\] this build's alignment.
         align: usize,
     },
     /// The service exists with other QoS: its creator did not use this crate's settings.

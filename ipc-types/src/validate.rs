@@ -11,11 +11,11 @@ use core::fmt;
 /// Physical bounds used by the validators. They are sanity bounds that catch corrupt or
 /// unit-confused data, far outside anything this mission flies; they are not mission limits.
 pub mod limits {
-    /// [m] largest accepted orbit radius: 1e6 km, ~2.6 Earth–Moon distances (GEO is 42 164 km).
+    /// \[m\] largest accepted orbit radius: 1e6 km, ~2.6 Earth–Moon distances (GEO is 42 164 km).
     pub const R_MAX_M: f64 = 1.0e9;
     /// [m/s] largest accepted speed component or norm: 100 km/s (LEO escape speed is ~11 km/s).
     pub const SPEED_MAX_M_S: f64 = 1.0e5;
-    /// [kg] largest accepted spacecraft mass (the paper's spacecraft has 2400 kg).
+    /// \[kg\] largest accepted spacecraft mass (the paper's spacecraft has 2400 kg).
     pub const MASS_MAX_KG: f64 = 1.0e5;
     /// [kg m²] largest accepted principal moment of inertia (the paper's largest is 1200 kg m²).
     pub const INERTIA_MAX_KG_M2: f64 = 1.0e6;
@@ -28,16 +28,16 @@ pub mod limits {
     pub const WHEEL_SPEED_MAX_RAD_S: f64 = 1.0e4;
     /// [N m s] largest accepted wheel angular momentum.
     pub const WHEEL_MOMENTUM_MAX_NMS: f64 = 1.0e4;
-    /// [rad] largest accepted |α| and |β| in a guidance command. The paper's angles lie in
+    /// \[rad\] largest accepted |α| and |β| in a guidance command. The paper's angles lie in
     /// [−π, π] and [−π/2, π/2]; nominal plus correction may step slightly outside, so the
     /// bound is one full turn.
     pub const THRUST_ANGLE_MAX_RAD: f64 = core::f64::consts::TAU;
     /// [-] tolerance of the attitude-matrix check: every entry of `R Rᵀ − I` within it and
     /// `|det R − 1|` within it.
     pub const DCM_ORTHONORMAL_TOL: f64 = 1.0e-6;
-    /// [s] largest accepted simulation time or time of flight: ~31.7 years.
+    /// \[s\] largest accepted simulation time or time of flight: ~31.7 years.
     pub const TIME_MAX_S: f64 = 1.0e9;
-    /// [s] largest accepted control period or input deadline in a run control message.
+    /// \[s\] largest accepted control period or input deadline in a run control message.
     pub const PERIOD_MAX_S: f64 = 1.0e4;
     /// [-] largest accepted real-time scale factor.
     pub const TIME_SCALE_MAX: f64 = 1.0e6;

@@ -34,20 +34,20 @@ wire_struct! {
         /// [-] guidance interval index j (0 for the first interval, +1 per interval). Echoed
         /// in every `TorqueCommand::interval_j` computed with this command.
         pub interval_j: u64,
-        /// [s] simulation time t_j where the window starts (the sampling time), in
+        /// \[s\] simulation time t_j where the window starts (the sampling time), in
         /// [0, `TIME_MAX_S`].
         pub t_start_s: f64,
-        /// [s] simulation time t_{j+1} where the window ends (next sampling time, or the
+        /// \[s\] simulation time t_{j+1} where the window ends (next sampling time, or the
         /// cut-off time in the final interval); > `t_start_s`.
         pub t_end_s: f64,
         /// [-] normalized time τ_j at `t_start_s` (paper eq. 30), in [0, 1].
         pub tau_start: f64,
         /// [-] normalized time τ_{j+1} at `t_end_s`, in [`tau_start`, 1].
         pub tau_end: f64,
-        /// [s] current estimate of the time of flight t_f^(j) (updated at each sampling time,
+        /// \[s\] current estimate of the time of flight t_f^(j) (updated at each sampling time,
         /// paper eq. 29), in (0, `TIME_MAX_S`].
         pub tf_s: f64,
-        /// [s] exact thrust cut-off time (τ = 1) when `final_interval` = 1, within
+        /// \[s\] exact thrust cut-off time (τ = 1) when `final_interval` = 1, within
         /// [`t_start_s`, `t_end_s`]; must be 0 when `final_interval` = 0. The plant cuts the
         /// thrust at this time (a partial last step).
         pub cutoff_t_s: f64,
@@ -59,11 +59,11 @@ wire_struct! {
         pub final_interval: u8,
         /// Reserved, written as zero, ignored by readers.
         pub reserved: [u8; 3],
-        /// [rad] in-plane thrust angle α at the sample times (index < `n_samples`), each within
+        /// \[rad\] in-plane thrust angle α at the sample times (index < `n_samples`), each within
         /// ±`THRUST_ANGLE_MAX_RAD`; entries at or beyond `n_samples` are written as 0 and must
         /// be finite too.
         pub alpha_rad: [f64; COMMAND_SAMPLES],
-        /// [rad] out-of-plane thrust angle β at the sample times, as `alpha_rad`.
+        /// \[rad\] out-of-plane thrust angle β at the sample times, as `alpha_rad`.
         pub beta_rad: [f64; COMMAND_SAMPLES],
     }
 }
@@ -80,21 +80,21 @@ impl Default for GuidanceCommand {
 pub struct CommandWindow {
     /// [-] guidance interval index j.
     pub interval_j: u64,
-    /// [s] window start t_j.
+    /// \[s\] window start t_j.
     pub t_start_s: f64,
-    /// [s] window end t_{j+1} (> `t_start_s`).
+    /// \[s\] window end t_{j+1} (> `t_start_s`).
     pub t_end_s: f64,
     /// [-] τ_j.
     pub tau_start: f64,
     /// [-] τ_{j+1}.
     pub tau_end: f64,
-    /// [s] current time-of-flight estimate t_f^(j).
+    /// \[s\] current time-of-flight estimate t_f^(j).
     pub tf_s: f64,
     /// [-] number of samples, 1..=`COMMAND_SAMPLES`.
     pub n_samples: u32,
     /// True for the final interval.
     pub final_interval: bool,
-    /// [s] exact cut-off time when `final_interval`; ignored (written as 0) otherwise.
+    /// \[s\] exact cut-off time when `final_interval`; ignored (written as 0) otherwise.
     pub cutoff_t_s: f64,
 }
 
@@ -122,7 +122,7 @@ impl GuidanceCommand {
         (self.n_samples as usize).clamp(1, COMMAND_SAMPLES)
     }
 
-    /// [s] time of sample `k`: `t_start_s + (t_end_s − t_start_s)·k/(n−1)` for `k < n−1`, and
+    /// \[s\] time of sample `k`: `t_start_s + (t_end_s − t_start_s)·k/(n−1)` for `k < n−1`, and
     /// exactly `t_end_s` for `k ≥ n−1` (`n` = [`Self::samples_in_use`]; with `n = 1` every
     /// sample time is `t_start_s`). These are the times at which [`Self::fill_from`] evaluates
     /// its closure.
@@ -137,7 +137,7 @@ impl GuidanceCommand {
         }
     }
 
-    /// Commanded thrust angles `(α, β)` [rad] at simulation time `t_s` [s]. **This is the
+    /// Commanded thrust angles `(α, β)` \[rad\] at simulation time `t_s` \[s\]. **This is the
     /// definition** of the command as a function of time: the attitude controller calls it in
     /// process and across processes alike, so both give bit-identical angles.
     ///
@@ -173,7 +173,7 @@ impl GuidanceCommand {
 
     /// Sets the window fields from `window` and fills the samples by calling `f(t)` at every
     /// sample time `t` = [`Self::sample_time_s`]`(k)`, `k = 0..n` (in increasing `k`), storing
-    /// `f(t) = (α, β)` [rad]. Samples beyond `n` are set to 0. The header is left as it is.
+    /// `f(t) = (α, β)` \[rad\]. Samples beyond `n` are set to 0. The header is left as it is.
     ///
     /// Returns the first field that makes the command invalid, checked after filling
     /// (window consistency, sample count, angles finite and in range), so a guidance library
@@ -299,7 +299,7 @@ impl GuidanceCommand {
     };
 
     /// A valid command over [`Self::EXAMPLE_WINDOW`] with `α(t) = 0.1 + 1e-5·t`,
-    /// `β(t) = −0.02 + 2e-6·t` [rad], for tests and examples.
+    /// `β(t) = −0.02 + 2e-6·t` \[rad\], for tests and examples.
     pub fn example() -> Self {
         let mut cmd = Self {
             header: Header::new(0, 0.0, 0, 0),
@@ -329,7 +329,7 @@ mod tests {
     use super::*;
     use crate::validate::Reason;
 
-    /// [rad] rounding tolerance for interpolating linear data with general (non-dyadic) times:
+    /// \[rad\] rounding tolerance for interpolating linear data with general (non-dyadic) times:
     /// a handful of roundings of values of order 0.2 rad.
     const LINEAR_TOL_RAD: f64 = 1.0e-14;
 

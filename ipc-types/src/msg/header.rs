@@ -14,15 +14,15 @@ wire_struct! {
     /// from `stamp_ns`.
     #[derive(Default, PartialEq)]
     pub struct Header {
-        /// [tick] plant tick the content belongs to: the tick of the plant state it was computed
+        /// \[tick\] plant tick the content belongs to: the tick of the plant state it was computed
         /// from (for the plant state itself: its own tick). Tick `k` is simulation time
         /// `t0 + k·control_period`. Messages not tied to a tick (heartbeat, run control) carry
         /// the publisher's latest tick, or 0 before the first.
         pub tick: u64,
-        /// [s] simulation time of `tick`, since the start of the transfer (t = 0 at LEO
+        /// \[s\] simulation time of `tick`, since the start of the transfer (t = 0 at LEO
         /// departure). Finite and ≥ 0.
         pub t_s: f64,
-        /// [ns] CLOCK_MONOTONIC time at which the publisher sent the message (read through the
+        /// \[ns\] CLOCK_MONOTONIC time at which the publisher sent the message (read through the
         /// `timing` crate); 0 in records of lockstep-deterministic runs, so those records are
         /// bit-identical across runs. Not validated (any value is accepted).
         pub stamp_ns: u64,
@@ -35,7 +35,7 @@ wire_struct! {
 }
 
 impl Header {
-    /// A header for tick `tick` at simulation time `t_s` [s], with publish stamp `stamp_ns`
+    /// A header for tick `tick` at simulation time `t_s` \[s\], with publish stamp `stamp_ns`
     /// [ns, CLOCK_MONOTONIC] and sequence number `seq`.
     pub const fn new(tick: u64, t_s: f64, stamp_ns: u64, seq: u64) -> Self {
         Self {

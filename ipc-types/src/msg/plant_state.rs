@@ -9,11 +9,11 @@ use crate::validate::{limits, Check, FieldValue, InvalidField, Validate};
 /// Indices into [`PlantState::nav_polar`] (the polar state `[r, ξ, φ, v_r, v_t, v_n]` of the
 /// paper, eq. 2 and eqs. 3–8).
 pub mod polar {
-    /// [m] radius r.
+    /// \[m\] radius r.
     pub const R_M: usize = 0;
-    /// [rad] absolute longitude ξ, continuous (unwrapped: grows by 2π per revolution).
+    /// \[rad\] absolute longitude ξ, continuous (unwrapped: grows by 2π per revolution).
     pub const XI_RAD: usize = 1;
-    /// [rad] latitude φ, in [−π/2, π/2].
+    /// \[rad\] latitude φ, in [−π/2, π/2].
     pub const PHI_RAD: usize = 2;
     /// [m/s] radial velocity v_r (along r̂).
     pub const VR_M_S: usize = 3;
@@ -71,17 +71,17 @@ wire_struct! {
         /// Common header; `header.tick` is this state's tick and `header.t_s` its time.
         pub header: Header,
         /// Polar navigation state `[r_m, xi_rad, phi_rad, v_r_m_s, v_t_m_s, v_n_m_s]`, indices
-        /// in [`polar`]: radius [m] in (0, `R_MAX_M`]; longitude ξ [rad], continuous
-        /// (unwrapped), finite; latitude φ [rad] in [−π/2, π/2]; velocity components [m/s] along
+        /// in [`polar`]: radius \[m\] in (0, `R_MAX_M`]; longitude ξ \[rad\], continuous
+        /// (unwrapped), finite; latitude φ \[rad\] in [−π/2, π/2]; velocity components [m/s] along
         /// the local r̂, t̂, n̂, each within ±`SPEED_MAX_M_S`. Read by guidance (state deviation
         /// at sampling times, paper eq. 23) and attitude (commanded attitude, eqs. 35–37).
         pub nav_polar: [f64; 6],
-        /// [m] ECI position, each component within ±`R_MAX_M` and norm > 0. Read by the rig
+        /// \[m\] ECI position, each component within ±`R_MAX_M` and norm > 0. Read by the rig
         /// (recording, final errors) and by consumers that want Cartesian data.
         pub r_eci_m: [f64; 3],
         /// [m/s] ECI velocity, each component within ±`SPEED_MAX_M_S`. Read as `r_eci_m`.
         pub v_eci_m_s: [f64; 3],
-        /// [kg] spacecraft mass, in (0, `MASS_MAX_KG`]. Read by the rig (recording).
+        /// \[kg\] spacecraft mass, in (0, `MASS_MAX_KG`]. Read by the rig (recording).
         pub mass_kg: f64,
         /// [-] attitude matrix R, row-major: row i is body axis i expressed in ECI (paper
         /// eq. 38), so `v_body = R · v_eci`. A proper rotation within `DCM_ORTHONORMAL_TOL`.
@@ -105,15 +105,15 @@ wire_struct! {
 }
 
 impl PlantState {
-    /// [m] radius r (`nav_polar[polar::R_M]`).
+    /// \[m\] radius r (`nav_polar[polar::R_M]`).
     pub const fn r_m(&self) -> f64 {
         self.nav_polar[polar::R_M]
     }
-    /// [rad] continuous longitude ξ.
+    /// \[rad\] continuous longitude ξ.
     pub const fn xi_rad(&self) -> f64 {
         self.nav_polar[polar::XI_RAD]
     }
-    /// [rad] latitude φ.
+    /// \[rad\] latitude φ.
     pub const fn phi_rad(&self) -> f64 {
         self.nav_polar[polar::PHI_RAD]
     }

@@ -53,17 +53,17 @@ wire_struct! {
         /// [-] hash of the resolved scenario, so every process can check it loaded the same
         /// one.
         pub scenario_hash: u64,
-        /// [tick] first tick of the run (0, or a checkpoint's tick).
+        /// \[tick\] first tick of the run (0, or a checkpoint's tick).
         pub tick_start: u64,
-        /// [tick] tick after which the run ends (exclusive; `u64::MAX` = until cut-off),
+        /// \[tick\] tick after which the run ends (exclusive; `u64::MAX` = until cut-off),
         /// ≥ `tick_start`.
         pub tick_end: u64,
-        /// [s] control period of simulation time per tick, in (0, `PERIOD_MAX_S`] (default 1 s).
+        /// \[s\] control period of simulation time per tick, in (0, `PERIOD_MAX_S`] (default 1 s).
         pub control_period_s: f64,
         /// [-] real-time scale factor (simulation seconds per wall second) in
         /// (0, `TIME_SCALE_MAX`] when `mode` is Realtime; 0 in Lockstep.
         pub time_scale: f64,
-        /// [s] wall-clock deadline each process applies to each input wait (WaitSet
+        /// \[s\] wall-clock deadline each process applies to each input wait (WaitSet
         /// `attach_deadline`), in (0, `PERIOD_MAX_S`].
         pub input_deadline_s: f64,
         /// [-] [`RunCommand`] as `u8`.

@@ -58,7 +58,7 @@ wire_struct! {
         /// [N m] friction torque acting on each wheel this tick (already included in
         /// `torque_b_nm`), each within ±`TORQUE_MAX_NM`; 0 for ideal wheels.
         pub friction_nm: [f64; 3],
-        /// [tick] tick of the torque command actually applied: equal to `header.tick` when the
+        /// \[tick\] tick of the torque command actually applied: equal to `header.tick` when the
         /// command arrived in time, older when the wheels held the previous one; not greater
         /// than `header.tick`.
         pub cmd_tick: u64,
