@@ -33,8 +33,18 @@
 //! `ζ = 0.7` at `Ī = (1200, 800, 800) kg m²`. Eq. 46 with those bounds gives instead
 //! `k_px = 0.54`, `k_dx = 50.4`. The printed gains follow from eq. 46 exactly with
 //! `ω_n = 0.14 rad/s` and `ζ = 0.45` (the only solution: `ω_n = √(2 k_p/Ī)`,
-//! `ζ = k_d/(2 Ī ω_n)`). [`AttitudeConfig::default`] reproduces the printed gains; a scenario
-//! that wants the text's bounds sets `omega_n_rad_s = 0.03`, `zeta = 0.7`.
+//! `ζ = k_d/(2 Ī ω_n)`). [`AttitudeConfig::default`] follows the text and the rig's issue
+//! (ω_n = 0.03 rad/s, ζ = 0.7); a scenario that wants the printed gains sets
+//! `omega_n_rad_s = 0.14`, `zeta = 0.45` ([`Gains::paper`]).
+//!
+//! ## Rate feedforward (option, off by default)
+//! Eq. 42 damps the absolute body rate, `−K_d ω`. The commanded attitude turns at about the
+//! orbital rate n (it follows the local frame), so eq. 42 tracks it with a steady lag of
+//! `asin(k_d n/(2k_p))` (3.0° at LEO with the text's gains, 0.42° with the printed ones).
+//! With `rate_feedforward = true` the damping acts on the rate error `ω − ω_c`, where
+//! `ω_c` (the commanded frame's rate, in body axes) is the backward difference of `R_c`
+//! over one control period; a difference larger than `FEEDFORWARD_MAX_RATE_RAD_S` is a
+//! command jump (a new guidance interval) and contributes nothing.
 //!
 //! ```
 //! use attitude::{AttitudeConfig, AttitudeInput, Controller};
@@ -85,15 +95,14 @@ pub enum AttitudeError {
 
 /// Configuration of the attitude controller (scenario section `[attitude]`).
 ///
-/// Every default is the paper's; see the crate doc for why `omega_n_rad_s` and `zeta`
-/// default to 0.14 rad/s and 0.45 rather than the text's 0.03 rad/s and 0.7.
+/// Every default is the paper's text (see the crate doc on the printed gains).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AttitudeConfig {
-    /// [rad/s] natural-frequency bound `ω_n` of eq. 46 at the maximum inertia.
-    /// Default 0.14: with `zeta` = 0.45 it reproduces the paper's printed gains exactly.
+    /// [rad/s] natural-frequency bound `ω_n` of eq. 46 at the maximum inertia. Default 0.03
+    /// (the paper's text; 0.14 with `zeta` = 0.45 reproduces its printed gains).
     pub omega_n_rad_s: f64,
-    /// [-] damping-ratio bound `ζ` of eq. 46. Default 0.45 (see `omega_n_rad_s`).
+    /// [-] damping-ratio bound `ζ` of eq. 46. Default 0.7 (the paper's text).
     pub zeta: f64,
     /// [kg m²] maximum principal inertias `Ī = (I_x0, I_y0, I_z0)` (eq. 50, the inertias
     /// at t = 0). Default `[1200, 800, 800]`.
@@ -103,16 +112,24 @@ pub struct AttitudeConfig {
     /// [s] control period (one [`Controller::step`] per period, torque held in between).
     /// Default 1.0 (the rig's tick).
     pub control_period_s: f64,
+    /// Damp the rate error `ω − ω_c` instead of `ω` (see the crate doc). Default false
+    /// (eq. 42 as printed).
+    pub rate_feedforward: bool,
 }
+
+/// [rad/s] a backward-difference commanded rate above this is a command jump, not motion
+/// (ten times the LEO orbital rate).
+pub const FEEDFORWARD_MAX_RATE_RAD_S: f64 = 0.0113;
 
 impl Default for AttitudeConfig {
     fn default() -> Self {
         Self {
-            omega_n_rad_s: 0.14,
-            zeta: 0.45,
+            omega_n_rad_s: 0.03,
+            zeta: 0.7,
             inertia_max_kg_m2: [1200.0, 800.0, 800.0],
             max_torque_nm: 0.5,
             control_period_s: 1.0,
+            rate_feedforward: false,
         }
     }
 }
@@ -277,6 +294,35 @@ pub fn actual_thrust_angles(dcm_body_eci: &Matrix3<f64>, xi: f64, phi: f64) -> (
     thrust_angles_local(&(local_frame(xi, phi) * x_b))
 }
 
+/// [rad/s] body axes — rate of the commanded frame from two successive `R_c` one period
+/// `h` apart (`Ṙ_c = −ω_c× R_c`, backward difference), zero when it exceeds
+/// [`FEEDFORWARD_MAX_RATE_RAD_S`] (a command jump).
+pub fn commanded_rate_body(
+    prev: &Matrix3<f64>,
+    cur: &Matrix3<f64>,
+    dcm_body_eci: &Matrix3<f64>,
+    h: f64,
+) -> Vector3<f64> {
+    // Relative rotation from prev to cur, in commanded axes: E = R_c(k) R_c(k−1)ᵀ = exp(−θ×).
+    let e = cur * prev.transpose();
+    let v = Vector3::new(
+        e[(1, 2)] - e[(2, 1)],
+        e[(2, 0)] - e[(0, 2)],
+        e[(0, 1)] - e[(1, 0)],
+    ) * 0.5;
+    let s = v.norm();
+    let angle = s.atan2(0.5 * (e.trace() - 1.0));
+    let w_c = if s > 0.0 {
+        v * (angle / (s * h))
+    } else {
+        Vector3::zeros()
+    };
+    if w_c.norm() > FEEDFORWARD_MAX_RATE_RAD_S {
+        return Vector3::zeros();
+    }
+    dcm_body_eci * cur.transpose() * w_c
+}
+
 /// Navigation data the controller reads each control period (from `plant/state`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AttitudeInput {
@@ -316,6 +362,8 @@ pub struct Controller {
     ticks: u64,
     saturated_ticks: [u64; 3],
     invalid_ticks: u64,
+    /// `R_c` of the previous step (rate feedforward).
+    prev_dcm_cmd: Option<Matrix3<f64>>,
 }
 
 impl Controller {
@@ -332,6 +380,7 @@ impl Controller {
             ticks: 0,
             saturated_ticks: [0; 3],
             invalid_ticks: 0,
+            prev_dcm_cmd: None,
         })
     }
 
@@ -367,6 +416,7 @@ impl Controller {
 
     /// Clears the counters.
     pub fn reset(&mut self) {
+        self.prev_dcm_cmd = None;
         self.ticks = 0;
         self.saturated_ticks = [0; 3];
         self.invalid_ticks = 0;
@@ -378,7 +428,21 @@ impl Controller {
     pub fn step(&mut self, nav: &AttitudeInput, alpha_c: f64, beta_c: f64) -> Output {
         self.ticks += 1;
         let dcm_cmd = commanded_attitude(alpha_c, beta_c, nav.xi_rad, nav.phi_rad);
-        let unsat = pd_rm_torque(&self.gains, &nav.dcm_body_eci, &dcm_cmd, &nav.omega_b_rad_s);
+        let omega_err = if self.config.rate_feedforward {
+            let w_c = self.prev_dcm_cmd.map_or(Vector3::zeros(), |prev| {
+                commanded_rate_body(
+                    &prev,
+                    &dcm_cmd,
+                    &nav.dcm_body_eci,
+                    self.config.control_period_s,
+                )
+            });
+            self.prev_dcm_cmd = Some(dcm_cmd);
+            nav.omega_b_rad_s - w_c
+        } else {
+            nav.omega_b_rad_s
+        };
+        let unsat = pd_rm_torque(&self.gains, &nav.dcm_body_eci, &dcm_cmd, &omega_err);
         let angle = principal_angle(&nav.dcm_body_eci, &dcm_cmd);
         let valid = unsat.iter().all(|t| t.is_finite()) && angle.is_finite();
         if !valid {

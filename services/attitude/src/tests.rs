@@ -46,10 +46,15 @@ fn assert_rotation(r: &Matrix3<f64>, tol: f64) {
 // ---------------------------------------------------------------------------------------
 
 #[test]
-fn default_config_gives_the_papers_printed_gains() {
+fn printed_bandwidth_gives_the_papers_printed_gains() {
     // Truth: the paper's printed gains k_px = 11.76, k_dx = 151.2, k_py = k_pz = 7.84,
     // k_dy = k_dz = 100.8.
-    let ctl = Controller::new(AttitudeConfig::default()).unwrap();
+    let ctl = Controller::new(AttitudeConfig {
+        omega_n_rad_s: 0.14,
+        zeta: 0.45,
+        ..AttitudeConfig::default()
+    })
+    .unwrap();
     let g = ctl.gains();
     for i in 0..3 {
         assert!(

@@ -140,7 +140,11 @@ pub fn skew(w: &Vector3<f64>) -> Matrix3<f64> {
 pub fn principal_angle(ra: &Matrix3<f64>, rb: &Matrix3<f64>) -> f64 {
     let e = ra * rb.transpose();
     let cos = 0.5 * (e.trace() - 1.0);
-    let sin_v = Vector3::new(e[(1, 2)] - e[(2, 1)], e[(2, 0)] - e[(0, 2)], e[(0, 1)] - e[(1, 0)]);
+    let sin_v = Vector3::new(
+        e[(1, 2)] - e[(2, 1)],
+        e[(2, 0)] - e[(0, 2)],
+        e[(0, 1)] - e[(1, 0)],
+    );
     let sin = 0.5 * sin_v.norm();
     sin.atan2(cos)
 }
@@ -169,11 +173,23 @@ mod tests {
 
     #[test]
     fn polar_round_trip_and_unwrap() {
-        let x = [4.2e7, 20.0 * std::f64::consts::TAU + 0.7, -0.2, 3.0, 3070.0, 1.5];
+        let x = [
+            4.2e7,
+            20.0 * std::f64::consts::TAU + 0.7,
+            -0.2,
+            3.0,
+            3070.0,
+            1.5,
+        ];
         let (r, v) = polar_to_cartesian(&x);
         let y = cartesian_to_polar(&r, &v, x[1] - 0.1);
         for i in 0..6 {
-            assert!((x[i] - y[i]).abs() <= 1e-9 * x[i].abs().max(1.0), "{i}: {} {}", x[i], y[i]);
+            assert!(
+                (x[i] - y[i]).abs() <= 1e-9 * x[i].abs().max(1.0),
+                "{i}: {} {}",
+                x[i],
+                y[i]
+            );
         }
     }
 

@@ -12,5 +12,6 @@ pub mod mission;
 pub mod neighboring;
 pub mod nominal;
 pub mod ode;
+pub mod online;
 pub mod sweep;
 pub mod tables;

@@ -195,11 +195,11 @@ impl Default for ThrustConfig {
 
 /// Principal moments of inertia, linear in time (eq. 49): `I = I0 + İ t`.
 ///
-/// The defaults are the paper's printed values (eq. 50). Note that with them `I_x`
-/// reaches zero at t ≈ 35.43 d and `I_y = I_z` at ≈ 35.48 d, before the 50.33-day
-/// transfer ends; the plant then refuses to step ([`PlantError::InertiaNotPositive`]).
-/// Rates ten times smaller (−3.92e−5, −2.61e−5) make `I` proportional to the mass
-/// (`I0 ṁ/m̃0` for the nominal mass flow) and are probably what was meant.
+/// The rates default to −3.92e−5 and −2.61e−5 kg m²/s, ten times smaller than eq. 50 as
+/// printed (−3.92e−4, −2.61e−4). With the printed rates `I_x` reaches zero at t ≈ 35.43 d
+/// and `I_y = I_z` at ≈ 35.48 d, before the 50.33-day transfer ends (the plant then refuses
+/// to step, [`PlantError::InertiaNotPositive`]); the smaller rates make `I` exactly
+/// proportional to the mass (`I0 ṁ/m̃0` for the nominal mass flow), the evident intent.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InertiaConfig {
@@ -209,11 +209,11 @@ pub struct InertiaConfig {
     pub iy0_kg_m2: f64,
     /// (kg m²) I_z at t = 0 (default 800).
     pub iz0_kg_m2: f64,
-    /// (kg m²/s) dI_x/dt (default −3.92e−4).
+    /// (kg m²/s) dI_x/dt (default −3.92e−5; eq. 50 prints −3.92e−4, see above).
     pub ix_rate_kg_m2_s: f64,
-    /// (kg m²/s) dI_y/dt (default −2.61e−4).
+    /// (kg m²/s) dI_y/dt (default −2.61e−5; eq. 50 prints −2.61e−4).
     pub iy_rate_kg_m2_s: f64,
-    /// (kg m²/s) dI_z/dt (default −2.61e−4).
+    /// (kg m²/s) dI_z/dt (default −2.61e−5; eq. 50 prints −2.61e−4).
     pub iz_rate_kg_m2_s: f64,
 }
 
@@ -223,9 +223,9 @@ impl Default for InertiaConfig {
             ix0_kg_m2: 1200.0,
             iy0_kg_m2: 800.0,
             iz0_kg_m2: 800.0,
-            ix_rate_kg_m2_s: -3.92e-4,
-            iy_rate_kg_m2_s: -2.61e-4,
-            iz_rate_kg_m2_s: -2.61e-4,
+            ix_rate_kg_m2_s: -3.92e-5,
+            iy_rate_kg_m2_s: -2.61e-5,
+            iz_rate_kg_m2_s: -2.61e-5,
         }
     }
 }

@@ -647,7 +647,11 @@ fn paper_inertia_rates_vanish_before_the_transfer_ends() {
     // Truth: eq. 50 as printed, I_x = 1200 − 3.92e−4 t, is zero at t = 1200/3.92e−4 s
     // ≈ 35.43 d < 50.33 d. The plant refuses to step past it instead of dividing by ≤ 0.
     let t_zero = 1200.0 / 3.92e-4;
-    let cfg = central_only();
+    let mut cfg = central_only();
+    // The printed rates (the default is the mass-proportional −3.92e−5, see InertiaConfig).
+    cfg.inertia.ix_rate_kg_m2_s = -3.92e-4;
+    cfg.inertia.iy_rate_kg_m2_s = -2.61e-4;
+    cfg.inertia.iz_rate_kg_m2_s = -2.61e-4;
     let s = PlantState {
         t_s: t_zero - 10.0,
         ..leo_state([0.0; 3])

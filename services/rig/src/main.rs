@@ -11,9 +11,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-mod neighboring;
-mod nominal;
-mod scenario;
+use rig::{neighboring, nominal, run, scenario, UsageError};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -43,6 +41,21 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Run one scenario through the closed loop (guidance, attitude, wheels, truth plant).
+    Run {
+        /// Scenario file (TOML).
+        file: PathBuf,
+        /// Step the four models in this process (the only mode until the four-process
+        /// lockstep rig lands).
+        #[arg(long)]
+        inprocess: bool,
+        /// Print one JSON object with the final errors.
+        #[arg(long)]
+        json: bool,
+        /// Run folder (default runs/<scenario>-<time>-<pid>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Check the first-order time-of-flight law against re-solved optimal paths, and the
     /// linear neighboring extremal against the terminal conditions.
     CheckNeighboring {
@@ -54,11 +67,6 @@ enum Command {
         json: bool,
     },
 }
-
-/// An error that is the user's input (exit status 2), as opposed to a failure (1).
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct UsageError(pub String);
 
 fn cache_dir(cli: &Cli) -> PathBuf {
     cli.cache_dir
@@ -79,6 +87,21 @@ fn main() -> ExitCode {
         Command::CheckNeighboring { scenario, json } => {
             neighboring::run(scenario.as_deref(), &cache, *json)
         }
+        Command::Run {
+            file,
+            inprocess,
+            json,
+            out,
+        } => {
+            if *inprocess {
+                run::run(file, &cache, *json, out.as_deref())
+            } else {
+                Err(UsageError(
+                    "rig run: only --inprocess is available in this build (the four-process lockstep mode is issue 4)".into(),
+                )
+                .into())
+            }
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -88,13 +111,5 @@ fn main() -> ExitCode {
             eprintln!("rig: error: {e:#}");
             ExitCode::from(if usage { 2 } else { 1 })
         }
-    }
-}
-
-/// Loads the scenario named on the command line, or the defaults.
-pub fn load_scenario(path: Option<&std::path::Path>) -> anyhow::Result<scenario::Scenario> {
-    match path {
-        Some(p) => Ok(scenario::Scenario::load(p)?),
-        None => Ok(scenario::Scenario::default()),
     }
 }

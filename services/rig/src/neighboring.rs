@@ -14,11 +14,13 @@ use serde::Serialize;
 #[derive(Debug, Clone, Copy)]
 pub struct Case {
     /// Name in the report.
+    /// Case name.
     pub name: &'static str,
     /// Displacement of the initial polar state [m, rad, rad, m/s, m/s, m/s].
     pub dx0: [f64; 6],
     /// "quadratic": small enough that the t_f error is second order (the ratio test
     /// applies); "large": km-level, where only the relative-error test applies.
+    /// "quadratic" or "large" (see [`CASES`]).
     pub regime: &'static str,
 }
 
@@ -69,11 +71,17 @@ pub const CASES: [Case; 7] = [
 /// One row of the JSON report.
 #[derive(Debug, Serialize)]
 pub struct CaseReport {
+    /// Case name.
     pub name: &'static str,
+    /// "quadratic" or "large" (see [`CASES`]).
     pub regime: &'static str,
+    /// [s] predicted dt_f = W(0)ᵀδx₀.
     pub dtf_pred_s: f64,
+    /// [s] re-solved t_f − t_f*.
     pub dtf_resolved_s: f64,
+    /// [s] predicted, at half the displacement.
     pub dtf_pred_half_s: f64,
+    /// [s] re-solved, at half the displacement.
     pub dtf_resolved_half_s: f64,
     /// |resolved − predicted| / |resolved|.
     pub rel_err: f64,
@@ -86,19 +94,28 @@ pub struct CaseReport {
 /// The linear extremal result.
 #[derive(Debug, Serialize)]
 pub struct LinearReport {
+    /// [km] largest position-like terminal miss of the linear extremal.
     pub dpsi_r_km: f64,
+    /// [m/s] largest velocity terminal miss.
     pub dpsi_v_m_s: f64,
+    /// δμ(1) (≈ 0).
     pub dmu_final: f64,
+    /// [s] da = W(0)ᵀδx₀ of the 10 km / 10 m/s start.
     pub dtf_s: f64,
 }
 
+/// The JSON object of `rig check-neighboring --json`.
 #[derive(Debug, Serialize)]
 pub struct Report {
+    /// One row per case.
     pub cases: Vec<CaseReport>,
+    /// The linear neighboring extremal.
     pub linear: LinearReport,
+    /// [s] wall time.
     pub wall_s: f64,
 }
 
+/// Runs the command.
 pub fn run(scenario: Option<&Path>, cache: &Path, json: bool) -> anyhow::Result<()> {
     let start = Instant::now();
     let sc = crate::load_scenario(scenario)?;

@@ -51,6 +51,7 @@ pub struct NominalReport {
     pub path: String,
 }
 
+/// Runs the command.
 pub fn run(scenario: Option<&Path>, cache: &Path, json: bool, force: bool) -> anyhow::Result<()> {
     let start = Instant::now();
     let sc = crate::load_scenario(scenario)?;
@@ -71,6 +72,7 @@ pub fn run(scenario: Option<&Path>, cache: &Path, json: bool, force: bool) -> an
     Ok(())
 }
 
+/// The report of a table set.
 pub fn summarise(
     t: &GuidanceTables,
     outcome: &CacheOutcome,

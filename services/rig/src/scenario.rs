@@ -9,9 +9,13 @@
 
 use std::path::{Path, PathBuf};
 
+use attitude::AttitudeConfig;
 use guidance::mission::MissionParams;
+use guidance::online::OnlineConfig;
 use guidance::tables::TableOptions;
+use plant::PlantConfig;
 use serde::{Deserialize, Serialize};
+use wheels::WheelsConfig;
 
 /// A scenario as resolved (file values over defaults).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -21,6 +25,62 @@ pub struct Scenario {
     pub mission: MissionParams,
     /// Settings of the offline guidance tables.
     pub tables: TableOptions,
+    /// Online VTD-NOG: sampling, on/off.
+    pub guidance: OnlineConfig,
+    /// Truth model (perturbations, thrust fluctuations, inertia, integrator).
+    pub plant: PlantConfig,
+    /// PD-RM attitude controller.
+    pub attitude: AttitudeConfig,
+    /// Reaction-wheel model.
+    pub wheels: WheelsConfig,
+    /// Initial conditions and their errors.
+    pub initial: InitialConfig,
+    /// Run settings.
+    pub run: RunConfig,
+}
+
+/// Initial conditions: the nominal LEO state (eq. 8) plus deterministic errors.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitialConfig {
+    /// [deg] initial absolute longitude ξ_i (paper GP case: 0).
+    pub xi0_deg: f64,
+    /// [m] error of the initial radius.
+    pub dr0_m: f64,
+    /// [deg] initial latitude φ0 (error; nominal 0).
+    pub dphi0_deg: f64,
+    /// [m/s] velocity error in the local frame (r̂, t̂, n̂).
+    pub dv0_rtn_m_s: [f64; 3],
+    /// [deg] initial attitude error, 3-2-1 Euler angles (ψ about z, θ about y, φ about x) of
+    /// the body frame relative to the commanded attitude at t = 0.
+    pub euler_321_deg: [f64; 3],
+    /// [deg/s] initial body rates.
+    pub omega0_deg_s: [f64; 3],
+}
+
+/// Run settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// [s] control period: plant tick, attitude and wheel rate (paper: 1 s).
+    pub control_period_s: f64,
+    /// [s] simulation time between two recorded rows of `records.csv`.
+    pub record_every_s: f64,
+    /// [d] safety stop if τ = 1 is not reached by then.
+    pub max_duration_days: f64,
+    /// [d] stop early at this simulation time (a shortened run for tests); 0 = fly to τ = 1.
+    pub stop_after_days: f64,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            control_period_s: 1.0,
+            record_every_s: 600.0,
+            max_duration_days: 60.0,
+            stop_after_days: 0.0,
+        }
+    }
 }
 
 /// A scenario file that cannot be used.

@@ -1,0 +1,370 @@
+//! Online VTD-NOG (paper eqs. 23–31, steps 1–8 of vtd-nog.md §6): at each sampling time
+//! the displacement from the nominal at the *normalized* time τ_k gives the time-of-flight
+//! correction and the costate displacement; the linear neighboring system (26)–(28) is
+//! integrated over the interval and turned into control corrections (eq. 24), and the
+//! command over the whole interval is nominal + correction.
+//!
+//! The command of one interval is written into an `ipc_types::GuidanceCommand` (angles
+//! sampled at equal time steps over the window, linearly interpolated by
+//! `GuidanceCommand::angles_at`), the same object in process and on the wire.
+
+use std::sync::Arc;
+
+use ipc_types::{CommandWindow, GuidanceCommand, InvalidField, COMMAND_SAMPLES};
+use nalgebra::Vector6;
+use serde::{Deserialize, Serialize};
+
+use crate::dynamics::control_correction;
+use crate::neighboring::linear_rhs;
+use crate::ode::rk4_step;
+use crate::tables::GuidanceTables;
+
+/// Sampling and mode of the online guidance (paper sec. "VTD-NOG & PD-RM applied").
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OnlineConfig {
+    /// VTD-NOG on (default). Off: open loop, the nominal angles u*(t/t_f*) and cut-off at
+    /// t_f*, for comparison.
+    pub enabled: bool,
+    /// [s] sampling interval while τ_k ≤ `fine_after_tau` (paper: 2 h).
+    pub coarse_interval_s: f64,
+    /// [s] sampling interval after (paper: 3 min).
+    pub fine_interval_s: f64,
+    /// [-] τ beyond which the fine interval is used (paper: 0.995).
+    pub fine_after_tau: f64,
+    /// [-] angle samples per command window, 2..=512 (default 512).
+    pub command_samples: u32,
+    /// [-] RK4 steps of the linear neighboring system between two command samples
+    /// (default 1).
+    pub substeps_per_sample: u32,
+}
+
+impl Default for OnlineConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            coarse_interval_s: 7200.0,
+            fine_interval_s: 180.0,
+            fine_after_tau: 0.995,
+            command_samples: COMMAND_SAMPLES as u32,
+            substeps_per_sample: 1,
+        }
+    }
+}
+
+impl OnlineConfig {
+    /// Checks the values; the error names the key and the value.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.coarse_interval_s.is_finite() && self.coarse_interval_s > 0.0) {
+            return Err(format!(
+                "`coarse_interval_s` = {} must be > 0",
+                self.coarse_interval_s
+            ));
+        }
+        if !(self.fine_interval_s.is_finite() && self.fine_interval_s > 0.0) {
+            return Err(format!(
+                "`fine_interval_s` = {} must be > 0",
+                self.fine_interval_s
+            ));
+        }
+        if !(self.fine_after_tau > 0.0 && self.fine_after_tau < 1.0) {
+            return Err(format!(
+                "`fine_after_tau` = {} must be in (0, 1)",
+                self.fine_after_tau
+            ));
+        }
+        if !(2..=COMMAND_SAMPLES as u32).contains(&self.command_samples) {
+            return Err(format!(
+                "`command_samples` = {} must be in 2..={COMMAND_SAMPLES}",
+                self.command_samples
+            ));
+        }
+        if !(1..=64).contains(&self.substeps_per_sample) {
+            return Err(format!(
+                "`substeps_per_sample` = {} must be in 1..=64",
+                self.substeps_per_sample
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What one guidance update computed (for records and reports).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct UpdateInfo {
+    /// Interval index k.
+    pub k: u64,
+    /// [s] sampling time t_k.
+    pub t_s: f64,
+    /// τ_k.
+    pub tau: f64,
+    /// τ_{k+1}.
+    pub tau_next: f64,
+    /// [s] t_f^(k).
+    pub tf_s: f64,
+    /// [s] predicted final time t_k + (1 − τ_k) t_f^(k).
+    pub t_final_pred_s: f64,
+    /// [s] dt_f^(k) = da_k.
+    pub dtf_s: f64,
+    /// [m] δr_k.
+    pub dr_m: f64,
+    /// [m/s] |δv_k|.
+    pub dv_m_s: f64,
+    /// δμ_k (start of the interval).
+    pub dmu: f64,
+    /// [rad] largest |δα| over the interval.
+    pub max_dalpha_rad: f64,
+    /// [rad] largest |δβ| over the interval.
+    pub max_dbeta_rad: f64,
+    /// True for the last interval.
+    pub last: bool,
+}
+
+/// Why an update could not be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OnlineError {
+    /// The guidance has already reached τ = 1.
+    #[error("guidance already terminated (tau = 1)")]
+    Finished,
+    /// A non-finite or non-physical navigation state.
+    #[error("invalid navigation state: {0}")]
+    BadState(String),
+    /// The computed command would be rejected by its readers.
+    #[error("computed command invalid: {0}")]
+    BadCommand(#[from] InvalidField),
+    /// V singular (τ_k = 1).
+    #[error("no gains at tau = {0}")]
+    NoGains(f64),
+}
+
+/// Serializable state of the online guidance (for checkpoints).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OnlineState {
+    /// Next interval index.
+    pub k: u64,
+    /// τ at the next sampling time.
+    pub tau_next: f64,
+    /// [s] the next sampling time.
+    pub t_next_s: f64,
+    /// δμ at the end of the last interval.
+    pub dmu: f64,
+    /// True once τ reached 1.
+    pub finished: bool,
+    /// [s] thrust cut-off time, once known.
+    pub cutoff_t_s: f64,
+}
+
+/// The online guidance: tables plus the sampling state.
+#[derive(Clone, Debug)]
+pub struct OnlineGuidance {
+    tables: Arc<GuidanceTables>,
+    cfg: OnlineConfig,
+    state: OnlineState,
+}
+
+impl OnlineGuidance {
+    /// A guidance at t = 0, τ = 0, δμ₀ = 0.
+    pub fn new(tables: Arc<GuidanceTables>, cfg: OnlineConfig) -> Self {
+        let state = OnlineState {
+            k: 0,
+            tau_next: 0.0,
+            t_next_s: 0.0,
+            dmu: 0.0,
+            finished: false,
+            cutoff_t_s: 0.0,
+        };
+        Self { tables, cfg, state }
+    }
+
+    /// Restores a checkpointed state.
+    pub fn with_state(tables: Arc<GuidanceTables>, cfg: OnlineConfig, state: OnlineState) -> Self {
+        Self { tables, cfg, state }
+    }
+
+    /// Current sampling state.
+    pub fn state(&self) -> &OnlineState {
+        &self.state
+    }
+
+    /// The tables.
+    pub fn tables(&self) -> &GuidanceTables {
+        &self.tables
+    }
+
+    /// [s] time of the next sampling (when a new command is due).
+    pub fn next_sampling_s(&self) -> f64 {
+        self.state.t_next_s
+    }
+
+    /// True once the last interval has been commanded.
+    pub fn finished(&self) -> bool {
+        self.state.finished
+    }
+
+    /// One sampling step at t_k = [`Self::next_sampling_s`] with the measured polar state
+    /// `x_si` = `[r m, ξ rad, φ rad, v_r, v_t, v_n m/s]`; writes the command of the interval
+    /// into `cmd` (header untouched) and returns what it computed.
+    pub fn update(
+        &mut self,
+        x_si: &[f64; 6],
+        cmd: &mut GuidanceCommand,
+    ) -> Result<UpdateInfo, OnlineError> {
+        if self.state.finished {
+            return Err(OnlineError::Finished);
+        }
+        if !x_si.iter().all(|v| v.is_finite()) || x_si[0] <= 0.0 {
+            return Err(OnlineError::BadState(format!("{x_si:?}")));
+        }
+        let t = &*self.tables;
+        let u = t.units;
+        let tf_star = t.tf;
+        let t_k = self.state.t_next_s;
+        let tau_k = self.state.tau_next;
+        let dt_s = if tau_k <= self.cfg.fine_after_tau {
+            self.cfg.coarse_interval_s
+        } else {
+            self.cfg.fine_interval_s
+        };
+        let n = self.cfg.command_samples;
+
+        if !self.cfg.enabled {
+            // Open loop: u*(t/t_f*), cut-off at t_f*.
+            let tf_s = tf_star * u.tu_s;
+            let last = t_k + dt_s >= tf_s;
+            let t_end = if last { tf_s } else { t_k + dt_s };
+            let window = CommandWindow {
+                interval_j: self.state.k,
+                t_start_s: t_k,
+                t_end_s: t_end,
+                tau_start: t_k / tf_s,
+                tau_end: t_end / tf_s,
+                tf_s,
+                n_samples: n,
+                final_interval: last,
+                cutoff_t_s: tf_s,
+            };
+            cmd.fill_from(&window, |ts| {
+                let p = t.nominal_at(ts / tf_s);
+                (p.u[0], p.u[1])
+            })?;
+            let info = UpdateInfo {
+                k: self.state.k,
+                t_s: t_k,
+                tau: t_k / tf_s,
+                tau_next: t_end / tf_s,
+                tf_s,
+                t_final_pred_s: tf_s,
+                dtf_s: 0.0,
+                dr_m: 0.0,
+                dv_m_s: 0.0,
+                dmu: 0.0,
+                max_dalpha_rad: 0.0,
+                max_dbeta_rad: 0.0,
+                last,
+            };
+            self.advance(t_end, t_end / tf_s, 0.0, last, tf_s);
+            return Ok(info);
+        }
+
+        // Step 1: δx_k = x(t_k) − x*(τ_k) (eq. 23, at the normalized time).
+        let x = Vector6::from_column_slice(&u.state_to_canonical(x_si));
+        let nom = t.nominal_at(tau_k);
+        let mut dx = x - nom.x;
+        // ξ has zero gains (its column of A, C, E is zero); its difference is reported, not used.
+        dx[1] = 0.0;
+        // Steps 2–3: δμ_k from the previous interval; da_k = Wᵀδx_k + γ δμ_k.
+        let g = t.gains_at(tau_k).ok_or(OnlineError::NoGains(tau_k))?;
+        let dmu_k = self.state.dmu;
+        let da = g.w.dot(&dx) + g.gamma * dmu_k;
+        let tf_k = tf_star + da;
+        // Step 4: τ_{k+1} (eqs. 30–31).
+        let dt_can = dt_s / u.tu_s;
+        let mut tau_next = tau_k + dt_can / tf_k;
+        let last = tau_next >= 1.0;
+        if last {
+            tau_next = 1.0;
+        }
+        // Sampling times stay on the plant's tick grid: a full interval is exactly Δt_s.
+        let t_end = if last {
+            t_k + (1.0 - tau_k) * tf_k * u.tu_s
+        } else {
+            t_k + dt_s
+        };
+        // Step 5: δλ_k = Ŝ δx_k − W δμ_k (eq. 29).
+        let dl = g.s_hat * dx - g.w * dmu_k;
+        // Steps 6–7: integrate eqs. 26–28 across the window, sample u* + δu.
+        let mut y = [0.0; 13];
+        y[0..6].copy_from_slice(dx.as_slice());
+        y[6..12].copy_from_slice(dl.as_slice());
+        y[12] = dmu_k;
+        let window = CommandWindow {
+            interval_j: self.state.k,
+            t_start_s: t_k,
+            t_end_s: t_end,
+            tau_start: tau_k,
+            tau_end: tau_next,
+            tf_s: tf_k * u.tu_s,
+            n_samples: n,
+            final_interval: last,
+            cutoff_t_s: t_end,
+        };
+        let tf_k_s = tf_k * u.tu_s;
+        let sub = self.cfg.substeps_per_sample;
+        let mut tau_cur = tau_k;
+        let mut max_da: f64 = 0.0;
+        let mut max_db: f64 = 0.0;
+        let mut f = |tau: f64, yy: &[f64; 13], dy: &mut [f64; 13]| {
+            let sm = t.sweep_matrices_at(tau);
+            linear_rhs(&sm, yy, da, dy);
+        };
+        cmd.fill_from(&window, |ts| {
+            let tau = (tau_k + (ts - t_k) / tf_k_s).min(1.0);
+            let h = (tau - tau_cur) / sub as f64;
+            if h > 0.0 {
+                for _ in 0..sub {
+                    rk4_step(&mut f, tau_cur, &mut y, h);
+                    tau_cur += h;
+                }
+                tau_cur = tau;
+            }
+            let sm = t.sweep_matrices_at(tau);
+            let p = t.nominal_at(tau);
+            let dxv = Vector6::from_column_slice(&y[0..6]);
+            let dlv = Vector6::from_column_slice(&y[6..12]);
+            let du = control_correction(&sm, &dxv, &dlv, da);
+            max_da = max_da.max(du[0].abs());
+            max_db = max_db.max(du[1].abs());
+            (p.u[0] + du[0], p.u[1] + du[1])
+        })?;
+        let vu = u.vu_m_s();
+        let info = UpdateInfo {
+            k: self.state.k,
+            t_s: t_k,
+            tau: tau_k,
+            tau_next,
+            tf_s: tf_k_s,
+            t_final_pred_s: t_k + (1.0 - tau_k) * tf_k_s,
+            dtf_s: da * u.tu_s,
+            dr_m: dx[0] * u.du_m,
+            dv_m_s: (dx[3] * dx[3] + dx[4] * dx[4] + dx[5] * dx[5]).sqrt() * vu,
+            dmu: dmu_k,
+            max_dalpha_rad: max_da,
+            max_dbeta_rad: max_db,
+            last,
+        };
+        // Step 8 bookkeeping: δμ at the end of the interval feeds the next one.
+        self.advance(t_end, tau_next, y[12], last, t_end);
+        Ok(info)
+    }
+
+    fn advance(&mut self, t_end: f64, tau_next: f64, dmu: f64, last: bool, cutoff: f64) {
+        self.state.k += 1;
+        self.state.t_next_s = t_end;
+        self.state.tau_next = tau_next;
+        self.state.dmu = dmu;
+        if last {
+            self.state.finished = true;
+            self.state.cutoff_t_s = cutoff;
+        }
+    }
+}

@@ -1,0 +1,179 @@
+//! `rig run FILE --inprocess [--json] [--out DIR]`: one scenario through the closed loop,
+//! written to a run folder as it goes:
+//!
+//! | file | content |
+//! |---|---|
+//! | `scenario.resolved.toml` | the scenario with every default filled in |
+//! | `records.csv` | decimated per-tick records (every `run.record_every_s`) |
+//! | `guidance.csv` | one row per guidance update |
+//! | `result.json` | final errors against GEO and run figures |
+
+use std::fs::{self, File};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::Context;
+use guidance::online::UpdateInfo;
+use guidance::tables::{self, GuidanceTables};
+
+use crate::closed_loop::{ClosedLoop, RunResult, Sink, TickRecord};
+use crate::scenario::Scenario;
+
+/// Writes a run folder as the run goes.
+pub struct FolderSink {
+    records: BufWriter<File>,
+    guidance: BufWriter<File>,
+    dir: PathBuf,
+}
+
+impl FolderSink {
+    /// Creates the folder and its files; writes the resolved scenario.
+    pub fn create(dir: &Path, sc: &Scenario) -> anyhow::Result<Self> {
+        fs::create_dir_all(dir).with_context(|| format!("run folder {}", dir.display()))?;
+        let resolved = toml::to_string(sc).context("serialising the resolved scenario")?;
+        fs::write(dir.join("scenario.resolved.toml"), resolved)
+            .with_context(|| format!("{}", dir.display()))?;
+        let open = |name: &str| -> anyhow::Result<BufWriter<File>> {
+            let p = dir.join(name);
+            Ok(BufWriter::new(
+                File::create(&p).with_context(|| format!("{}", p.display()))?,
+            ))
+        };
+        let mut records = open("records.csv")?;
+        writeln!(
+            records,
+            "t_s,r_m,xi_rad,phi_rad,vr_m_s,vt_m_s,vn_m_s,mass_kg,alpha_c_rad,beta_c_rad,alpha_a_rad,beta_a_rad,pointing_err_rad,mx_nm,my_nm,mz_nm,wx_rad_s,wy_rad_s,wz_rad_s,n0p_m_s2"
+        )?;
+        let mut guidance = open("guidance.csv")?;
+        writeln!(guidance, "k,t_s,tau,tau_next,tf_s,t_final_pred_s,dtf_s,dr_m,dv_m_s,dmu,max_dalpha_rad,max_dbeta_rad,last")?;
+        Ok(Self {
+            records,
+            guidance,
+            dir: dir.to_path_buf(),
+        })
+    }
+
+    /// Writes `result.json` and flushes everything.
+    pub fn finish(mut self, result: &RunResult) -> anyhow::Result<()> {
+        self.records.flush()?;
+        self.guidance.flush()?;
+        let p = self.dir.join("result.json");
+        fs::write(&p, serde_json::to_string_pretty(result)?)
+            .with_context(|| format!("{}", p.display()))?;
+        Ok(())
+    }
+}
+
+impl Sink for FolderSink {
+    fn tick(&mut self, r: &TickRecord) -> anyhow::Result<()> {
+        let x = &r.nav.polar;
+        let w = &r.nav.omega_b_rad_s;
+        writeln!(
+            self.records,
+            "{},{},{},{:e},{:e},{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
+            r.t_s,
+            x[0],
+            x[1],
+            x[2],
+            x[3],
+            x[4],
+            x[5],
+            r.nav.mass_kg,
+            r.alpha_c,
+            r.beta_c,
+            r.alpha_a,
+            r.beta_a,
+            r.pointing_err_rad,
+            r.torque_b_nm[0],
+            r.torque_b_nm[1],
+            r.torque_b_nm[2],
+            w[0],
+            w[1],
+            w[2],
+            r.n0p_m_s2
+        )?;
+        Ok(())
+    }
+
+    fn interval(&mut self, i: &UpdateInfo) -> anyhow::Result<()> {
+        writeln!(
+            self.guidance,
+            "{},{},{},{},{},{},{},{},{},{:e},{:e},{:e},{}",
+            i.k,
+            i.t_s,
+            i.tau,
+            i.tau_next,
+            i.tf_s,
+            i.t_final_pred_s,
+            i.dtf_s,
+            i.dr_m,
+            i.dv_m_s,
+            i.dmu,
+            i.max_dalpha_rad,
+            i.max_dbeta_rad,
+            u8::from(i.last)
+        )?;
+        // Flush at each guidance interval so an interrupted run keeps what it recorded.
+        self.guidance.flush()?;
+        self.records.flush()?;
+        Ok(())
+    }
+}
+
+/// Default run folder: `runs/<scenario stem>-<unix seconds>-<pid>`.
+pub fn default_run_dir(scenario: &Path) -> PathBuf {
+    let stem = scenario
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("run");
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    PathBuf::from("runs").join(format!("{stem}-{secs}-{}", std::process::id()))
+}
+
+/// Loads (or computes) the tables a scenario needs.
+pub fn tables_for(sc: &Scenario, cache: &Path) -> anyhow::Result<Arc<GuidanceTables>> {
+    let (t, outcome, _) = tables::load_or_compute(cache, &sc.mission, &sc.tables)?;
+    if let tables::CacheOutcome::Miss { reason: Some(r) } = outcome {
+        eprintln!("rig: cache file rejected, recomputed: {r}");
+    }
+    Ok(Arc::new(t))
+}
+
+/// Runs one scenario in process into `out` (or the default folder).
+pub fn run(file: &Path, cache: &Path, json: bool, out: Option<&Path>) -> anyhow::Result<()> {
+    let sc = Scenario::load(file)?;
+    let tables = tables_for(&sc, cache)?;
+    let dir = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| default_run_dir(file));
+    let mut sink = FolderSink::create(&dir, &sc)?;
+    let mut lp = ClosedLoop::new(&sc, tables)?;
+    let result = lp.run(&mut sink)?;
+    sink.finish(&result)?;
+    if json {
+        let mut v = serde_json::to_value(&result)?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert("run_dir".into(), dir.display().to_string().into());
+        }
+        println!("{}", serde_json::to_string(&v)?);
+    } else {
+        println!(
+            "final errors: dr {:.4} km, dphi {:.3e} deg, dv_r {:.4} m/s, dv_t {:.4} m/s, dv_n {:.3e} m/s; t_f {:.4} d",
+            result.dr_km, result.dphi_deg, result.dvr_m_s, result.dvt_m_s, result.dvn_m_s, result.tf_days
+        );
+        println!(
+            "{} ticks, {} guidance intervals, tau=1 reached: {}, wall {:.2} s ({:.3} us/tick); folder {}",
+            result.ticks,
+            result.guidance_intervals,
+            result.reached_tau1,
+            result.wall_s,
+            result.wall_s * 1e6 / result.ticks.max(1) as f64,
+            dir.display()
+        );
+    }
+    Ok(())
+}
