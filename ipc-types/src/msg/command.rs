@@ -217,6 +217,19 @@ impl GuidanceCommand {
         self.validate_body()
     }
 
+    /// [s] length of the plant step that starts at `t_s` under this command, and whether it
+    /// is the last one: the control period, or the remainder up to the cut-off when this is
+    /// the final interval and the cut-off falls within the period (a partial last step).
+    /// The plant, the attitude controller and the wheels all use this one rule, in process
+    /// and across processes.
+    pub fn step_dt(&self, t_s: f64, period_s: f64) -> (f64, bool) {
+        if self.final_interval != 0 && t_s + period_s >= self.cutoff_t_s {
+            ((self.cutoff_t_s - t_s).max(0.0), true)
+        } else {
+            (period_s, false)
+        }
+    }
+
     /// A command with header `header`, window `window` and samples from `f` (see
     /// [`Self::fill_from`]).
     pub fn sampled(

@@ -201,6 +201,20 @@ impl OnlineGuidance {
         self.state.finished
     }
 
+    /// Called at every plant tick with the tick time and the measured polar state: runs
+    /// [`Self::update`] when a sampling time is due (t ≥ t_k), otherwise does nothing.
+    pub fn poll(
+        &mut self,
+        t_s: f64,
+        x_si: &[f64; 6],
+        cmd: &mut GuidanceCommand,
+    ) -> Result<Option<UpdateInfo>, OnlineError> {
+        if self.state.finished || t_s < self.state.t_next_s {
+            return Ok(None);
+        }
+        self.update(x_si, cmd).map(Some)
+    }
+
     /// One sampling step at t_k = [`Self::next_sampling_s`] with the measured polar state
     /// `x_si` = `[r m, ξ rad, φ rad, v_r, v_t, v_n m/s]`; writes the command of the interval
     /// into `cmd` (header untouched) and returns what it computed.

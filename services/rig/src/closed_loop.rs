@@ -173,7 +173,6 @@ pub struct ClosedLoop {
     dt: f64,
     record_every: u64,
     stop_t: f64,
-    t_cut: f64,
     mu: f64,
     r_geo: f64,
 }
@@ -203,7 +202,6 @@ impl ClosedLoop {
             dt,
             record_every,
             stop_t,
-            t_cut: f64::INFINITY,
             mu: sc.mission.mu_m3_s2,
             r_geo: sc.mission.r_geo_m,
         })
@@ -221,14 +219,11 @@ impl ClosedLoop {
                 break;
             }
             let nav = self.plant.navigation();
-            if !self.guidance.finished() && t >= self.guidance.next_sampling_s() {
-                let info = self
-                    .guidance
-                    .update(&nav.polar, &mut self.cmd)
-                    .with_context(|| format!("guidance at t = {t} s"))?;
-                if info.last {
-                    self.t_cut = self.cmd.cutoff_t_s;
-                }
+            if let Some(info) = self
+                .guidance
+                .poll(t, &nav.polar, &mut self.cmd)
+                .with_context(|| format!("guidance at t = {t} s"))?
+            {
                 sink.interval(&info)?;
             }
             let (alpha_c, beta_c) = self.cmd.angles_at(t);
@@ -239,11 +234,8 @@ impl ClosedLoop {
                 phi_rad: nav.polar[2],
             };
             let out = self.controller.step(&input, alpha_c, beta_c);
-            let mut dt = self.dt;
-            if t + dt >= self.t_cut {
-                dt = self.t_cut - t;
-                done = true;
-            }
+            let (dt, last) = self.cmd.step_dt(t, self.dt);
+            done = last;
             let w: WheelOutput = self.wheels.step(
                 dt.max(1e-9),
                 [out.torque_b_nm.x, out.torque_b_nm.y, out.torque_b_nm.z],
