@@ -37,6 +37,33 @@ pub struct Scenario {
     pub initial: InitialConfig,
     /// Run settings.
     pub run: RunConfig,
+    /// Monte Carlo dispersions (used by `rig mc`; zero = none).
+    pub dispersions: DispersionConfig,
+}
+
+/// Monte Carlo dispersions, all Gaussian with zero mean (paper, MC row of Table 1). Run i of
+/// a campaign draws from a generator seeded by (`seed`, i). All zero by default (no
+/// dispersion); `scenarios/mc.toml` sets the paper's values.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DispersionConfig {
+    /// Number of runs of the campaign (paper: 100).
+    pub runs: u32,
+    /// Campaign seed.
+    pub seed: u64,
+    /// [m] σ of the initial radius (paper: 10 km).
+    pub r0_sigma_m: f64,
+    /// [deg] σ of the initial latitude (paper: 0.085°).
+    pub phi0_sigma_deg: f64,
+    /// [m/s] σ of the initial velocity error magnitude, direction uniform on the sphere
+    /// (paper: 30 m/s).
+    pub v0_sigma_m_s: f64,
+    /// [deg] σ of each initial 3-2-1 Euler angle (paper: 10°).
+    pub euler_sigma_deg: f64,
+    /// [deg/s] σ of each initial body rate (paper: 10°/s).
+    pub omega_sigma_deg_s: f64,
+    /// [-] σ of each thrust fluctuation coefficient ã_k, eq. 54 (paper: 0.01).
+    pub thrust_coeff_sigma: f64,
 }
 
 /// Initial conditions: the nominal LEO state (eq. 8) plus deterministic errors.
