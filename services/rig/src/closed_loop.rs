@@ -240,13 +240,13 @@ impl ClosedLoop {
                 dt.max(1e-9),
                 [out.torque_b_nm.x, out.torque_b_nm.y, out.torque_b_nm.z],
             );
-            for k in 0..3 {
-                max_torque[k] = max_torque[k].max(w.torque_b_nm[k].abs());
+            for (m, tq) in max_torque.iter_mut().zip(w.torque_b_nm) {
+                *m = m.max(tq.abs());
             }
             if t >= 3600.0 {
                 max_err_1h = max_err_1h.max(out.principal_angle_rad);
             }
-            if self.tick % self.record_every == 0 {
+            if self.tick.is_multiple_of(self.record_every) {
                 let (alpha_a, beta_a) =
                     attitude::actual_thrust_angles(&input.dcm_body_eci, nav.polar[1], nav.polar[2]);
                 sink.tick(&TickRecord {
