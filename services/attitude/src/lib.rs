@@ -354,6 +354,19 @@ pub struct Output {
     pub valid: bool,
 }
 
+/// Evolving state of a [`Controller`] (serde), see [`Controller::snapshot`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ControllerState {
+    /// Previous commanded attitude (rows = commanded body axes in ECI), rate feedforward.
+    pub prev_dcm_cmd: Option<[[f64; 3]; 3]>,
+    /// Steps taken.
+    pub ticks: u64,
+    /// Saturated steps per axis.
+    pub saturated_ticks: [u64; 3],
+    /// Steps with invalid input.
+    pub invalid_ticks: u64,
+}
+
 /// The PD-RM controller: configuration, gains and a few counters (no allocation per step).
 #[derive(Debug, Clone)]
 pub struct Controller {
@@ -412,6 +425,35 @@ impl Controller {
     /// Number of steps with a non-finite input (zero torque was commanded).
     pub fn invalid_ticks(&self) -> u64 {
         self.invalid_ticks
+    }
+
+    /// The controller's evolving state (previous `R_c` for the rate feedforward, counters),
+    /// for a checkpoint.
+    pub fn snapshot(&self) -> ControllerState {
+        ControllerState {
+            prev_dcm_cmd: self.prev_dcm_cmd.map(|m| {
+                [
+                    [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+                    [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+                    [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+                ]
+            }),
+            ticks: self.ticks,
+            saturated_ticks: self.saturated_ticks,
+            invalid_ticks: self.invalid_ticks,
+        }
+    }
+
+    /// Continues from a [`Self::snapshot`].
+    pub fn restore(&mut self, st: &ControllerState) {
+        self.prev_dcm_cmd = st.prev_dcm_cmd.map(|r| {
+            Matrix3::new(
+                r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
+            )
+        });
+        self.ticks = st.ticks;
+        self.saturated_ticks = st.saturated_ticks;
+        self.invalid_ticks = st.invalid_ticks;
     }
 
     /// Clears the counters.

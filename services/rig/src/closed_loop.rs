@@ -22,7 +22,12 @@ use ipc_types::GuidanceCommand;
 use nalgebra::{Matrix3, Vector3};
 use plant::{Navigation, Plant, PlantConfig, PlantState};
 use serde::{Deserialize, Serialize};
-use wheels::{WheelModel, WheelOutput, Wheels};
+use wheels::{WheelModel, WheelOutput, Wheels, WheelsSnapshot};
+
+use attitude::ControllerState;
+use guidance::online::OnlineState;
+use ipc_types::{CommandWindow, Header};
+use plant::PlantCheckpoint;
 
 use crate::scenario::Scenario;
 
@@ -82,13 +87,150 @@ pub struct TickRecord {
     pub n0p_m_s2: f64,
 }
 
-/// Where a run's records go (files, memory, nowhere). Called only on recorded ticks and
-/// at guidance updates, never on every tick.
+/// Where a run's records go (files, memory, nowhere). Called only on recorded ticks, at
+/// guidance updates and at the checkpoint, never on every tick.
 pub trait Sink {
     /// A recorded tick.
     fn tick(&mut self, r: &TickRecord) -> anyhow::Result<()>;
     /// A guidance update.
     fn interval(&mut self, info: &UpdateInfo) -> anyhow::Result<()>;
+    /// The loop's checkpoint at `run.checkpoint_at_tau` (default: dropped).
+    fn checkpoint(&mut self, _c: &LoopCheckpoint) -> anyhow::Result<()> {
+        Ok(())
+    }
+}
+
+/// Version of [`LoopCheckpoint`]'s layout.
+pub const CHECKPOINT_VERSION: u32 = 1;
+
+/// A guidance command in serializable form.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CommandSnapshot {
+    /// Header (tick, t, stamp, seq).
+    pub header: (u64, f64, u64, u64),
+    /// Window and bookkeeping.
+    pub interval_j: u64,
+    /// [s] window start.
+    pub t_start_s: f64,
+    /// [s] window end.
+    pub t_end_s: f64,
+    /// τ at the start.
+    pub tau_start: f64,
+    /// τ at the end.
+    pub tau_end: f64,
+    /// [s] t_f^(j).
+    pub tf_s: f64,
+    /// [s] cut-off (final interval).
+    pub cutoff_t_s: f64,
+    /// Samples in use.
+    pub n_samples: u32,
+    /// Final interval flag.
+    pub final_interval: bool,
+    /// [rad] α samples (all COMMAND_SAMPLES).
+    pub alpha_rad: Vec<f64>,
+    /// [rad] β samples.
+    pub beta_rad: Vec<f64>,
+}
+
+impl CommandSnapshot {
+    /// Copies a command.
+    pub fn of(c: &GuidanceCommand) -> Self {
+        Self {
+            header: (c.header.tick, c.header.t_s, c.header.stamp_ns, c.header.seq),
+            interval_j: c.interval_j,
+            t_start_s: c.t_start_s,
+            t_end_s: c.t_end_s,
+            tau_start: c.tau_start,
+            tau_end: c.tau_end,
+            tf_s: c.tf_s,
+            cutoff_t_s: c.cutoff_t_s,
+            n_samples: c.n_samples,
+            final_interval: c.final_interval != 0,
+            alpha_rad: c.alpha_rad.to_vec(),
+            beta_rad: c.beta_rad.to_vec(),
+        }
+    }
+
+    /// Rebuilds the command (validated like any received command).
+    pub fn to_command(&self) -> anyhow::Result<GuidanceCommand> {
+        if self.alpha_rad.len() != ipc_types::COMMAND_SAMPLES
+            || self.beta_rad.len() != ipc_types::COMMAND_SAMPLES
+        {
+            bail!(
+                "checkpoint command has {} samples, this build carries {}",
+                self.alpha_rad.len(),
+                ipc_types::COMMAND_SAMPLES
+            );
+        }
+        let mut c = GuidanceCommand::ZERO;
+        c.header = Header::new(self.header.0, self.header.1, self.header.2, self.header.3);
+        if self.n_samples == 0 {
+            return Ok(c); // before the first guidance update
+        }
+        let w = CommandWindow {
+            interval_j: self.interval_j,
+            t_start_s: self.t_start_s,
+            t_end_s: self.t_end_s,
+            tau_start: self.tau_start,
+            tau_end: self.tau_end,
+            tf_s: self.tf_s,
+            n_samples: self.n_samples,
+            final_interval: self.final_interval,
+            cutoff_t_s: self.cutoff_t_s,
+        };
+        let mut k = 0usize;
+        c.fill_from(&w, |_| {
+            let v = (self.alpha_rad[k], self.beta_rad[k]);
+            k += 1;
+            v
+        })?;
+        Ok(c)
+    }
+}
+
+/// Everything the loop needs to continue bit for bit from the start of a tick.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LoopCheckpoint {
+    /// [`CHECKPOINT_VERSION`].
+    pub version: u32,
+    /// Key of the guidance tables the run used (a checkpoint is refused with other tables).
+    pub tables_key: u64,
+    /// Next tick index.
+    pub tick: u64,
+    /// Truth plant.
+    pub plant: PlantCheckpoint,
+    /// Online guidance.
+    pub guidance: OnlineState,
+    /// Current command.
+    pub cmd: CommandSnapshot,
+    /// Attitude controller.
+    pub controller: ControllerState,
+    /// Wheels.
+    pub wheels: WheelsSnapshot,
+}
+
+impl LoopCheckpoint {
+    /// Writes the checkpoint (bincode, exact bits).
+    pub fn write(&self, path: &std::path::Path) -> anyhow::Result<()> {
+        let bytes = bincode::serialize(self)?;
+        std::fs::write(path, bytes).with_context(|| format!("{}", path.display()))
+    }
+
+    /// Reads a checkpoint written by [`Self::write`].
+    pub fn read(path: &std::path::Path) -> anyhow::Result<Self> {
+        let bytes =
+            std::fs::read(path).with_context(|| format!("checkpoint {}", path.display()))?;
+        let c: Self = bincode::deserialize(&bytes)
+            .with_context(|| format!("checkpoint {}: not a checkpoint file", path.display()))?;
+        if c.version != CHECKPOINT_VERSION {
+            bail!(
+                "checkpoint {}: version {} (this build reads {CHECKPOINT_VERSION})",
+                path.display(),
+                c.version
+            );
+        }
+        Ok(c)
+    }
 }
 
 /// A sink that drops everything.
@@ -173,6 +315,9 @@ pub struct ClosedLoop {
     dt: f64,
     record_every: u64,
     stop_t: f64,
+    checkpoint_tau: f64,
+    checkpoint_done: bool,
+    tables_key: u64,
     mu: f64,
     r_geo: f64,
 }
@@ -192,6 +337,7 @@ impl ClosedLoop {
         } else {
             max_t
         };
+        let tables_key = guidance::tables::cache_key(&tables.params, &tables.options);
         Ok(Self {
             plant,
             guidance: OnlineGuidance::new(tables, sc.guidance),
@@ -202,9 +348,48 @@ impl ClosedLoop {
             dt,
             record_every,
             stop_t,
+            checkpoint_tau: sc.run.checkpoint_at_tau,
+            checkpoint_done: false,
+            tables_key,
             mu: sc.mission.mu_m3_s2,
             r_geo: sc.mission.r_geo_m,
         })
+    }
+
+    /// The loop at the start of its next tick.
+    pub fn checkpoint(&self) -> LoopCheckpoint {
+        LoopCheckpoint {
+            version: CHECKPOINT_VERSION,
+            tables_key: self.tables_key,
+            tick: self.tick,
+            plant: self.plant.checkpoint(),
+            guidance: *self.guidance.state(),
+            cmd: CommandSnapshot::of(&self.cmd),
+            controller: self.controller.snapshot(),
+            wheels: self.wheels.snapshot(),
+        }
+    }
+
+    /// A loop that continues from `c` (a segment of a longer run).
+    pub fn from_checkpoint(
+        sc: &Scenario,
+        tables: Arc<GuidanceTables>,
+        c: &LoopCheckpoint,
+    ) -> anyhow::Result<Self> {
+        let key = guidance::tables::cache_key(&tables.params, &tables.options);
+        if c.tables_key != key {
+            bail!("checkpoint was written with guidance tables {:016x}, this scenario uses {key:016x}", c.tables_key);
+        }
+        let mut lp = Self::new(sc, tables.clone())?;
+        lp.plant = Plant::from_checkpoint(&plant_config(sc, &tables), &c.plant)
+            .context("plant checkpoint")?;
+        lp.guidance = OnlineGuidance::with_state(tables, sc.guidance, c.guidance);
+        *lp.cmd = c.cmd.to_command()?;
+        lp.controller.restore(&c.controller);
+        lp.wheels = Wheels::restore(&sc.wheels, &c.wheels).context("wheels checkpoint")?;
+        lp.tick = c.tick;
+        lp.checkpoint_done = true;
+        Ok(lp)
     }
 
     /// Runs to the cut-off (τ = 1) or the stop time, feeding `sink`.
@@ -217,6 +402,14 @@ impl ClosedLoop {
             let t = self.tick as f64 * self.dt;
             if t >= self.stop_t {
                 break;
+            }
+            if !self.checkpoint_done
+                && self.checkpoint_tau > 0.0
+                && t >= self.guidance.next_sampling_s()
+                && self.guidance.state().tau_next >= self.checkpoint_tau
+            {
+                self.checkpoint_done = true;
+                sink.checkpoint(&self.checkpoint())?;
             }
             let nav = self.plant.navigation();
             if let Some(info) = self

@@ -17,7 +17,7 @@ use anyhow::Context;
 use guidance::online::UpdateInfo;
 use guidance::tables::{self, GuidanceTables};
 
-use crate::closed_loop::{ClosedLoop, RunResult, Sink, TickRecord};
+use crate::closed_loop::{ClosedLoop, LoopCheckpoint, RunResult, Sink, TickRecord};
 use crate::scenario::Scenario;
 
 /// Writes a run folder as the run goes.
@@ -119,6 +119,10 @@ impl Sink for FolderSink {
         self.records.flush()?;
         Ok(())
     }
+
+    fn checkpoint(&mut self, c: &LoopCheckpoint) -> anyhow::Result<()> {
+        c.write(&self.dir.join("checkpoint.bin"))
+    }
 }
 
 /// Default run folder: `runs/<scenario stem>-<unix seconds>-<pid>`.
@@ -143,15 +147,25 @@ pub fn tables_for(sc: &Scenario, cache: &Path) -> anyhow::Result<Arc<GuidanceTab
     Ok(Arc::new(t))
 }
 
-/// Runs one scenario in process into `out` (or the default folder).
-pub fn run(file: &Path, cache: &Path, json: bool, out: Option<&Path>) -> anyhow::Result<()> {
+/// Runs one scenario in process into `out` (or the default folder), from its start or
+/// from a checkpoint written by an earlier run of the same scenario.
+pub fn run(
+    file: &Path,
+    cache: &Path,
+    json: bool,
+    out: Option<&Path>,
+    from: Option<&Path>,
+) -> anyhow::Result<()> {
     let sc = Scenario::load(file)?;
     let tables = tables_for(&sc, cache)?;
     let dir = out
         .map(Path::to_path_buf)
         .unwrap_or_else(|| default_run_dir(file));
     let mut sink = FolderSink::create(&dir, &sc)?;
-    let mut lp = ClosedLoop::new(&sc, tables)?;
+    let mut lp = match from {
+        Some(p) => ClosedLoop::from_checkpoint(&sc, tables, &LoopCheckpoint::read(p)?)?,
+        None => ClosedLoop::new(&sc, tables)?,
+    };
     let result = lp.run(&mut sink)?;
     sink.finish(&result)?;
     if json {

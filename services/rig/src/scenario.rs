@@ -97,6 +97,9 @@ pub struct RunConfig {
     pub max_duration_days: f64,
     /// [d] stop early at this simulation time (a shortened run for tests); 0 = fly to τ = 1.
     pub stop_after_days: f64,
+    /// [-] write `checkpoint.bin` at the first guidance sampling time with τ_k ≥ this
+    /// (e.g. 0.995, the start of the final approach); 0 = none.
+    pub checkpoint_at_tau: f64,
 }
 
 impl Default for RunConfig {
@@ -106,6 +109,7 @@ impl Default for RunConfig {
             record_every_s: 600.0,
             max_duration_days: 60.0,
             stop_after_days: 0.0,
+            checkpoint_at_tau: 0.0,
         }
     }
 }

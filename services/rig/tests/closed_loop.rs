@@ -9,7 +9,7 @@ use std::sync::{Arc, OnceLock};
 use guidance::online::UpdateInfo;
 use guidance::tables::{self, GuidanceTables};
 use plant::{Plant, PlantConfig, PlantState, ThrustPointing};
-use rig::closed_loop::{ClosedLoop, NullSink, RunResult, Sink, TickRecord};
+use rig::closed_loop::{ClosedLoop, LoopCheckpoint, NullSink, RunResult, Sink, TickRecord};
 use rig::scenario::Scenario;
 
 fn scenarios() -> PathBuf {
@@ -44,9 +44,66 @@ fn run(sc: &Scenario) -> RunResult {
         .unwrap()
 }
 
+struct CheckpointSink(Option<LoopCheckpoint>);
+
+impl Sink for CheckpointSink {
+    fn tick(&mut self, _r: &TickRecord) -> anyhow::Result<()> {
+        Ok(())
+    }
+    fn interval(&mut self, _info: &UpdateInfo) -> anyhow::Result<()> {
+        Ok(())
+    }
+    fn checkpoint(&mut self, c: &LoopCheckpoint) -> anyhow::Result<()> {
+        self.0 = Some(c.clone());
+        Ok(())
+    }
+}
+
+/// The full GP run, with a checkpoint taken at τ = 0.995 (taking it changes nothing).
+fn gp_full() -> &'static (RunResult, LoopCheckpoint) {
+    static R: OnceLock<(RunResult, LoopCheckpoint)> = OnceLock::new();
+    R.get_or_init(|| {
+        let mut sc = gp();
+        sc.run.checkpoint_at_tau = 0.995;
+        let mut sink = CheckpointSink(None);
+        let r = ClosedLoop::new(&sc, tables_for(&sc))
+            .unwrap()
+            .run(&mut sink)
+            .unwrap();
+        (r, sink.0.expect("checkpoint at tau 0.995"))
+    })
+}
+
 fn gp_result() -> &'static RunResult {
-    static R: OnceLock<RunResult> = OnceLock::new();
-    R.get_or_init(|| run(&gp()))
+    &gp_full().0
+}
+
+/// A segment started from the checkpoint (file round trip included) ends bit-identical to
+/// the uninterrupted run: the basis of real-time segments of the final approach.
+#[test]
+fn segment_from_checkpoint_is_bit_identical() {
+    let (full, ck) = gp_full();
+    let path = std::env::temp_dir().join(format!("gp-ck-{}.bin", std::process::id()));
+    ck.write(&path).unwrap();
+    let back = LoopCheckpoint::read(&path).unwrap();
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(&back, ck);
+    // The first sampling time at or beyond 0.995: within one 2-hour interval (Δτ ≈ 0.00166).
+    assert!(back.guidance.tau_next >= 0.995 && back.guidance.tau_next < 0.995 + 7200.0 / 4.3e6);
+    let sc = gp();
+    let seg = ClosedLoop::from_checkpoint(&sc, tables_for(&sc), &back)
+        .unwrap()
+        .run(&mut NullSink)
+        .unwrap();
+    for i in 0..6 {
+        assert_eq!(
+            seg.final_polar[i].to_bits(),
+            full.final_polar[i].to_bits(),
+            "component {i}"
+        );
+    }
+    assert_eq!(seg.ticks, full.ticks);
+    assert_eq!(seg.tf_days.to_bits(), full.tf_days.to_bits());
 }
 
 /// Issue 3 bounds for the GP case, the paper's GP row or better (paper: −0.010 km,

@@ -3,8 +3,15 @@
 //! wheels along the body axes (speed, momentum, limits, friction, quantization, dead time,
 //! lag, over-speed fault).
 //!
-//! This crate is the model only: deterministic, allocation-free [`WheelModel::step`] over
-//! plain data; no IPC, no clock, no I/O.
+//! The models are deterministic, allocation-free [`WheelModel::step`]s over plain data; no
+//! IPC, no clock, no I/O.
+//!
+//! ## Hardware wheels
+//! The same step can drive real wheels over a serial line (issue 7):
+//! [`protocol`] (pure: SLIP framing, CRC-16/IBM-SDLC, NSP-style addressed frames, fixed-point
+//! payloads), [`serial`] (a tty in termios raw mode), [`driver`] ([`driver::SerialWheels`],
+//! the backend behind `wheels --backend serial`), [`sim`] (the wheel side of the protocol
+//! over [`RealisticWheels`]) and [`pty`] (a pseudo-terminal for the `wheel-sim` binary).
 //!
 //! ## Sign convention
 //! The request is the torque the attitude controller wants **on the body** (body axes, N m).
@@ -41,8 +48,14 @@
 mod ideal;
 mod realistic;
 
+pub mod driver;
+pub mod protocol;
+pub mod pty;
+pub mod serial;
+pub mod sim;
+
 pub use ideal::{IdealConfig, IdealWheels};
-pub use realistic::{RealisticConfig, RealisticWheels, DELAY_CAPACITY};
+pub use realistic::{RealisticConfig, RealisticState, RealisticWheels, DELAY_CAPACITY};
 
 use serde::{Deserialize, Serialize};
 
@@ -59,6 +72,20 @@ pub const FAULT_INVALID_STEP: u32 = 1 << 9;
 /// Fault bit (this step only): the dead-time line was full and a command was applied early
 /// (more than [`DELAY_CAPACITY`] commands within one dead time).
 pub const FAULT_DELAY_OVERFLOW: u32 = 1 << 10;
+/// Fault bit (hardware backend, this step): wheel `i` did not confirm this tick's set-point
+/// (no valid reply within the retries, a NACK, or telemetry showing an older set-point); its
+/// torque is reported as 0 (`FAULT_NO_REPLY[i]`). See [`driver`].
+pub const FAULT_NO_REPLY: [u32; N_WHEELS] = [1 << 12, 1 << 13, 1 << 14];
+/// Fault bit (hardware backend, this step): with [`FAULT_NO_REPLY`], replies of wheel `i`
+/// failed the CRC or the framing (`FAULT_CRC[i]`). A corrupted reply recovered by a retry is
+/// only counted.
+pub const FAULT_CRC: [u32; N_WHEELS] = [1 << 16, 1 << 17, 1 << 18];
+/// Fault bit: wheel `i` reports a stall — its rotor does not turn under motor torque
+/// (`FAULT_STUCK[i]`).
+pub const FAULT_STUCK: [u32; N_WHEELS] = [1 << 20, 1 << 21, 1 << 22];
+/// Fault bit (hardware backend, this step): the serial device is gone; the wheels' torque is
+/// reported as 0 and their speeds as last known.
+pub const FAULT_DRIVER_OFFLINE: u32 = 1 << 24;
 
 /// Limit flag: the torque clip at `u_max` acted.
 pub const LIMIT_CLIP: u8 = 1 << 0;
@@ -178,6 +205,40 @@ impl Wheels {
             WheelModelKind::Ideal => Wheels::Ideal(IdealWheels::new(config.ideal)?),
             WheelModelKind::Realistic => Wheels::Realistic(RealisticWheels::new(config.realistic)?),
         })
+    }
+}
+
+/// Checkpoint of a [`Wheels`] model (serde).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum WheelsSnapshot {
+    /// The ideal model has no state.
+    Ideal,
+    /// The realistic model's state.
+    Realistic(RealisticState),
+}
+
+impl Wheels {
+    /// The model's evolving state.
+    pub fn snapshot(&self) -> WheelsSnapshot {
+        match self {
+            Wheels::Ideal(_) => WheelsSnapshot::Ideal,
+            Wheels::Realistic(w) => WheelsSnapshot::Realistic(w.snapshot()),
+        }
+    }
+
+    /// Rebuilds the model of `config` from a snapshot of the same kind.
+    pub fn restore(config: &WheelsConfig, snap: &WheelsSnapshot) -> Result<Self, WheelsError> {
+        match (config.model, snap) {
+            (WheelModelKind::Ideal, WheelsSnapshot::Ideal) => Wheels::new(config),
+            (WheelModelKind::Realistic, WheelsSnapshot::Realistic(st)) => Ok(Wheels::Realistic(
+                RealisticWheels::restore(config.realistic, st)?,
+            )),
+            _ => Err(WheelsError::InvalidConfig {
+                name: "model",
+                value: f64::NAN,
+                reason: "the checkpoint was written with another wheel model",
+            }),
+        }
     }
 }
 

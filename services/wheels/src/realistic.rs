@@ -159,6 +159,27 @@ impl RealisticConfig {
     }
 }
 
+/// The evolving state of [`RealisticWheels`] (serde), see [`RealisticWheels::snapshot`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RealisticState {
+    /// [rad/s] wheel speeds.
+    pub omega_rad_s: [f64; N_WHEELS],
+    /// [N m] first-order lag states.
+    pub lag_nm: [f64; N_WHEELS],
+    /// [N m] command out of the dead time.
+    pub active_cmd_nm: [f64; N_WHEELS],
+    /// [s] release times of the commands in flight (ring buffer, `DELAY_CAPACITY` long).
+    pub pending_s: Vec<f64>,
+    /// [N m] commands in flight.
+    pub pending_cmd: Vec<[f64; N_WHEELS]>,
+    /// Ring head.
+    pub pending_head: usize,
+    /// Ring length.
+    pub pending_len: usize,
+    /// Latched fault bits.
+    pub latched: u32,
+}
+
 /// Three wheels, wheel `i` along body axis `i`.
 ///
 /// Per wheel and per step, the body-torque request `M_i` becomes the motor torque through:
@@ -210,6 +231,42 @@ impl RealisticWheels {
             latched: 0,
             config,
         })
+    }
+
+    /// Everything that evolves (speeds, lag, command in flight, latched faults), for a
+    /// checkpoint; [`Self::restore`] continues bit for bit.
+    pub fn snapshot(&self) -> RealisticState {
+        RealisticState {
+            omega_rad_s: self.omega_rad_s,
+            lag_nm: self.lag_nm,
+            active_cmd_nm: self.active_cmd_nm,
+            pending_s: self.pending_s.to_vec(),
+            pending_cmd: self.pending_cmd.to_vec(),
+            pending_head: self.pending_head,
+            pending_len: self.pending_len,
+            latched: self.latched,
+        }
+    }
+
+    /// Rebuilds a model from its configuration and a [`Self::snapshot`].
+    pub fn restore(config: RealisticConfig, st: &RealisticState) -> Result<Self, WheelsError> {
+        let mut w = Self::new(config)?;
+        if st.pending_s.len() != DELAY_CAPACITY || st.pending_cmd.len() != DELAY_CAPACITY {
+            return Err(WheelsError::InvalidConfig {
+                name: "snapshot.pending",
+                value: st.pending_s.len() as f64,
+                reason: "dead-time buffer length differs from DELAY_CAPACITY",
+            });
+        }
+        w.omega_rad_s = st.omega_rad_s;
+        w.lag_nm = st.lag_nm;
+        w.active_cmd_nm = st.active_cmd_nm;
+        w.pending_s.copy_from_slice(&st.pending_s);
+        w.pending_cmd.copy_from_slice(&st.pending_cmd);
+        w.pending_head = st.pending_head % DELAY_CAPACITY;
+        w.pending_len = st.pending_len.min(DELAY_CAPACITY);
+        w.latched = st.latched;
+        Ok(w)
     }
 
     /// The configuration in use.
