@@ -55,6 +55,10 @@ enum Command {
         /// Run folder (default runs/<scenario>-<time>-<pid>).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Start from a checkpoint written by an earlier run of this scenario
+        /// (`[run] checkpoint_at_tau`).
+        #[arg(long)]
+        from_checkpoint: Option<PathBuf>,
     },
     /// Check the first-order time-of-flight law against re-solved optimal paths, and the
     /// linear neighboring extremal against the terminal conditions.
@@ -92,9 +96,10 @@ fn main() -> ExitCode {
             inprocess,
             json,
             out,
+            from_checkpoint,
         } => {
             if *inprocess {
-                run::run(file, &cache, *json, out.as_deref())
+                run::run(file, &cache, *json, out.as_deref(), from_checkpoint.as_deref())
             } else {
                 Err(UsageError(
                     "rig run: only --inprocess is available in this build (the four-process lockstep mode is issue 4)".into(),
