@@ -3,8 +3,11 @@
 #![deny(missing_docs)]
 
 pub mod closed_loop;
+pub mod mc;
 pub mod neighboring;
 pub mod nominal;
+pub mod plots;
+pub mod report;
 pub mod run;
 pub mod scenario;
 

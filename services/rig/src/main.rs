@@ -60,6 +60,10 @@ enum Command {
         #[arg(long)]
         from_checkpoint: Option<PathBuf>,
     },
+    /// Monte Carlo campaign of a scenario's [dispersions] (Table 1, MC row), or `merge`.
+    Mc(rig::mc::McCli),
+    /// Table 1 report, CSV and plots of a run or campaign folder, from its recorded files.
+    Report(rig::report::ReportCli),
     /// Check the first-order time-of-flight law against re-solved optimal paths, and the
     /// linear neighboring extremal against the terminal conditions.
     CheckNeighboring {
@@ -88,6 +92,8 @@ fn main() -> ExitCode {
             json,
             force,
         } => nominal::run(scenario.as_deref(), &cache, *json, *force),
+        Command::Mc(a) => rig::mc::main(a, &cache),
+        Command::Report(a) => rig::report::main(a, &cache),
         Command::CheckNeighboring { scenario, json } => {
             neighboring::run(scenario.as_deref(), &cache, *json)
         }

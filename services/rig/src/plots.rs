@@ -1,0 +1,242 @@
+//! PNG time-history plots in the style of the paper's figures (plotters, bitmap backend,
+//! text through ab_glyph with a TrueType font read from the system — no fontconfig).
+//!
+//! The font is the first of `$HIL_RIG_FONT` and the usual DejaVu Sans / Liberation Sans
+//! paths that exists (Debian: package `fonts-dejavu-core`).
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use anyhow::{anyhow, bail};
+use plotters::prelude::*;
+
+/// Font family name the plots use (registered by [`ensure_font`]).
+const FAMILY: &str = "sans-serif";
+
+/// Candidate font files, after `$HIL_RIG_FONT`.
+const FONT_PATHS: [&str; 5] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/usr/share/fonts/liberation-sans/LiberationSans-Regular.ttf",
+];
+
+/// Registers the plots' font once; the error names what was tried.
+pub fn ensure_font() -> anyhow::Result<()> {
+    static DONE: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    let r = DONE.get_or_init(|| {
+        let mut tried: Vec<PathBuf> = Vec::new();
+        if let Some(p) = std::env::var_os("HIL_RIG_FONT") {
+            tried.push(PathBuf::from(p));
+        }
+        tried.extend(FONT_PATHS.iter().map(PathBuf::from));
+        for p in &tried {
+            if let Ok(bytes) = std::fs::read(p) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font(FAMILY, FontStyle::Normal, bytes).is_ok() {
+                    return Ok(p.clone());
+                }
+            }
+        }
+        Err(format!(
+            "no usable TrueType font for the plots (tried {}): install fonts-dejavu-core or set HIL_RIG_FONT",
+            tried
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ))
+    });
+    match r {
+        Ok(_) => Ok(()),
+        Err(m) => bail!("{m}"),
+    }
+}
+
+/// One curve: (x, y) points.
+pub type Curve = Vec<(f64, f64)>;
+
+/// A time-history figure: thin lines for the runs, a thick black line for the nominal.
+pub struct Figure<'a> {
+    /// Title (caption).
+    pub title: &'a str,
+    /// x-axis label with unit.
+    pub x_label: &'a str,
+    /// y-axis label with unit.
+    pub y_label: &'a str,
+    /// The runs' curves.
+    pub runs: &'a [Curve],
+    /// Legend text of the runs (e.g. "MC runs (100)").
+    pub runs_label: &'a str,
+    /// Nominal (optimal) curve, drawn over the runs.
+    pub nominal: Option<&'a Curve>,
+    /// Legend text of the nominal curve.
+    pub nominal_label: &'a str,
+    /// Add a second panel with x in [x_min, zoom_to] (the paper's insets on the first days).
+    pub zoom_to: Option<f64>,
+}
+
+fn err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
+    move |e| anyhow!("{}: {e}", path.display())
+}
+
+/// Range of the points with x in [x0, x1], padded by 4 % (a flat curve gets ±1 or ±10 %).
+fn y_range<'a>(curves: impl Iterator<Item = &'a Curve>, x0: f64, x1: f64) -> (f64, f64) {
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for c in curves {
+        for &(x, y) in c {
+            if x >= x0 && x <= x1 && y.is_finite() {
+                lo = lo.min(y);
+                hi = hi.max(y);
+            }
+        }
+    }
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    if hi - lo <= 1e-12 * hi.abs().max(lo.abs()) {
+        let d = if hi == 0.0 { 1.0 } else { 0.1 * hi.abs() };
+        return (lo - d, hi + d);
+    }
+    let pad = 0.04 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+fn x_range<'a>(curves: impl Iterator<Item = &'a Curve>) -> (f64, f64) {
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for c in curves {
+        for &(x, _) in c {
+            lo = lo.min(x);
+            hi = hi.max(x);
+        }
+    }
+    if !lo.is_finite() || hi <= lo {
+        return (0.0, 1.0);
+    }
+    (lo, hi)
+}
+
+/// Axis tick labels with as many significant digits as the axis span needs.
+fn tick_label(v: &f64, span: f64) -> String {
+    let a = v.abs();
+    if a != 0.0 && !(1e-3..1e6).contains(&a) {
+        return format!("{v:.2e}");
+    }
+    let digits = if span <= 0.0 {
+        2
+    } else {
+        (2.0 - span.log10().floor()).clamp(0.0, 8.0) as usize
+    };
+    format!("{v:.digits$}")
+}
+
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    fig: &Figure,
+    caption: &str,
+    xr: (f64, f64),
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let all = fig.runs.iter().chain(fig.nominal);
+    let yr = y_range(all, xr.0, xr.1);
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, (FAMILY, 26))
+        .margin(14)
+        .x_label_area_size(56)
+        .y_label_area_size(96)
+        .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)?;
+    let (xs, ys) = (xr.1 - xr.0, yr.1 - yr.0);
+    chart
+        .configure_mesh()
+        .x_desc(fig.x_label)
+        .y_desc(fig.y_label)
+        .label_style((FAMILY, 17))
+        .axis_desc_style((FAMILY, 20))
+        .x_label_formatter(&|v| tick_label(v, xs))
+        .y_label_formatter(&|v| tick_label(v, ys))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(205, 205, 205))
+        .draw()?;
+    let n = fig.runs.len();
+    let width = if n > 20 { 1 } else { 2 };
+    for (k, c) in fig.runs.iter().enumerate() {
+        let color = Palette99::pick(k).mix(if n > 20 { 0.55 } else { 0.9 });
+        let pts = c.iter().copied().filter(|(x, _)| *x >= xr.0 && *x <= xr.1);
+        let s = chart.draw_series(LineSeries::new(pts, color.stroke_width(width)))?;
+        if k == 0 && !fig.runs_label.is_empty() {
+            s.label(fig.runs_label).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+            });
+        }
+    }
+    if let Some(nom) = fig.nominal {
+        let pts = nom
+            .iter()
+            .copied()
+            .filter(|(x, _)| *x >= xr.0 && *x <= xr.1);
+        chart
+            .draw_series(LineSeries::new(pts, BLACK.stroke_width(2)))?
+            .label(fig.nominal_label)
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK.stroke_width(2)));
+    }
+    let labelled = (n > 0 && !fig.runs_label.is_empty()) || fig.nominal.is_some();
+    if labelled {
+        chart
+            .configure_series_labels()
+            .label_font((FAMILY, 17))
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.85))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()?;
+    }
+    Ok(())
+}
+
+/// Draws `fig` into a PNG at `path` (1400×800, or 1400×1300 with the zoom panel).
+pub fn draw(path: &Path, fig: &Figure) -> anyhow::Result<()> {
+    ensure_font()?;
+    let e = err(path);
+    let xr = x_range(fig.runs.iter().chain(fig.nominal));
+    let size = if fig.zoom_to.is_some() {
+        (1400, 1300)
+    } else {
+        (1400, 800)
+    };
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    match fig.zoom_to {
+        Some(z) => {
+            let (top, bottom) = root.split_vertically(760);
+            panel(&top, fig, fig.title, xr).map_err(&e)?;
+            let zoom = format!("zoom on the first {} days", tick_label(&(z - xr.0), z));
+            panel(&bottom, fig, &zoom, (xr.0, z.min(xr.1))).map_err(&e)?;
+        }
+        None => panel(&root, fig, fig.title, xr).map_err(&e)?,
+    }
+    root.present().map_err(&e)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_labels_carry_the_digits_the_span_needs() {
+        assert_eq!(tick_label(&50.31, 60.0), "50.3");
+        assert_eq!(tick_label(&0.125, 0.5), "0.125");
+        assert_eq!(tick_label(&2.0e-5, 1e-4), "2.00e-5");
+        assert_eq!(tick_label(&0.0, 1e-4), "0.000000");
+    }
+
+    #[test]
+    fn y_range_pads_and_handles_flat_curves() {
+        let c: Curve = vec![(0.0, 1.0), (1.0, 3.0), (2.0, 100.0)];
+        let (lo, hi) = y_range([&c].into_iter(), 0.0, 1.0);
+        assert!(lo < 1.0 && hi > 3.0 && hi < 4.0, "{lo} {hi}");
+        let flat: Curve = vec![(0.0, 0.0), (1.0, 0.0)];
+        assert_eq!(y_range([&flat].into_iter(), 0.0, 1.0), (-1.0, 1.0));
+    }
+}

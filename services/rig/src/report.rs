@@ -1,0 +1,797 @@
+//! Reports of runs and campaigns (`rig report DIR`, and the end of `rig mc`): the paper's
+//! Table 1 layout beside the paper's numbers (text and Markdown), a CSV per campaign and
+//! PNG plots in the style of the paper's figures:
+//!
+//! | file | content |
+//! |---|---|
+//! | `report.txt`, `report.md` | Table 1: GP row, MC mean row, MC σ row, each beside the paper's |
+//! | `runs.csv` | campaign: one row per run — draw, final errors, run figures, error |
+//! | `plots/fig02_radius.png` … `fig05_alpha.png` | optimal r, v_r, v_t, α (figs. 2–5, from the tables' nominal) |
+//! | `plots/fig07_n0p.png` … `fig16_principal_angle.png` | n0ᵖ, altitude, latitude, v_r, v_t, v_n, M_x, M_y, M_z, principal angle between R and R_c (figs. 7–16, from the recorded `records.csv`) |
+//!
+//! Everything is regenerated from the recorded files: a folder can be reported again at
+//! any time, and `rig mc merge` output is reported like any campaign.
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use guidance::tables::GuidanceTables;
+use serde::Serialize;
+
+use crate::closed_loop::RunResult;
+use crate::mc::{sample_run, Campaign, CampaignSummary, Quantities, RunStatus};
+use crate::plots::{self, Curve, Figure};
+use crate::run::tables_for;
+use crate::scenario::Scenario;
+
+/// Table 1 of the paper, GP row: Δr_f −0.010 km, Δφ_f −5.9e−9°, Δv_rf −0.050 m/s,
+/// Δv_tf −0.375 m/s, Δv_nf 3.3e−5 m/s, t_f 50.36 d.
+pub const PAPER_GP: Quantities = Quantities {
+    dr_km: -0.010,
+    dphi_deg: -5.9e-9,
+    dvr_m_s: -0.050,
+    dvt_m_s: -0.375,
+    dvn_m_s: 3.3e-5,
+    tf_days: 50.36,
+};
+
+/// Table 1 of the paper, MC mean row (100 runs).
+pub const PAPER_MC_MEAN: Quantities = Quantities {
+    dr_km: -1.687,
+    dphi_deg: -4.2e-8,
+    dvr_m_s: -0.120,
+    dvt_m_s: -0.856,
+    dvn_m_s: 1.9e-3,
+    tf_days: 50.40,
+};
+
+/// Table 1 of the paper, MC standard-deviation row.
+pub const PAPER_MC_STD: Quantities = Quantities {
+    dr_km: 11.945,
+    dphi_deg: 3.1e-7,
+    dvr_m_s: 1.102,
+    dvt_m_s: 1.774,
+    dvn_m_s: 1.6e-3,
+    tf_days: 0.21,
+};
+
+/// One σ bound: name, the quantity it reads, the bound, its unit.
+pub type StdBound = (&'static str, fn(&Quantities) -> f64, f64, &'static str);
+
+/// Issue 6 bounds on the campaign's spreads (the paper's, rounded): σ Δr_f ≤ 12 km,
+/// σ Δv_rf ≤ 1.1 m/s, σ Δv_tf ≤ 1.8 m/s, σ t_f ≤ 0.21 d.
+pub const STD_BOUNDS: [StdBound; 4] = [
+    ("σ Δr_f", |q| q.dr_km, 12.0, "km"),
+    ("σ Δv_rf", |q| q.dvr_m_s, 1.1, "m/s"),
+    ("σ Δv_tf", |q| q.dvt_m_s, 1.8, "m/s"),
+    ("σ t_f", |q| q.tf_days, 0.21, "d"),
+];
+
+const HEADERS: [&str; 6] = [
+    "Δr_f (km)",
+    "Δφ_f (deg)",
+    "Δv_rf (m/s)",
+    "Δv_tf (m/s)",
+    "Δv_nf (m/s)",
+    "t_f (d)",
+];
+
+/// A number with three significant-ish digits: fixed for 0.01 ≤ |v| < 1e5, else exponent.
+pub fn fmt_num(v: f64) -> String {
+    let a = v.abs();
+    if v == 0.0 {
+        "0".into()
+    } else if (1e-2..1e5).contains(&a) {
+        format!("{v:.3}")
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
+/// The rows of a Table 1 report.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Table1 {
+    /// GP row of this rig (a single run's errors), with its label.
+    pub gp: Option<(String, Quantities)>,
+    /// MC mean and σ of this rig and the number of runs they are over.
+    pub mc: Option<(Quantities, Quantities, u32)>,
+}
+
+impl Table1 {
+    fn rows(&self) -> Vec<(String, Quantities)> {
+        let mut rows = Vec::new();
+        if let Some((label, q)) = &self.gp {
+            rows.push((format!("GP        {label}"), *q));
+            rows.push(("GP        paper".into(), PAPER_GP));
+        }
+        if let Some((m, s, n)) = &self.mc {
+            rows.push((format!("MC mean   rig ({n} runs)"), *m));
+            rows.push(("MC mean   paper (100 runs)".into(), PAPER_MC_MEAN));
+            rows.push((format!("MC σ      rig ({n} runs)"), *s));
+            rows.push(("MC σ      paper (100 runs)".into(), PAPER_MC_STD));
+        }
+        rows
+    }
+
+    /// Plain-text table.
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        let _ = write!(s, "{:<28}", "Table 1");
+        for h in HEADERS {
+            let _ = write!(s, "{h:>13}");
+        }
+        s.push('\n');
+        for (label, q) in self.rows() {
+            let _ = write!(s, "{label:<28}");
+            for v in q.to_array() {
+                let _ = write!(s, "{:>13}", fmt_num(v));
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    /// Markdown table.
+    pub fn markdown(&self) -> String {
+        let mut s = String::from("| Table 1 |");
+        for h in HEADERS {
+            let _ = write!(s, " {h} |");
+        }
+        s.push_str("\n|---|");
+        s.push_str(&"---:|".repeat(HEADERS.len()));
+        s.push('\n');
+        for (label, q) in self.rows() {
+            let label = label.split_whitespace().collect::<Vec<_>>().join(" ");
+            let _ = write!(s, "| {label} |");
+            for v in q.to_array() {
+                let _ = write!(s, " {} |", fmt_num(v));
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    /// The issue's σ bounds, one line each (`ok` / `EXCEEDED`).
+    pub fn bound_lines(&self) -> Vec<String> {
+        let Some((_, s, _)) = &self.mc else {
+            return Vec::new();
+        };
+        STD_BOUNDS
+            .iter()
+            .map(|(name, get, max, unit)| {
+                let v = get(s);
+                let verdict = if v <= *max { "ok" } else { "EXCEEDED" };
+                format!(
+                    "{name} = {} {unit} (bound {max} {unit}): {verdict}",
+                    fmt_num(v)
+                )
+            })
+            .collect()
+    }
+}
+
+/// The per-tick columns the plots use, read from a run's `records.csv`.
+#[derive(Clone, Debug, Default)]
+pub struct RunRecords {
+    /// Run index (None: GP or a single run).
+    pub index: Option<u32>,
+    /// [d] time.
+    pub t_days: Vec<f64>,
+    /// [m] radius.
+    pub r_m: Vec<f64>,
+    /// [rad] latitude.
+    pub phi_rad: Vec<f64>,
+    /// [m/s] radial velocity.
+    pub vr_m_s: Vec<f64>,
+    /// [m/s] transverse velocity.
+    pub vt_m_s: Vec<f64>,
+    /// [m/s] normal velocity.
+    pub vn_m_s: Vec<f64>,
+    /// [N m] applied body torques.
+    pub torque_nm: [Vec<f64>; 3],
+    /// [rad] principal angle between R and R_c.
+    pub pointing_err_rad: Vec<f64>,
+    /// [m/s²] n0ᵖ (eq. 54).
+    pub n0p_m_s2: Vec<f64>,
+}
+
+impl RunRecords {
+    /// Reads `dir/records.csv` (columns found by header name).
+    pub fn load(dir: &Path, index: Option<u32>) -> anyhow::Result<Self> {
+        let p = dir.join("records.csv");
+        let text = fs::read_to_string(&p).with_context(|| format!("{}", p.display()))?;
+        let mut lines = text.lines();
+        let header: HashMap<&str, usize> = lines
+            .next()
+            .unwrap_or("")
+            .split(',')
+            .enumerate()
+            .map(|(k, h)| (h.trim(), k))
+            .collect();
+        let col = |name: &str| -> anyhow::Result<usize> {
+            header
+                .get(name)
+                .copied()
+                .with_context(|| format!("{}: no column `{name}`", p.display()))
+        };
+        let c = [
+            col("t_s")?,
+            col("r_m")?,
+            col("phi_rad")?,
+            col("vr_m_s")?,
+            col("vt_m_s")?,
+            col("vn_m_s")?,
+            col("mx_nm")?,
+            col("my_nm")?,
+            col("mz_nm")?,
+            col("pointing_err_rad")?,
+            col("n0p_m_s2")?,
+        ];
+        let mut r = Self {
+            index,
+            ..Self::default()
+        };
+        let width = header.len();
+        for line in lines {
+            let f: Vec<&str> = line.split(',').collect();
+            if f.len() != width {
+                continue; // a row cut by an interrupted run
+            }
+            let v: Result<Vec<f64>, _> = c.iter().map(|&k| f[k].trim().parse::<f64>()).collect();
+            let Ok(v) = v else { continue };
+            r.t_days.push(v[0] / frames::consts::DAY_S);
+            r.r_m.push(v[1]);
+            r.phi_rad.push(v[2]);
+            r.vr_m_s.push(v[3]);
+            r.vt_m_s.push(v[4]);
+            r.vn_m_s.push(v[5]);
+            for k in 0..3 {
+                r.torque_nm[k].push(v[6 + k]);
+            }
+            r.pointing_err_rad.push(v[9]);
+            r.n0p_m_s2.push(v[10]);
+        }
+        Ok(r)
+    }
+
+    fn curve(&self, y: &[f64], f: impl Fn(f64) -> f64) -> Curve {
+        self.t_days
+            .iter()
+            .zip(y)
+            .map(|(t, v)| (*t, f(*v)))
+            .collect()
+    }
+}
+
+/// Nominal (optimal) histories from the tables, against t in days: r (m), v_r, v_t (m/s),
+/// α (rad), at `n` points evenly spaced in τ.
+fn nominal_histories(tables: &GuidanceTables, n: usize) -> [Curve; 4] {
+    let du = tables.units.du_m;
+    let vu = tables.units.vu_m_s();
+    let tf_days = tables.tf_s() / frames::consts::DAY_S;
+    let mut out: [Curve; 4] = Default::default();
+    for k in 0..=n {
+        let tau = k as f64 / n as f64;
+        let p = tables.nominal_at(tau);
+        let t = tau * tf_days;
+        out[0].push((t, p.x[0] * du));
+        out[1].push((t, p.x[3] * vu));
+        out[2].push((t, p.x[4] * vu));
+        out[3].push((t, p.u[0]));
+    }
+    out
+}
+
+/// Points of the nominal curves of figs. 2–5 (enough for ~100 per revolution).
+const NOMINAL_POINTS: usize = 40_000;
+/// [d] the paper's zoom window on the torques (figs. 13 and 15 insets).
+const ZOOM_DAYS: f64 = 5.0;
+
+fn map(c: &Curve, f: impl Fn(f64) -> f64) -> Curve {
+    c.iter().map(|(t, v)| (*t, f(*v))).collect()
+}
+
+/// Writes figs. 2–5 (the optimal transfer) into `plots`.
+pub fn nominal_figures(tables: &GuidanceTables, plots: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let [r, vr, vt, alpha] = nominal_histories(tables, NOMINAL_POINTS);
+    let t = "t (days)";
+    let figs: [(&str, &str, &str, Curve); 4] = [
+        (
+            "fig02_radius.png",
+            "Fig. 2 — optimal time history of the radius",
+            "r (km)",
+            map(&r, |v| v / 1e3),
+        ),
+        (
+            "fig03_radial_velocity.png",
+            "Fig. 3 — optimal time history of the radial velocity",
+            "v_r (km/s)",
+            map(&vr, |v| v / 1e3),
+        ),
+        (
+            "fig04_transverse_velocity.png",
+            "Fig. 4 — optimal time history of the transverse velocity",
+            "v_t (km/s)",
+            map(&vt, |v| v / 1e3),
+        ),
+        (
+            "fig05_alpha.png",
+            "Fig. 5 — optimal time history of the thrust pointing angle α",
+            "α (deg)",
+            map(&alpha, f64::to_degrees),
+        ),
+    ];
+    let mut out = Vec::new();
+    for (file, title, y, c) in figs {
+        let p = plots.join(file);
+        plots::draw(
+            &p,
+            &Figure {
+                title,
+                x_label: t,
+                y_label: y,
+                runs: &[],
+                runs_label: "",
+                nominal: Some(&c),
+                nominal_label: "optimal (nominal)",
+                zoom_to: None,
+            },
+        )?;
+        out.push(p);
+    }
+    Ok(out)
+}
+
+/// Writes figs. 7–16 (time histories of the runs) into `plots`; `what` names the runs in
+/// titles and legends ("MC campaign", "run").
+pub fn run_figures(
+    runs: &[RunRecords],
+    tables: &GuidanceTables,
+    r_earth_m: f64,
+    what: &str,
+    plots: &Path,
+) -> anyhow::Result<Vec<PathBuf>> {
+    let [r, vr, vt, _] = nominal_histories(tables, NOMINAL_POINTS / 4);
+    let nom_h = map(&r, |v| (v - r_earth_m) / 1e3);
+    let nom_vr = vr;
+    let nom_vt = map(&vt, |v| v / 1e3);
+    let label = if runs.len() == 1 {
+        what.to_string()
+    } else {
+        format!("{what}: {} runs", runs.len())
+    };
+    let curves = |f: &dyn Fn(&RunRecords) -> Curve| runs.iter().map(f).collect::<Vec<_>>();
+    type Spec<'a> = (
+        &'a str,
+        String,
+        &'a str,
+        Vec<Curve>,
+        Option<&'a Curve>,
+        bool,
+    );
+    let specs: Vec<Spec> = vec![
+        (
+            "fig07_n0p.png",
+            format!("Fig. 7 — thrust acceleration parameter n0ᵖ (eq. 54), {what}"),
+            "n0ᵖ (mm/s²)",
+            curves(&|r| r.curve(&r.n0p_m_s2, |v| v * 1e3)),
+            None,
+            false,
+        ),
+        (
+            "fig08_altitude.png",
+            format!("Fig. 8 — altitude, {what}"),
+            "h = r − R_E (km)",
+            curves(&|r| r.curve(&r.r_m, |v| (v - r_earth_m) / 1e3)),
+            Some(&nom_h),
+            false,
+        ),
+        (
+            "fig09_latitude.png",
+            format!("Fig. 9 — latitude, {what}"),
+            "φ (deg)",
+            curves(&|r| r.curve(&r.phi_rad, f64::to_degrees)),
+            None,
+            false,
+        ),
+        (
+            "fig10_radial_velocity.png",
+            format!("Fig. 10 — radial velocity, {what}"),
+            "v_r (m/s)",
+            curves(&|r| r.curve(&r.vr_m_s, |v| v)),
+            Some(&nom_vr),
+            false,
+        ),
+        (
+            "fig11_transverse_velocity.png",
+            format!("Fig. 11 — transverse velocity, {what}"),
+            "v_t (km/s)",
+            curves(&|r| r.curve(&r.vt_m_s, |v| v / 1e3)),
+            Some(&nom_vt),
+            false,
+        ),
+        (
+            "fig12_normal_velocity.png",
+            format!("Fig. 12 — normal velocity, {what}"),
+            "v_n (m/s)",
+            curves(&|r| r.curve(&r.vn_m_s, |v| v)),
+            None,
+            false,
+        ),
+        (
+            "fig13_torque_mx.png",
+            format!("Fig. 13 — torque component M_x, {what}"),
+            "M_x (N m)",
+            curves(&|r| r.curve(&r.torque_nm[0], |v| v)),
+            None,
+            true,
+        ),
+        (
+            "fig14_torque_my.png",
+            format!("Fig. 14 — torque component M_y, {what}"),
+            "M_y (N m)",
+            curves(&|r| r.curve(&r.torque_nm[1], |v| v)),
+            None,
+            true,
+        ),
+        (
+            "fig15_torque_mz.png",
+            format!("Fig. 15 — torque component M_z, {what}"),
+            "M_z (N m)",
+            curves(&|r| r.curve(&r.torque_nm[2], |v| v)),
+            None,
+            true,
+        ),
+        (
+            "fig16_principal_angle.png",
+            format!("Fig. 16 — principal angle between R and R_c, {what}"),
+            "principal angle (deg)",
+            curves(&|r| r.curve(&r.pointing_err_rad, f64::to_degrees)),
+            None,
+            true,
+        ),
+    ];
+    let mut out = Vec::new();
+    for (file, title, y, runs_c, nominal, zoom) in &specs {
+        let p = plots.join(file);
+        plots::draw(
+            &p,
+            &Figure {
+                title,
+                x_label: "t (days)",
+                y_label: y,
+                runs: runs_c,
+                runs_label: &label,
+                nominal: *nominal,
+                nominal_label: "optimal (nominal)",
+                zoom_to: zoom.then_some(ZOOM_DAYS),
+            },
+        )?;
+        out.push(p);
+    }
+    Ok(out)
+}
+
+/// What a report wrote.
+#[derive(Clone, Debug, Serialize)]
+pub struct ReportOutput {
+    /// The folder reported.
+    pub dir: String,
+    /// "campaign" or "run".
+    pub kind: &'static str,
+    /// The table.
+    pub table: Table1,
+    /// The issue's σ bound checks (campaigns).
+    pub bounds: Vec<String>,
+    /// Campaign summary (campaigns).
+    pub summary: Option<CampaignSummary>,
+    /// Plot files written.
+    pub plots: Vec<String>,
+    /// Report text (also in `report.txt`).
+    pub text: String,
+}
+
+/// Writes the report of a run folder (`result.json`) or a campaign folder
+/// (`campaign.json`); `plots` = false skips the PNG files.
+pub fn write_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result<ReportOutput> {
+    if dir.join("campaign.json").is_file() {
+        campaign_report(dir, cache, with_plots)
+    } else if dir.join("result.json").is_file() {
+        run_report(dir, cache, with_plots)
+    } else {
+        bail!(crate::UsageError(format!(
+            "{}: neither a campaign folder (campaign.json) nor a run folder (result.json)",
+            dir.display()
+        )))
+    }
+}
+
+fn write_text(dir: &Path, text: &str, md: &str) -> anyhow::Result<()> {
+    fs::write(dir.join("report.txt"), text).with_context(|| format!("{}", dir.display()))?;
+    fs::write(dir.join("report.md"), md).with_context(|| format!("{}", dir.display()))?;
+    Ok(())
+}
+
+fn run_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result<ReportOutput> {
+    let p = dir.join("result.json");
+    let result: RunResult =
+        serde_json::from_str(&fs::read_to_string(&p).with_context(|| format!("{}", p.display()))?)
+            .with_context(|| format!("{}", p.display()))?;
+    let table = Table1 {
+        gp: Some(("this run".into(), Quantities::of(&result))),
+        mc: None,
+    };
+    let mut text = format!("Run {}\n\n", dir.display());
+    text.push_str(&table.text());
+    let _ = writeln!(
+        text,
+        "\ntau = 1 reached: {}; {} ticks; {} guidance intervals; loop wall {:.2} s",
+        result.reached_tau1, result.ticks, result.guidance_intervals, result.wall_s
+    );
+    let md = format!("# Run `{}`\n\n{}", dir.display(), table.markdown());
+    write_text(dir, &text, &md)?;
+    let mut plot_files = Vec::new();
+    if with_plots {
+        let sc = Scenario::load(&dir.join("scenario.resolved.toml"))?;
+        let tables = tables_for(&sc, cache)?;
+        let pdir = dir.join("plots");
+        fs::create_dir_all(&pdir)?;
+        plot_files.extend(nominal_figures(&tables, &pdir)?);
+        let rec = RunRecords::load(dir, None)?;
+        plot_files.extend(run_figures(
+            &[rec],
+            &tables,
+            sc.mission.r_earth_m,
+            "run",
+            &pdir,
+        )?);
+    }
+    Ok(ReportOutput {
+        dir: dir.display().to_string(),
+        kind: "run",
+        table,
+        bounds: Vec::new(),
+        summary: None,
+        plots: plot_files.iter().map(|p| p.display().to_string()).collect(),
+        text,
+    })
+}
+
+/// `runs.csv`: one row per run of the campaign, in index order.
+fn runs_csv(c: &Campaign, base: &Scenario) -> String {
+    let mut s = String::from(
+        "index,status,dr_km,dphi_deg,dvr_m_s,dvt_m_s,dvn_m_s,tf_days,reached_tau1,ticks,guidance_intervals,wall_s,max_mx_nm,max_my_nm,max_mz_nm,max_pointing_err_deg_after_1h,mass_final_kg,dr0_m,dphi0_deg,dv0_r_m_s,dv0_t_m_s,dv0_n_m_s,euler_psi_deg,euler_theta_deg,euler_phi_deg,omega0_x_deg_s,omega0_y_deg_s,omega0_z_deg_s,error\n",
+    );
+    for i in c.id.indices() {
+        let sc = sample_run(base, i);
+        let d = &sc.initial;
+        let draw = format!(
+            "{},{},{},{},{},{},{},{},{},{},{}",
+            d.dr0_m,
+            d.dphi0_deg,
+            d.dv0_rtn_m_s[0],
+            d.dv0_rtn_m_s[1],
+            d.dv0_rtn_m_s[2],
+            d.euler_321_deg[0],
+            d.euler_321_deg[1],
+            d.euler_321_deg[2],
+            d.omega0_deg_s[0],
+            d.omega0_deg_s[1],
+            d.omega0_deg_s[2]
+        );
+        match c.entries.get(&i) {
+            None => {
+                let _ = writeln!(s, "{i},missing,,,,,,,,,,,,,,,,{draw},");
+            }
+            Some(e) => match (&e.status, &e.result) {
+                (RunStatus::Ok, Some(r)) => {
+                    let _ = writeln!(
+                        s,
+                        "{i},ok,{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{draw},",
+                        r.dr_km,
+                        r.dphi_deg,
+                        r.dvr_m_s,
+                        r.dvt_m_s,
+                        r.dvn_m_s,
+                        r.tf_days,
+                        r.reached_tau1,
+                        r.ticks,
+                        r.guidance_intervals,
+                        r.wall_s,
+                        r.max_torque_nm[0],
+                        r.max_torque_nm[1],
+                        r.max_torque_nm[2],
+                        r.max_pointing_err_deg_after_1h,
+                        r.mass_final_kg
+                    );
+                }
+                _ => {
+                    let msg = e
+                        .error
+                        .clone()
+                        .unwrap_or_default()
+                        .replace(['"', '\n'], " ");
+                    let _ = writeln!(s, "{i},failed,,,,,,,,,,,,,,,,{draw},\"{msg}\"");
+                }
+            },
+        }
+    }
+    s
+}
+
+fn campaign_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result<ReportOutput> {
+    let c = Campaign::load(dir)?;
+    let base = Scenario::load(&dir.join("base.resolved.toml"))?;
+    let mut summary = c.summary();
+    // Keep the wall time of the invocation that wrote summary.json, if any.
+    if let Ok(t) = fs::read_to_string(dir.join("summary.json")) {
+        if let Ok(old) = serde_json::from_str::<CampaignSummary>(&t) {
+            summary.wall_s = old.wall_s;
+        }
+    }
+    let table = Table1 {
+        gp: summary.gp.map(|q| ("rig".to_string(), q)),
+        mc: Some((summary.mean, summary.std, summary.completed)),
+    };
+    let bounds = table.bound_lines();
+    let mut text = format!(
+        "Campaign {} (seed {}, {} runs{})\n\n",
+        dir.display(),
+        c.id.seed,
+        c.id.runs,
+        c.id.shard.map_or(String::new(), |s| format!(", shard {s}"))
+    );
+    text.push_str(&table.text());
+    text.push('\n');
+    let _ = writeln!(
+        text,
+        "runs {}: completed {}, failed {}, reached tau = 1: {} of {}{}",
+        summary.runs,
+        summary.completed,
+        summary.failed,
+        summary.reached_tau1,
+        summary.completed,
+        match summary.gp_reached_tau1 {
+            Some(b) => format!("; GP reached tau = 1: {b}"),
+            None => String::new(),
+        }
+    );
+    if !summary.not_reached_tau1.is_empty() {
+        let _ = writeln!(
+            text,
+            "did not reach tau = 1: runs {:?}",
+            summary.not_reached_tau1
+        );
+    }
+    for f in &summary.failures {
+        let _ = writeln!(
+            text,
+            "FAILED run {}: {}",
+            f.index.map_or("gp".to_string(), |i| i.to_string()),
+            f.error
+        );
+    }
+    for b in &bounds {
+        let _ = writeln!(text, "{b}");
+    }
+    let _ = writeln!(
+        text,
+        "wall time {:.1} s (this invocation); sum of the runs' loop times {:.1} s",
+        summary.wall_s, summary.runs_wall_s
+    );
+    let mut md = format!(
+        "# Campaign `{}`\n\nSeed {}, {} runs; completed {}, failed {}, reached τ = 1: {}.\n\n",
+        dir.display(),
+        c.id.seed,
+        summary.runs,
+        summary.completed,
+        summary.failed,
+        summary.reached_tau1
+    );
+    md.push_str(&table.markdown());
+    md.push('\n');
+    for b in &bounds {
+        let _ = writeln!(md, "- {b}");
+    }
+    write_text(dir, &text, &md)?;
+    fs::write(dir.join("runs.csv"), runs_csv(&c, &base))?;
+    let mut plot_files = Vec::new();
+    if with_plots {
+        let tables = tables_for(&base, cache)?;
+        let pdir = dir.join("plots");
+        fs::create_dir_all(&pdir)?;
+        plot_files.extend(nominal_figures(&tables, &pdir)?);
+        let mut recs = Vec::new();
+        for (i, e) in &c.entries {
+            if e.status != RunStatus::Ok {
+                continue;
+            }
+            let rd = dir.join(&e.run_dir);
+            if rd.join("records.csv").is_file() {
+                recs.push(RunRecords::load(&rd, Some(*i))?);
+            }
+        }
+        if !recs.is_empty() {
+            plot_files.extend(run_figures(
+                &recs,
+                &tables,
+                base.mission.r_earth_m,
+                "MC campaign",
+                &pdir,
+            )?);
+        }
+    }
+    Ok(ReportOutput {
+        dir: dir.display().to_string(),
+        kind: "campaign",
+        table,
+        bounds,
+        summary: Some(summary),
+        plots: plot_files.iter().map(|p| p.display().to_string()).collect(),
+        text,
+    })
+}
+
+/// `rig report` arguments.
+#[derive(clap::Args, Debug)]
+pub struct ReportCli {
+    /// A run folder (`rig run --out`) or a campaign folder (`rig mc`, `rig mc merge`).
+    pub dir: PathBuf,
+    /// Skip the PNG plots (tables and CSV only).
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Print one JSON object (table, bounds, summary, plot files) instead of the text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `rig report DIR`.
+pub fn main(cli: &ReportCli, cache: &Path) -> anyhow::Result<()> {
+    let out = write_report(&cli.dir, cache, !cli.no_plots)?;
+    if cli.json {
+        println!("{}", serde_json::to_string(&out)?);
+    } else {
+        print!("{}", out.text);
+        if !out.plots.is_empty() {
+            println!(
+                "{} plots in {}",
+                out.plots.len(),
+                cli.dir.join("plots").display()
+            );
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn table_shows_the_papers_rows_beside_ours() {
+        let t = Table1 {
+            gp: Some(("rig".into(), PAPER_GP)),
+            mc: Some((PAPER_MC_MEAN, PAPER_MC_STD, 100)),
+        };
+        let s = t.text();
+        // The paper's numbers as printed in Table 1.
+        for v in [
+            "-0.010", "-5.90e-9", "50.360", "-1.687", "11.945", "1.60e-3", "0.210",
+        ] {
+            assert!(s.contains(v), "{v} missing in\n{s}");
+        }
+        assert_eq!(s.lines().count(), 7, "{s}");
+        let md = t.markdown();
+        assert_eq!(md.lines().count(), 8, "{md}");
+        // The paper's own σ row passes three bounds and exceeds σ Δv_rf ≤ 1.1 (1.102).
+        let b = t.bound_lines();
+        assert_eq!(
+            b.iter().filter(|l| l.ends_with("EXCEEDED")).count(),
+            1,
+            "{b:?}"
+        );
+    }
+}
