@@ -48,6 +48,11 @@
 mod ideal;
 mod realistic;
 
+pub mod driver;
+pub mod protocol;
+pub mod pty;
+pub mod serial;
+pub mod sim;
 
 pub use ideal::{IdealConfig, IdealWheels};
 pub use realistic::{RealisticConfig, RealisticState, RealisticWheels, DELAY_CAPACITY};

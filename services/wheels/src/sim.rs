@@ -1,0 +1,371 @@
+//! The wheel side of the protocol: three simulated wheels on one bus, each a
+//! [`RealisticWheels`] model answering [`Request`]s. Pure (no I/O, no clock); the
+//! `wheel-sim` binary puts it behind a pseudo-terminal and injects faults around it.
+//!
+//! # Time
+//! The model of wheel `i` advances only when wheel `i` takes a new set-point, by the set-point's
+//! hold time (`hold_us`, the control period): the simulated wheel runs in the driver's
+//! simulation time, so a lockstep run is deterministic and equals the in-process model up to
+//! the payload quantization. A set-point repeated with the same `seq` (a retry) is
+//! acknowledged without being applied again. A wheel that gets no set-point does not move
+//! (unlike a flight wheel, which would keep running its last set-point in wall time).
+//!
+//! # Per wheel
+//! Wheel `i` (address `addresses[i]`) is the axis-`i` wheel of its own [`RealisticWheels`]
+//! instance, fed `[0, …, −u, …, 0]`: the model's wheels are independent (limits, friction,
+//! dead time and lag act per wheel), so this is the axis-`i` result of the three-wheel model.
+//!
+//! Modes: torque — the set-point is the motor torque `u`; speed — `u = J_s (Ω_set − Ω)/τ_s`
+//! (a proportional speed loop of time constant `speed_loop_time_constant_s`, evaluated at the
+//! start of the hold); idle — `u = 0` (through the model's dead time and lag).
+//!
+//! A *stuck* wheel (seized rotor, `stuck[i]`) keeps its initial speed: the motor torque after
+//! the clip and deadband is reported with an equal and opposite friction (no torque reaches
+//! the body) and [`WHEEL_FAULT_STALL`] is set while `|u|` exceeds the breakaway friction.
+
+use serde::{Deserialize, Serialize};
+
+use crate::protocol::message::SetPoint;
+use crate::protocol::message::{
+    to_fixed, Mode, Reply, Request, StandardTelemetry, MOMENTUM_UNITS_PER_NMS, PROTOCOL_VERSION,
+    SPEED_UNITS_PER_RAD_S, TEMPERATURE_UNITS_PER_DEG_C, TORQUE_UNITS_PER_NM, WHEEL_FAULT_OVERSPEED,
+    WHEEL_FAULT_STALL,
+};
+use crate::protocol::Frame;
+use crate::{
+    check_positive, RealisticConfig, RealisticWheels, WheelModel, WheelsError, FAULT_OVERSPEED,
+    LIMIT_CLIP, LIMIT_DEADBAND, N_WHEELS,
+};
+
+/// Parameters of the simulated wheels (the `wheel-sim --config FILE` TOML).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// The wheel model (shared by the three wheels). Default: HR16-class
+    /// [`RealisticConfig::default`].
+    pub realistic: RealisticConfig,
+    /// Bus addresses of the wheels along body x, y, z. Default `[1, 2, 3]`.
+    pub addresses: [u8; N_WHEELS],
+    /// \[s\] time constant `τ_s` of the speed mode's proportional loop. Default 1.0 (choice).
+    pub speed_loop_time_constant_s: f64,
+    /// \[°C\] temperature reported (the model has no thermal state). Default 20.
+    pub temperature_deg_c: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            realistic: RealisticConfig::default(),
+            addresses: [1, 2, 3],
+            speed_loop_time_constant_s: 1.0,
+            temperature_deg_c: 20.0,
+        }
+    }
+}
+
+/// What the simulated bus did (for the simulator's report).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct SimCounters {
+    /// Requests addressed to one of our wheels.
+    pub requests: u64,
+    /// Set-points applied (model steps).
+    pub set_points: u64,
+    /// Set-points repeated with a known `seq` (acknowledged, not applied).
+    pub duplicates: u64,
+    /// Requests refused with a NACK.
+    pub nacks: u64,
+}
+
+/// Per-wheel state of the last applied step (SI).
+#[derive(Debug, Clone, Copy, Default)]
+struct Last {
+    speed_rad_s: f64,
+    momentum_nms: f64,
+    motor_nm: f64,
+    friction_nm: f64,
+    limit_flags: u8,
+    stall: bool,
+}
+
+/// Three protocol-speaking wheels (module doc).
+#[derive(Debug, Clone)]
+pub struct WheelSim {
+    cfg: SimConfig,
+    wheels: [RealisticWheels; N_WHEELS],
+    stuck: [bool; N_WHEELS],
+    mode: [Mode; N_WHEELS],
+    last_seq: [Option<u16>; N_WHEELS],
+    last: [Last; N_WHEELS],
+    bus_seq: Option<u16>,
+    bus_ticks: u64,
+    counters: SimCounters,
+}
+
+impl WheelSim {
+    /// Validates `cfg`; `stuck[i]` seizes wheel `i`.
+    pub fn new(cfg: SimConfig, stuck: [bool; N_WHEELS]) -> Result<Self, WheelsError> {
+        check_positive(
+            "sim.speed_loop_time_constant_s",
+            cfg.speed_loop_time_constant_s,
+        )?;
+        let w = RealisticWheels::new(cfg.realistic)?;
+        let js = w.spin_inertia_kg_m2();
+        let last = std::array::from_fn(|i| Last {
+            speed_rad_s: cfg.realistic.initial_speed_rad_s[i],
+            momentum_nms: js * cfg.realistic.initial_speed_rad_s[i],
+            ..Last::default()
+        });
+        Ok(Self {
+            wheels: [w.clone(), w.clone(), w],
+            stuck,
+            mode: [Mode::Idle; N_WHEELS],
+            last_seq: [None; N_WHEELS],
+            last,
+            bus_seq: None,
+            bus_ticks: 0,
+            counters: SimCounters::default(),
+            cfg,
+        })
+    }
+
+    /// The wheel index of a bus address.
+    pub fn wheel_of(&self, address: u8) -> Option<usize> {
+        self.cfg.addresses.iter().position(|&a| a == address)
+    }
+
+    /// Counts bus ticks: a set-point request (to any of our wheels) whose `seq` differs from
+    /// the previous one starts a tick. Returns the number of ticks started so far, this frame
+    /// included. The fault injector uses it (`--silent-after`, `--unplug-after`).
+    pub fn note_bus_tick(&mut self, f: &Frame) -> u64 {
+        if f.poll() && self.wheel_of(f.dest).is_some() {
+            if let Ok(Request::SetPoint(sp)) = Request::from_frame(f) {
+                if self.bus_seq != Some(sp.seq) {
+                    self.bus_seq = Some(sp.seq);
+                    self.bus_ticks += 1;
+                }
+            }
+        }
+        self.bus_ticks
+    }
+
+    /// Answers one frame: `Some((wheel, reply))` for a request to one of our wheels, `None`
+    /// for anything else (other addresses, replies, echoes).
+    pub fn handle(&mut self, f: &Frame) -> Option<(usize, Frame)> {
+        if !f.poll() {
+            return None;
+        }
+        let i = self.wheel_of(f.dest)?;
+        self.counters.requests += 1;
+        let reply = match Request::from_frame(f) {
+            Err(e) => {
+                self.counters.nacks += 1;
+                Reply::Nack {
+                    code: f.command(),
+                    reason: e.nack_reason(),
+                }
+            }
+            Ok(Request::Ping) => Reply::Ping {
+                version: PROTOCOL_VERSION,
+            },
+            Ok(Request::Telemetry { .. }) => Reply::Telemetry(self.telemetry(i)),
+            Ok(Request::ClearFault) => {
+                self.wheels[i].clear_faults();
+                Reply::ClearFaultAck
+            }
+            Ok(Request::SetPoint(sp)) => {
+                if self.last_seq[i] == Some(sp.seq) {
+                    self.counters.duplicates += 1;
+                } else {
+                    self.apply(i, &sp);
+                }
+                Reply::SetPointAck { seq: sp.seq }
+            }
+        };
+        Some((i, reply.to_frame(f.src, f.dest)))
+    }
+
+    fn apply(&mut self, i: usize, sp: &SetPoint) {
+        self.counters.set_points += 1;
+        let dt = sp.hold_s();
+        let c = self.cfg.realistic;
+        let u = match sp.mode {
+            Mode::Idle => 0.0,
+            Mode::Torque => sp.torque_nm(),
+            Mode::Speed => {
+                let js = self.wheels[i].spin_inertia_kg_m2();
+                js * (sp.speed_rad_s() - self.last[i].speed_rad_s)
+                    / self.cfg.speed_loop_time_constant_s
+            }
+        };
+        if self.stuck[i] {
+            let mut flags = 0;
+            let mut uc = u;
+            if uc.abs() > c.max_torque_nm {
+                uc = c.max_torque_nm.copysign(uc);
+                flags |= LIMIT_CLIP;
+            }
+            if uc.abs() < c.min_torque_nm {
+                if uc != 0.0 {
+                    flags |= LIMIT_DEADBAND;
+                }
+                uc = 0.0;
+            }
+            let l = &mut self.last[i];
+            l.motor_nm = uc;
+            l.friction_nm = -uc;
+            l.limit_flags = flags;
+            l.stall = uc.abs() > c.static_friction_nm;
+        } else {
+            let mut req = [0.0; N_WHEELS];
+            req[i] = -u;
+            let out = self.wheels[i].step(dt, req);
+            self.last[i] = Last {
+                speed_rad_s: out.wheel_speed_rad_s[i],
+                momentum_nms: out.wheel_momentum_nms[i],
+                motor_nm: out.motor_torque_nm[i],
+                friction_nm: out.friction_nm[i],
+                limit_flags: out.limit_flags[i],
+                stall: false,
+            };
+        }
+        self.mode[i] = sp.mode;
+        self.last_seq[i] = Some(sp.seq);
+    }
+
+    /// The standard telemetry block of wheel `i` now.
+    pub fn telemetry(&self, i: usize) -> StandardTelemetry {
+        let l = &self.last[i];
+        let mut fault = 0;
+        if self.wheels[i].latched_faults() & FAULT_OVERSPEED[i] != 0 {
+            fault |= WHEEL_FAULT_OVERSPEED;
+        }
+        if l.stall {
+            fault |= WHEEL_FAULT_STALL;
+        }
+        StandardTelemetry {
+            mode: self.mode[i],
+            limit_flags: l.limit_flags,
+            fault,
+            speed: to_fixed(l.speed_rad_s, SPEED_UNITS_PER_RAD_S),
+            momentum: to_fixed(l.momentum_nms, MOMENTUM_UNITS_PER_NMS),
+            motor_torque: to_fixed(l.motor_nm, TORQUE_UNITS_PER_NM),
+            friction: to_fixed(l.friction_nm, TORQUE_UNITS_PER_NM),
+            temperature: to_fixed(self.cfg.temperature_deg_c, TEMPERATURE_UNITS_PER_DEG_C)
+                .clamp(i32::from(i16::MIN), i32::from(i16::MAX)) as i16,
+            seq: self.last_seq[i].unwrap_or(0),
+        }
+    }
+
+    /// What the bus did so far.
+    pub fn counters(&self) -> SimCounters {
+        self.counters
+    }
+
+    /// Bus ticks started so far ([`Self::note_bus_tick`]).
+    pub fn bus_ticks(&self) -> u64 {
+        self.bus_ticks
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::protocol::MASTER_ADDRESS;
+
+    fn ask(sim: &mut WheelSim, dest: u8, req: Request) -> Reply {
+        let (_, f) = sim.handle(&req.to_frame(dest, MASTER_ADDRESS)).unwrap();
+        assert_eq!((f.dest, f.src), (MASTER_ADDRESS, dest));
+        Reply::from_frame(&f).unwrap()
+    }
+
+    #[test]
+    fn a_retried_set_point_is_applied_once() {
+        // Truth: the model stepped once with the same request.
+        let mut sim = WheelSim::new(SimConfig::default(), [false; 3]).unwrap();
+        let sp = SetPoint::torque(0.1, 0.5, 42);
+        for _ in 0..3 {
+            assert_eq!(
+                ask(&mut sim, 2, Request::SetPoint(sp)),
+                Reply::SetPointAck { seq: 42 }
+            );
+        }
+        let mut reference = RealisticWheels::new(RealisticConfig::default()).unwrap();
+        let out = reference.step(0.5, [0.0, -0.1, 0.0]);
+        let Reply::Telemetry(t) = ask(&mut sim, 2, Request::Telemetry { block: 0 }) else {
+            panic!("no telemetry")
+        };
+        assert_eq!(t.seq, 42);
+        assert_eq!(
+            t.speed,
+            to_fixed(out.wheel_speed_rad_s[1], SPEED_UNITS_PER_RAD_S)
+        );
+        assert_eq!(
+            t.motor_torque,
+            to_fixed(out.motor_torque_nm[1], TORQUE_UNITS_PER_NM)
+        );
+        assert_eq!(sim.counters().set_points, 1);
+        assert_eq!(sim.counters().duplicates, 2);
+    }
+
+    #[test]
+    fn speed_mode_approaches_the_set_point_with_the_loop_time_constant() {
+        // Truth: a first-order loop u = J_s (Ω* − Ω)/τ; friction and limits make it slower, so
+        // after one τ the speed is below (1 − 1/e) Ω* but well above 0, and it never overshoots.
+        let mut sim = WheelSim::new(SimConfig::default(), [false; 3]).unwrap();
+        let target = 1.0; // rad/s: J_s Ω*/τ = 0.16 N m, below the 0.2 N m clip
+        let mut speed = 0.0;
+        for k in 0..100u16 {
+            ask(
+                &mut sim,
+                1,
+                Request::SetPoint(SetPoint::speed(target, 0.01, k)),
+            );
+            speed = sim.telemetry(0).speed_rad_s();
+            assert!(speed <= target);
+        }
+        let ideal = target * (1.0 - (-1.0f64).exp());
+        assert!(
+            speed < ideal && speed > 0.5 * ideal,
+            "speed {speed}, ideal {ideal}"
+        );
+    }
+
+    #[test]
+    fn stuck_wheel_reports_stall_and_passes_no_torque() {
+        let mut sim = WheelSim::new(SimConfig::default(), [false, false, true]).unwrap();
+        ask(
+            &mut sim,
+            3,
+            Request::SetPoint(SetPoint::torque(0.3, 0.1, 1)),
+        );
+        let t = sim.telemetry(2);
+        assert_eq!(t.speed, 0);
+        assert_eq!(t.motor_torque_nm(), 0.2); // clipped at u_max
+        assert_eq!(t.body_torque_nm(), 0.0);
+        assert_ne!(t.fault & WHEEL_FAULT_STALL, 0);
+        assert_ne!(t.limit_flags & LIMIT_CLIP, 0);
+    }
+
+    #[test]
+    fn frames_for_others_and_replies_are_ignored_and_bad_requests_nacked() {
+        let mut sim = WheelSim::new(SimConfig::default(), [false; 3]).unwrap();
+        assert!(sim
+            .handle(&Request::Ping.to_frame(9, MASTER_ADDRESS))
+            .is_none());
+        assert!(sim
+            .handle(&Reply::ClearFaultAck.to_frame(1, MASTER_ADDRESS))
+            .is_none());
+        let bad = Frame::new(1, MASTER_ADDRESS, 0x80 | 0x1E, &[]).unwrap();
+        let (_, f) = sim.handle(&bad).unwrap();
+        assert!(matches!(
+            Reply::from_frame(&f).unwrap(),
+            Reply::Nack { code: 0x1E, .. }
+        ));
+        assert_eq!(
+            ask(&mut sim, 1, Request::Ping),
+            Reply::Ping {
+                version: PROTOCOL_VERSION
+            }
+        );
+    }
+}

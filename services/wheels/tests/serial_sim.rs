@@ -1,0 +1,363 @@
+//! The serial backend against the pty wheel simulator, end to end: `SerialWheels` talks to
+//! `wheel-sim --pty` over a real tty and is compared with the in-process `RealisticWheels`.
+//!
+//! Truth: the in-process model fed the same requests as the wire carries them (rounded to
+//! 1e-7 N m) gives the simulator's results bit for bit, so the driver's outputs may differ
+//! from it only by the telemetry's fixed-point rounding (half an LSB per field, named below).
+//! Each test has a watchdog against deadlocks; none asserts a maximum runtime.
+
+mod common;
+
+use common::{request, wire_request, Sim, Watchdog};
+use wheels::driver::{FaultSummary, SerialConfig, SerialWheels};
+use wheels::protocol::message::{
+    MOMENTUM_UNITS_PER_NMS, SPEED_UNITS_PER_RAD_S, TORQUE_UNITS_PER_NM,
+};
+use wheels::{
+    RealisticConfig, RealisticWheels, WheelModel, WheelOutput, FAULT_DRIVER_OFFLINE,
+    FAULT_NO_REPLY, FAULT_STUCK,
+};
+
+/// [s] control period of the tests (10 Hz).
+const DT_S: f64 = 0.1;
+/// Baud rate given to the pty (ignored by a pty, checked by termios).
+const BAUD: u32 = 460_800;
+/// Float slack on top of the fixed-point rounding bounds (sums of a few f64 roundings of
+/// values below 1e3).
+const FLOAT_SLACK: f64 = 1e-9;
+/// [N m] body torque: `−(motor + friction)`, each rounded to half an LSB of 1e-7 N m.
+const TORQUE_TOL_NM: f64 = 1.0 / TORQUE_UNITS_PER_NM + FLOAT_SLACK;
+/// [N m] motor or friction torque: half an LSB.
+const HALF_TORQUE_LSB_NM: f64 = 0.5 / TORQUE_UNITS_PER_NM + FLOAT_SLACK;
+/// [rad/s] speed: half an LSB of 1e-4 rad/s.
+const SPEED_TOL_RAD_S: f64 = 0.5 / SPEED_UNITS_PER_RAD_S + FLOAT_SLACK;
+/// [N m s] momentum: half an LSB of 1e-6 N m s.
+const MOMENTUM_TOL_NMS: f64 = 0.5 / MOMENTUM_UNITS_PER_NMS + FLOAT_SLACK;
+
+/// Driver settings of the correctness tests: a reply timeout far above any scheduling delay
+/// of a loaded machine (a guard against a hang, not a timing requirement), so a late reply
+/// never turns into a fault and the comparison covers every tick.
+fn patient() -> SerialConfig {
+    SerialConfig {
+        reply_timeout_s: 1.0,
+        retries: 3,
+        ..SerialConfig::default()
+    }
+}
+
+fn open(sim: &Sim, cfg: SerialConfig) -> SerialWheels {
+    SerialWheels::open(sim.device(), BAUD, cfg).expect("open the pty slave")
+}
+
+fn reference() -> RealisticWheels {
+    RealisticWheels::new(RealisticConfig::default()).unwrap()
+}
+
+/// Checks wheel `i` of a driver output against the reference output, to the telemetry's
+/// rounding.
+fn assert_wheel_matches(k: u64, i: usize, got: &WheelOutput, want: &WheelOutput) {
+    let close = |what: &str, a: f64, b: f64, tol: f64| {
+        assert!(
+            (a - b).abs() <= tol,
+            "tick {k} wheel {i} {what}: serial {a:e}, model {b:e}, tol {tol:e}"
+        );
+    };
+    close(
+        "torque_b_nm",
+        got.torque_b_nm[i],
+        want.torque_b_nm[i],
+        TORQUE_TOL_NM,
+    );
+    close(
+        "motor_torque_nm",
+        got.motor_torque_nm[i],
+        want.motor_torque_nm[i],
+        HALF_TORQUE_LSB_NM,
+    );
+    close(
+        "friction_nm",
+        got.friction_nm[i],
+        want.friction_nm[i],
+        HALF_TORQUE_LSB_NM,
+    );
+    close(
+        "wheel_speed_rad_s",
+        got.wheel_speed_rad_s[i],
+        want.wheel_speed_rad_s[i],
+        SPEED_TOL_RAD_S,
+    );
+    close(
+        "wheel_momentum_nms",
+        got.wheel_momentum_nms[i],
+        want.wheel_momentum_nms[i],
+        MOMENTUM_TOL_NMS,
+    );
+    assert_eq!(
+        got.limit_flags[i], want.limit_flags[i],
+        "tick {k} wheel {i} limit flags"
+    );
+    assert_eq!(
+        got.saturated_mask & (1 << i),
+        want.saturated_mask & (1 << i),
+        "tick {k} wheel {i} saturation"
+    );
+}
+
+#[test]
+fn serial_wheels_equal_the_in_process_model_to_the_payload_rounding() {
+    let _w = Watchdog::new("equivalence");
+    let sim = Sim::start(&[]);
+    let mut hw = open(&sim, patient());
+    let mut exact = reference(); // fed the wire-rounded requests
+    let mut raw = reference(); // fed the requests as computed
+    let ticks = 400;
+    let (mut max_dtorque_raw, mut saturated_ticks) = (0.0f64, 0);
+    let mut h_raw = [0.0; 3];
+    let mut h_hw = [0.0; 3];
+    for k in 0..ticks {
+        let m = request(k, DT_S);
+        let got = hw.step(DT_S, m);
+        let want = exact.step(DT_S, wire_request(m));
+        let want_raw = raw.step(DT_S, m);
+        assert_eq!(got.fault_bits, want.fault_bits, "tick {k} fault bits");
+        for i in 0..3 {
+            assert_wheel_matches(k, i, &got, &want);
+            max_dtorque_raw =
+                max_dtorque_raw.max((got.torque_b_nm[i] - want_raw.torque_b_nm[i]).abs());
+        }
+        if got.saturated_mask != 0 {
+            saturated_ticks += 1;
+        }
+        h_raw = want_raw.wheel_momentum_nms;
+        h_hw = got.wheel_momentum_nms;
+    }
+    // The sequence must have exercised the limits (x goes beyond the 0.2 N m clip).
+    assert!(saturated_ticks > 0, "no tick hit a limit");
+    let dh: Vec<f64> = (0..3).map(|i| h_hw[i] - h_raw[i]).collect();
+    // Against the unrounded requests: a 1e-7 N m difference in the command can move the
+    // model's own 6.1e-6 N m command quantization by one LSB on some ticks; the torque
+    // difference per tick stays within that LSB plus the wire rounding.
+    let model_lsb = RealisticConfig::default().torque_lsb_nm;
+    assert!(
+        max_dtorque_raw <= model_lsb + TORQUE_TOL_NM,
+        "torque vs unrounded requests differs by {max_dtorque_raw:e} N m"
+    );
+    let st = hw.stats();
+    println!(
+        "{ticks} ticks: max |Δtorque| vs the unrounded model {max_dtorque_raw:.3e} N m, final Δh {dh:?} N m s; \
+         round trip p50 {:.1} µs p99 {:.1} µs; tick (3 wheels, 6 exchanges) p50 {:.1} µs p99 {:.1} µs; stats {st:?}",
+        st.round_trip_us.p50, st.round_trip_us.p99, st.tick_us.p50, st.tick_us.p99
+    );
+    assert_eq!(
+        (st.crc_errors, st.framing_errors, st.faulted_ticks),
+        (0, 0, 0)
+    );
+    assert_eq!(st.replies, 6 * ticks);
+    let s = sim.stop();
+    assert_eq!(s["bus"]["set_points"], 3 * ticks);
+}
+
+#[test]
+fn corrupted_and_dropped_replies_are_counted_and_the_run_continues() {
+    let _w = Watchdog::new("corruption");
+    let sim = Sim::start(&[
+        "--corrupt-rate",
+        "0.1",
+        "--drop-rate",
+        "0.03",
+        "--seed",
+        "7",
+    ]);
+    let cfg = SerialConfig {
+        retries: 2,
+        ..SerialConfig::default()
+    };
+    let mut hw = open(&sim, cfg);
+    let mut exact = reference();
+    let ticks = 300;
+    let mut clean = 0;
+    for k in 0..ticks {
+        let m = request(k, DT_S);
+        let got = hw.step(DT_S, m);
+        // Requests reach the simulator intact (only replies are damaged) and a retried
+        // set-point is applied once, so the simulated wheels advance every tick: the
+        // reference does too.
+        let want = exact.step(DT_S, wire_request(m));
+        let f = FaultSummary::of(got.fault_bits);
+        assert!(!f.driver_offline && !f.stuck && !f.over_speed);
+        for (i, flag) in FAULT_NO_REPLY.iter().enumerate() {
+            if got.fault_bits & flag == 0 {
+                assert_wheel_matches(k, i, &got, &want);
+            } else {
+                // Never zero torque without the flag; with the flag, zero.
+                assert_eq!(got.torque_b_nm[i], 0.0);
+            }
+        }
+        if got.fault_bits == 0 {
+            clean += 1;
+        }
+    }
+    let st = hw.stats();
+    let s = sim.stop();
+    println!("corrupt 10 % + drop 3 % of replies, {ticks} ticks: {clean} clean ticks; driver {st:?}; sim {s}");
+    assert!(
+        st.crc_errors + st.framing_errors > 0,
+        "no corrupted reply seen"
+    );
+    assert!(st.timeouts > 0 && st.retries > 0);
+    assert_eq!(st.ticks, ticks);
+    let corrupted = s["replies_corrupted"].as_u64().unwrap();
+    assert!(corrupted > 0);
+    // Every corrupted reply the driver read was rejected (none accepted): a reply can only be
+    // counted as a valid one if it was not corrupted, so valid replies ≤ replies sent − corrupted.
+    let sent = s["replies_sent"].as_u64().unwrap();
+    assert!(
+        st.replies <= sent - corrupted,
+        "replies {} > sent {sent} − corrupted {corrupted}",
+        st.replies
+    );
+}
+
+#[test]
+fn a_silent_wheel_is_flagged_in_the_first_tick_it_misses() {
+    let _w = Watchdog::new("silent");
+    let silent_after = 20;
+    let ticks = 30u64;
+    let sim = Sim::start(&["--silent-after", "20", "--silent-axis", "y"]);
+    // 100 ms per attempt: long against scheduling delays of the healthy wheels, short enough
+    // to keep the test quick (each silent tick costs (retries + 2) attempts).
+    let cfg = SerialConfig {
+        reply_timeout_s: 0.1,
+        retries: 1,
+        ..SerialConfig::default()
+    };
+    let mut hw = open(&sim, cfg);
+    let mut exact = reference();
+    let mut silent_tick_ms = Vec::new();
+    for k in 0..ticks {
+        let m = request(k, DT_S);
+        let t0 = std::time::Instant::now();
+        let got = hw.step(DT_S, m);
+        let el = t0.elapsed();
+        let mut mq = wire_request(m);
+        if k >= silent_after {
+            mq[1] = 0.0; // wheel y of the reference is not compared any more
+            silent_tick_ms.push(el.as_secs_f64() * 1e3);
+        }
+        let want = exact.step(DT_S, mq);
+        let flagged = got.fault_bits & FAULT_NO_REPLY[1] != 0;
+        assert_eq!(flagged, k >= silent_after, "tick {k}: flag {flagged}");
+        if flagged {
+            assert_eq!(got.torque_b_nm[1], 0.0);
+            assert_eq!(got.fault_bits & (FAULT_NO_REPLY[0] | FAULT_NO_REPLY[2]), 0);
+        }
+        for i in [0, 2] {
+            assert_wheel_matches(k, i, &got, &want);
+        }
+        if k < silent_after {
+            assert_wheel_matches(k, 1, &got, &want);
+        }
+    }
+    let st = hw.stats();
+    let budget_ms = f64::from(cfg.retries + 2) * cfg.reply_timeout_s * 1e3;
+    silent_tick_ms.sort_by(f64::total_cmp);
+    println!(
+        "silent wheel: flagged on tick {silent_after}, the first it missed; ticks with the silent wheel took {:.1} ms (median; \
+         max {:.1} ms) for a budget of (retries + 2) x timeout = {budget_ms} ms for that wheel; timeouts {}",
+        silent_tick_ms[silent_tick_ms.len() / 2],
+        silent_tick_ms.last().unwrap(),
+        st.timeouts
+    );
+    // Per silent tick: (retries + 1) set-point attempts and one telemetry attempt time out.
+    let silent_ticks = ticks - silent_after;
+    assert!(st.timeouts >= silent_ticks * u64::from(cfg.retries + 2));
+    assert_eq!(st.faulted_ticks, silent_ticks);
+    drop(sim.stop());
+}
+
+#[test]
+fn a_stuck_wheel_is_flagged_and_passes_no_torque() {
+    let _w = Watchdog::new("stuck");
+    let sim = Sim::start(&["--stuck", "z"]);
+    let mut hw = open(&sim, patient());
+    let out = hw.step(DT_S, [0.0, 0.0, 0.1]);
+    assert_ne!(out.fault_bits & FAULT_STUCK[2], 0);
+    assert_eq!(out.torque_b_nm[2], 0.0);
+    assert_eq!(out.wheel_momentum_nms[2], 0.0);
+    assert_eq!(out.motor_torque_nm[2], -0.1);
+    let out = hw.step(DT_S, [0.0, 0.0, 0.0]);
+    assert_eq!(
+        out.fault_bits & FAULT_STUCK[2],
+        0,
+        "no stall without torque"
+    );
+    drop(sim.stop());
+}
+
+#[test]
+fn unplug_and_replug_is_seen_as_offline_then_reconnected_and_the_wheels_continue() {
+    let _w = Watchdog::new("unplug");
+    let dir = std::env::temp_dir().join(format!("wheel-sim-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let link = dir.join("wheels");
+    let link_s = link.to_str().unwrap().to_owned();
+    let unplug_after = 10u64;
+    let mut sim = Sim::start(&[
+        "--link",
+        &link_s,
+        "--unplug-after",
+        "10",
+        "--replug-after",
+        "300",
+    ]);
+    let first_pty = sim.pty.clone();
+    let mut hw = open(&sim, patient());
+    let mut exact = reference();
+    let (mut offline_ticks, mut k, mut after) = (0u64, 0u64, 0u64);
+    let mut events = Vec::new();
+    // Pace at 10 ms of wall time per tick until 20 ticks after the reconnection.
+    while after < 20 {
+        let m = request(k, DT_S);
+        let got = hw.step(DT_S, m);
+        if got.fault_bits & FAULT_DRIVER_OFFLINE != 0 {
+            assert!(k >= unplug_after, "offline too early at tick {k}");
+            assert_eq!(got.torque_b_nm, [0.0; 3], "offline reports zero torque");
+            offline_ticks += 1;
+        } else {
+            assert_eq!(got.fault_bits, 0, "tick {k}");
+            // The simulator applied exactly the set-points of the ticks that came back clean.
+            let want = exact.step(DT_S, wire_request(m));
+            for i in 0..3 {
+                assert_wheel_matches(k, i, &got, &want);
+            }
+            if hw.stats().reconnects > 0 {
+                after += 1;
+            }
+        }
+        while let Some(l) = sim.try_line() {
+            events.push(l);
+        }
+        k += 1;
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let st = hw.stats();
+    println!(
+        "unplug after {unplug_after} ticks, replug 300 ms later: {offline_ticks} offline ticks, events {events:?}, \
+         {} reconnect attempts; stats {st:?}",
+        st.reconnect_attempts
+    );
+    assert_eq!((st.disconnects, st.reconnects), (1, 1));
+    assert!(offline_ticks >= 1);
+    assert!(events.iter().any(|e| e == "UNPLUG"));
+    let new_pty = events
+        .iter()
+        .find_map(|e| e.strip_prefix("PTY "))
+        .expect("a new PTY line");
+    println!("pty before {} after {new_pty}", first_pty.display());
+    let s = sim.stop();
+    assert_eq!(
+        (s["unplugs"].as_u64(), s["replugs"].as_u64()),
+        (Some(1), Some(1))
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
