@@ -30,6 +30,14 @@
 //! these flags. A corrupted reply that a retry recovered is counted
 //! ([`SerialStats::crc_errors`]) but is no fault.
 //!
+//! **No momentum is lost.** A tick reported with 0 torque may still have moved the wheel (the
+//! set-point arrived, only the replies were lost). On the wheel's next confirmed tick the
+//! driver compares the momentum at the start of that tick's hold (`h − (motor + friction)·dt`
+//! from the telemetry) with the momentum after the last confirmed tick; a difference above
+//! [`CATCH_UP_MIN_NMS`] is added to this tick's body torque (`−Δh/dt`) and counted in
+//! [`SerialStats::catch_ups`]: the plant receives the missed impulse one tick late instead of
+//! never, and the body-plus-wheel angular momentum stays consistent.
+//!
 //! # Device loss and reconnection
 //! A hang-up of the tty ([`crate::serial`], "Device loss") closes the port; every later tick
 //! first tries to reopen the same path (at most once per `reconnect_interval_s`) and, until it
@@ -60,6 +68,10 @@ use crate::{
     FAULT_INVALID_STEP, FAULT_NO_REPLY, FAULT_OVERSPEED, FAULT_STUCK, LIMIT_CLIP, LIMIT_POWER,
     LIMIT_SPEED, N_WHEELS,
 };
+
+/// \[N m s\] smallest unreported wheel-momentum change that is caught up after a flagged tick
+/// (two LSBs of the telemetry's momentum, so rounding noise is never injected as torque).
+pub const CATCH_UP_MIN_NMS: f64 = 2.0 / crate::protocol::message::MOMENTUM_UNITS_PER_NMS;
 
 /// Receive buffer (bytes per `read`).
 const RX_BUF: usize = 256;
@@ -185,6 +197,8 @@ pub struct SerialStats {
     pub faulted_ticks: u64,
     /// Ticks during which the device was gone.
     pub offline_ticks: u64,
+    /// Confirmed ticks that carried the impulse of earlier unconfirmed ticks (module doc).
+    pub catch_ups: u64,
     /// \[µs\] serial round trip of one successful exchange (request written → reply decoded).
     pub round_trip_us: MetricSummary,
     /// \[µs\] duration of a whole `step` (all exchanges of the three wheels).
@@ -237,6 +251,7 @@ struct Counters {
     reconnects: u64,
     faulted_ticks: u64,
     offline_ticks: u64,
+    catch_ups: u64,
 }
 
 /// How an exchange ended.
@@ -315,6 +330,10 @@ pub struct SerialWheels {
     seq: u16,
     last_speed_rad_s: [f64; N_WHEELS],
     last_momentum_nms: [f64; N_WHEELS],
+    /// Momentum after the last tick whose torque was reported, per wheel.
+    confirmed_momentum_nms: [Option<f64>; N_WHEELS],
+    /// A tick was reported unconfirmed (0 torque) since then.
+    unconfirmed: [bool; N_WHEELS],
     last_reconnect_try_ns: u64,
     c: Counters,
     round_trip: Latency,
@@ -361,6 +380,8 @@ impl SerialWheels {
             seq: 0,
             last_speed_rad_s: [0.0; N_WHEELS],
             last_momentum_nms: [0.0; N_WHEELS],
+            confirmed_momentum_nms: [None; N_WHEELS],
+            unconfirmed: [false; N_WHEELS],
             last_reconnect_try_ns: 0,
             c: Counters::default(),
             round_trip: Latency::new()?,
@@ -401,6 +422,7 @@ impl SerialWheels {
             reconnects: c.reconnects,
             faulted_ticks: c.faulted_ticks,
             offline_ticks: c.offline_ticks,
+            catch_ups: c.catch_ups,
             round_trip_us: self.round_trip.summary(),
             tick_us: self.tick.summary(),
         }
@@ -543,6 +565,25 @@ impl SerialWheels {
         ok
     }
 
+    /// The body torque to report for a confirmed tick of wheel `i`: the telemetry's, plus the
+    /// catch-up of an impulse left unreported by earlier flagged ticks (module doc).
+    fn confirm(&mut self, i: usize, dt_s: f64, torque_b_nm: f64, h_end_nms: f64) -> f64 {
+        let mut torque = torque_b_nm;
+        if self.unconfirmed[i] {
+            if let Some(h_conf) = self.confirmed_momentum_nms[i] {
+                // −ḣ = M on the body, so the hold started at h_end + M·dt.
+                let missed = h_end_nms + torque_b_nm * dt_s - h_conf;
+                if missed.abs() > CATCH_UP_MIN_NMS {
+                    torque -= missed / dt_s;
+                    self.c.catch_ups += 1;
+                }
+            }
+        }
+        self.unconfirmed[i] = false;
+        self.confirmed_momentum_nms[i] = Some(h_end_nms);
+        torque
+    }
+
     /// One tick: set-point and telemetry of each wheel (module doc). Allocation-free.
     pub fn step(&mut self, dt_s: f64, torque_request_b_nm: [f64; N_WHEELS]) -> WheelOutput {
         let t_start = self.clock.now_ns();
@@ -555,6 +596,7 @@ impl SerialWheels {
             ..WheelOutput::default()
         };
         self.try_reconnect(t_start);
+        let mut confirmed = [false; N_WHEELS];
         if !(dt_s.is_finite() && dt_s > 0.0) {
             out.fault_bits |= FAULT_INVALID_STEP;
         } else if self.port.is_some() {
@@ -597,7 +639,9 @@ impl SerialWheels {
                             out.fault_bits |= FAULT_STUCK[i];
                         }
                         if t.seq == seq {
-                            out.torque_b_nm[i] = t.body_torque_nm();
+                            confirmed[i] = true;
+                            out.torque_b_nm[i] =
+                                self.confirm(i, dt_s, t.body_torque_nm(), t.momentum_nms());
                             out.motor_torque_nm[i] = t.motor_torque_nm();
                             out.friction_nm[i] = t.friction_nm();
                             out.limit_flags[i] = t.limit_flags;
@@ -622,6 +666,9 @@ impl SerialWheels {
         if self.port.is_none() {
             out.fault_bits |= FAULT_DRIVER_OFFLINE;
             self.c.offline_ticks += 1;
+        }
+        for (u, c) in self.unconfirmed.iter_mut().zip(confirmed) {
+            *u |= !c;
         }
         let driver_faults = FaultSummary::of(out.fault_bits);
         if driver_faults.no_reply || driver_faults.crc || driver_faults.driver_offline {

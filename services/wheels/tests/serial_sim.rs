@@ -29,6 +29,9 @@ const FLOAT_SLACK: f64 = 1e-9;
 const TORQUE_TOL_NM: f64 = 1.0 / TORQUE_UNITS_PER_NM + FLOAT_SLACK;
 /// [N m] motor or friction torque: half an LSB.
 const HALF_TORQUE_LSB_NM: f64 = 0.5 / TORQUE_UNITS_PER_NM + FLOAT_SLACK;
+/// [N m] body torque of a tick that catches up earlier flagged ticks: the momentum difference
+/// of two values rounded to 1e-6 N m s over `DT_S`, plus the torque rounding, twice.
+const CATCH_UP_TOL_NM: f64 = 1.0 / MOMENTUM_UNITS_PER_NMS / DT_S + 2.0 * TORQUE_TOL_NM;
 /// [rad/s] speed: half an LSB of 1e-4 rad/s.
 const SPEED_TOL_RAD_S: f64 = 0.5 / SPEED_UNITS_PER_RAD_S + FLOAT_SLACK;
 /// [N m s] momentum: half an LSB of 1e-6 N m s.
@@ -56,6 +59,17 @@ fn reference() -> RealisticWheels {
 /// Checks wheel `i` of a driver output against the reference output, to the telemetry's
 /// rounding.
 fn assert_wheel_matches(k: u64, i: usize, got: &WheelOutput, want: &WheelOutput) {
+    assert_wheel_matches_tol(k, i, got, want, TORQUE_TOL_NM);
+}
+
+/// As [`assert_wheel_matches`] with the body-torque tolerance `torque_tol`.
+fn assert_wheel_matches_tol(
+    k: u64,
+    i: usize,
+    got: &WheelOutput,
+    want: &WheelOutput,
+    torque_tol: f64,
+) {
     let close = |what: &str, a: f64, b: f64, tol: f64| {
         assert!(
             (a - b).abs() <= tol,
@@ -66,7 +80,7 @@ fn assert_wheel_matches(k: u64, i: usize, got: &WheelOutput, want: &WheelOutput)
         "torque_b_nm",
         got.torque_b_nm[i],
         want.torque_b_nm[i],
-        TORQUE_TOL_NM,
+        torque_tol,
     );
     close(
         "motor_torque_nm",
@@ -169,13 +183,15 @@ fn corrupted_and_dropped_replies_are_counted_and_the_run_continues() {
         "7",
     ]);
     let cfg = SerialConfig {
-        retries: 2,
+        retries: 1,
         ..SerialConfig::default()
     };
     let mut hw = open(&sim, cfg);
     let mut exact = reference();
     let ticks = 300;
-    let mut clean = 0;
+    let (mut clean, mut caught_up) = (0, 0);
+    let mut missed = [0.0f64; 3]; // [N m] torque of flagged ticks not yet reported
+    let (mut impulse_hw, mut impulse_model) = ([0.0f64; 3], [0.0f64; 3]);
     for k in 0..ticks {
         let m = request(k, DT_S);
         let got = hw.step(DT_S, m);
@@ -186,20 +202,49 @@ fn corrupted_and_dropped_replies_are_counted_and_the_run_continues() {
         let f = FaultSummary::of(got.fault_bits);
         assert!(!f.driver_offline && !f.stuck && !f.over_speed);
         for (i, flag) in FAULT_NO_REPLY.iter().enumerate() {
-            if got.fault_bits & flag == 0 {
-                assert_wheel_matches(k, i, &got, &want);
-            } else {
-                // Never zero torque without the flag; with the flag, zero.
+            impulse_hw[i] += got.torque_b_nm[i] * DT_S;
+            impulse_model[i] += want.torque_b_nm[i] * DT_S;
+            if got.fault_bits & flag != 0 {
+                // Never zero torque without the flag; with the flag, zero, and the impulse
+                // is owed.
                 assert_eq!(got.torque_b_nm[i], 0.0);
+                missed[i] += want.torque_b_nm[i];
+            } else if missed[i] != 0.0 {
+                // The first confirmed tick carries what the flagged ones did not report,
+                // computed from two rounded momenta and one rounded torque.
+                let mut w = want;
+                w.torque_b_nm[i] += missed[i];
+                assert_wheel_matches_tol(k, i, &got, &w, CATCH_UP_TOL_NM);
+                missed[i] = 0.0;
+                caught_up += 1;
+            } else {
+                assert_wheel_matches(k, i, &got, &want);
             }
         }
         if got.fault_bits == 0 {
             clean += 1;
         }
     }
+    // The body received the same angular impulse as from the in-process model: per caught-up
+    // tick one catch-up rounding, per tick the torque rounding (the last tick must be clean).
+    assert_eq!(
+        missed, [0.0; 3],
+        "run ended on a flagged tick; change the seed"
+    );
+    let d_impulse: Vec<f64> = (0..3).map(|i| impulse_hw[i] - impulse_model[i]).collect();
+    for (i, d) in d_impulse.iter().enumerate() {
+        let tol = caught_up as f64 * CATCH_UP_TOL_NM * DT_S + ticks as f64 * TORQUE_TOL_NM * DT_S;
+        assert!(
+            d.abs() <= tol,
+            "axis {i}: angular impulse differs by {d:e} N m s (tol {tol:e})"
+        );
+    }
+    println!("angular impulse serial − model per axis: {d_impulse:?} N m s");
+    assert!(caught_up > 0, "no flagged tick to catch up");
+    assert_eq!(hw.stats().catch_ups, caught_up);
     let st = hw.stats();
     let s = sim.stop();
-    println!("corrupt 10 % + drop 3 % of replies, {ticks} ticks: {clean} clean ticks; driver {st:?}; sim {s}");
+    println!("corrupt 10 % + drop 3 % of replies, {ticks} ticks: {clean} clean ticks, {caught_up} catch-ups; driver {st:?}; sim {s}");
     assert!(
         st.crc_errors + st.framing_errors > 0,
         "no corrupted reply seen"
