@@ -2,11 +2,13 @@
 //! commands behind the `rig` binary (`nominal`, `check-neighboring`, `run`).
 #![deny(missing_docs)]
 
+pub mod bench_ipc;
 pub mod closed_loop;
 pub mod mc;
 pub mod neighboring;
 pub mod nominal;
 pub mod plots;
+pub mod procs;
 pub mod report;
 pub mod run;
 pub mod scenario;

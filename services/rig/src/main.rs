@@ -45,8 +45,7 @@ enum Command {
     Run {
         /// Scenario file (TOML).
         file: PathBuf,
-        /// Step the four models in this process (the only mode until the four-process
-        /// lockstep rig lands).
+        /// Step the four models in this process instead of the four lockstep processes.
         #[arg(long)]
         inprocess: bool,
         /// Print one JSON object with the final errors.
@@ -59,11 +58,19 @@ enum Command {
         /// (`[run] checkpoint_at_tau`).
         #[arg(long)]
         from_checkpoint: Option<PathBuf>,
+        #[command(flatten)]
+        lockstep: rig::procs::LockstepArgs,
     },
     /// Monte Carlo campaign of a scenario's [dispersions] (Table 1, MC row), or `merge`.
     Mc(rig::mc::McCli),
     /// Table 1 report, CSV and plots of a run or campaign folder, from its recorded files.
     Report(rig::report::ReportCli),
+    /// Ticks/s in process, through the four lockstep processes and over a raw 3-hop
+    /// iceoryx2 ring with the same payloads, measured in one run; the rig's overhead ratio.
+    BenchIpc(rig::bench_ipc::BenchArgs),
+    /// One hop of `bench-ipc`'s raw ring (started by `bench-ipc`).
+    #[command(hide = true)]
+    RingHop(rig::bench_ipc::HopArgs),
     /// Check the first-order time-of-flight law against re-solved optimal paths, and the
     /// linear neighboring extremal against the terminal conditions.
     CheckNeighboring {
@@ -94,6 +101,8 @@ fn main() -> ExitCode {
         } => nominal::run(scenario.as_deref(), &cache, *json, *force),
         Command::Mc(a) => rig::mc::main(a, &cache),
         Command::Report(a) => rig::report::main(a, &cache),
+        Command::BenchIpc(a) => rig::bench_ipc::main(a, &cache),
+        Command::RingHop(a) => rig::bench_ipc::hop_main(a),
         Command::CheckNeighboring { scenario, json } => {
             neighboring::run(scenario.as_deref(), &cache, *json)
         }
@@ -103,14 +112,20 @@ fn main() -> ExitCode {
             json,
             out,
             from_checkpoint,
+            lockstep,
         } => {
             if *inprocess {
-                run::run(file, &cache, *json, out.as_deref(), from_checkpoint.as_deref())
-            } else {
-                Err(UsageError(
-                    "rig run: only --inprocess is available in this build (the four-process lockstep mode is issue 4)".into(),
+                run::run(
+                    file,
+                    &cache,
+                    *json,
+                    out.as_deref(),
+                    from_checkpoint.as_deref(),
                 )
-                .into())
+            } else if from_checkpoint.is_some() {
+                Err(UsageError("rig run: --from-checkpoint needs --inprocess".into()).into())
+            } else {
+                rig::procs::run(file, &cache, *json, out.as_deref(), lockstep)
             }
         }
     };

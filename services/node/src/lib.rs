@@ -1,0 +1,46 @@
+//! `node`: the process runtime shared by the rig's four lockstep processes (`plant`,
+//! `guidance`, `attitude`, `wheels`) and by the `rig` orchestrator, so the four binaries stay
+//! thin adapters over their model libraries.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`cli`] | the common command line (`--prefix`, `--config`, `--run-id`, `--cpu`, `--start-timeout-s`) |
+//! | [`config`] | the role file `roles.toml` the rig writes into the run folder, its hash, its `[run]` section |
+//! | [`process`] | a process's iceoryx2 node, heartbeat publisher and run-control subscriber; Start handshake, Stop/Abort, health counters |
+//! | [`wait`] | a WaitSet over a process's inputs: per-input wake-ups, notifications consumed, signals (SIGTERM/SIGINT) reported |
+//! | [`lockstep`] | the lockstep rules every role applies identically (when a guidance command is due), time grid, deadlines |
+//! | [`sched`] | CPU placement of a process |
+//! | [`stale`] | dead iceoryx2 nodes of crashed runs: listing and cleanup |
+//! | [`error`] | [`NodeError`] and the process exit codes ([`exit`]) |
+//!
+//! The lockstep protocol (architecture.md, "Lockstep mode"), tick `k` at `t_k = k·Δt`:
+//!
+//! ```text
+//! plant     publish state(k) ─► wait telemetry(k) ─► integrate [t_k, t_k + dt_k] ─► k+1
+//! attitude  wait state(k); if command_due(cmd, t_k): wait command(k); publish torque(k)
+//! wheels    wait torque(k); step with dt_k = cmd.step_dt(t_k, Δt); publish telemetry(k)
+//! guidance  reads states; at the first state with t_k ≥ t_end of its last command (and at
+//!           k = 0) publishes command(k) with header.tick = k
+//! ```
+//!
+//! Attitude blocks at exactly the ticks where guidance publishes (the same rule,
+//! [`lockstep::command_due`]), so the chain cannot pass a sampling tick before its command
+//! exists: every value crossing the wire is a plain copy and the run is bit-identical to
+//! the in-process loop.
+#![deny(missing_docs)]
+
+pub mod cli;
+pub mod config;
+pub mod error;
+pub mod lockstep;
+pub mod process;
+pub mod sched;
+pub mod stale;
+pub mod wait;
+
+pub use cli::NodeArgs;
+pub use config::{RoleFile, RunSection, ROLE_FILE_NAME};
+pub use error::{exit, NodeError};
+pub use lockstep::{command_due, tick_time_s};
+pub use process::{Health, Process, Started, StopReason};
+pub use wait::{WaitOutcome, Waiter, Wakeable};

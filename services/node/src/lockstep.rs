@@ -1,0 +1,90 @@
+//! The lockstep rules every role applies identically.
+//!
+//! **When a guidance command is due.** `OnlineGuidance::poll` samples at the first tick with
+//! `t_k ≥ t_next`, and the command it writes ends exactly at `t_next` of the following
+//! sampling (`GuidanceCommand::t_end_s`); the last command (final interval) is never
+//! followed by another. So, from the command in force alone, a new command is due at `t_k`
+//! iff there is none yet (tick 0) or the current one is not final and `t_k ≥ t_end_s`
+//! ([`command_due`]). Attitude waits for a command whose `header.tick` is `k` exactly when
+//! this holds, and guidance publishes exactly then: the handshake needs no per-tick
+//! message from guidance, and guidance need not wake on every state (it reads states
+//! whenever it likes; the chain cannot pass a due tick without it).
+//!
+//! Note the `≥`: at `t_k = t_end_s` the in-process loop already uses the new command
+//! (`poll` runs before `angles_at`), so attitude must wait for it at that tick, not after.
+
+use core::time::Duration;
+
+use ipc_types::GuidanceCommand;
+
+/// True when a new guidance command is due at simulation time `t_s` \[s\], given the command
+/// in force (`None` before the first). See the [module docs](self).
+pub fn command_due(current: Option<&GuidanceCommand>, t_s: f64) -> bool {
+    match current {
+        None => true,
+        Some(c) => c.final_interval == 0 && t_s >= c.t_end_s,
+    }
+}
+
+/// \[s\] simulation time of tick `tick` on the grid: `tick·Δt`, computed exactly as the
+/// in-process loop does (`tick as f64 * dt`). Every process uses the plant's
+/// `header.t_s`, which the plant computes with this function.
+pub fn tick_time_s(tick: u64, control_period_s: f64) -> f64 {
+    tick as f64 * control_period_s
+}
+
+/// Wall-clock period of the heartbeats every process publishes (the rig's health monitor
+/// reads them; ~10 Hz per `ipc_types::Heartbeat`).
+pub const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
+
+/// \[s\] default input deadline of a lockstep run (`RunControl::input_deadline_s`): far above
+/// a tick (~15 µs) and a guidance update (ms), far below a human's patience.
+pub const DEFAULT_INPUT_DEADLINE_S: f64 = 1.0;
+
+/// How long a faulted process keeps publishing `Faulted` heartbeats while waiting for the
+/// rig's Abort (or a signal) before it exits on its own.
+pub const FAULT_LINGER: Duration = Duration::from_secs(5);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_types::{CommandWindow, Header};
+
+    fn cmd(t0: f64, t1: f64, last: bool) -> GuidanceCommand {
+        let w = CommandWindow {
+            interval_j: 0,
+            t_start_s: t0,
+            t_end_s: t1,
+            tau_start: 0.0,
+            tau_end: 0.1,
+            tf_s: 1.0e6,
+            n_samples: 2,
+            final_interval: last,
+            cutoff_t_s: if last { t1 } else { 0.0 },
+        };
+        GuidanceCommand::sampled(Header::default(), &w, |_| (0.0, 0.0)).expect("valid")
+    }
+
+    #[test]
+    fn due_at_start_at_the_window_end_and_never_after_the_final_command() {
+        // Truth: OnlineGuidance::poll's condition `t >= t_next` with t_next = t_end_s, and
+        // `finished` after the final interval.
+        assert!(command_due(None, 0.0));
+        let c = cmd(0.0, 7200.0, false);
+        assert!(!command_due(Some(&c), 0.0));
+        assert!(!command_due(Some(&c), 7199.0));
+        assert!(command_due(Some(&c), 7200.0));
+        assert!(command_due(Some(&c), 7201.0));
+        let f = cmd(4.0e6, 4.0e6 + 100.5, true);
+        assert!(!command_due(Some(&f), 4.0e6 + 100.0));
+        assert!(!command_due(Some(&f), 4.0e6 + 1.0e3));
+    }
+
+    #[test]
+    fn grid_time_is_tick_times_period() {
+        assert_eq!(tick_time_s(0, 1.0), 0.0);
+        assert_eq!(tick_time_s(7200, 1.0), 7200.0);
+        // Not an accumulated sum: 3·0.1 is 0.30000000000000004, the same as the loop's.
+        assert_eq!(tick_time_s(3, 0.1), 3.0 * 0.1);
+    }
+}

@@ -1,0 +1,364 @@
+//! One lockstep process: its iceoryx2 node, heartbeat publisher and run-control subscriber,
+//! the Start handshake, Stop/Abort handling and the health counters its heartbeats carry.
+//!
+//! Life cycle (what the rig relies on):
+//! 1. [`Process::open`]: pin the CPU, create node `hil-<role>` on the rig prefix, open the
+//!    heartbeat and run-control topics. The process then opens its own topics.
+//! 2. [`Process::await_start`]: heartbeats `Starting` every [`HEARTBEAT_PERIOD`] until the
+//!    rig's `Start` for this run arrives (run control keeps it as history, so a late joiner
+//!    sees it). The rig sends Start only after every role's `Starting` heartbeat, i.e. after
+//!    every process has created its ports: no tick sample can be lost before a subscriber
+//!    connects.
+//! 3. Running: the role's loop; [`Process::beat_if_due`] keeps the heartbeat going,
+//!    [`Process::poll_control`] sees Stop/Abort.
+//! 4. End: a `Stopping` (or `Faulted`) heartbeat, ports dropped, exit code of [`crate::exit`].
+
+use core::time::Duration;
+
+use iceoryx2::node::Node;
+use iceoryx2::prelude::ipc;
+use ipc_types::{
+    create_node, open_heartbeat, open_run_control, rig_config, Header, Heartbeat, ProcessState,
+    RejectCounter, Role, RunCommand, RunControl, RunMode, TopicPublisher, TopicSubscriber,
+};
+use timing::{Clock, MonotonicClock};
+
+use crate::cli::NodeArgs;
+use crate::error::NodeError;
+use crate::lockstep::HEARTBEAT_PERIOD;
+use crate::wait::{waitset, Waiter};
+
+/// Why a process stops before finishing its part.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// The rig's Stop (normal end of the run).
+    Stop,
+    /// The rig's Abort (a fault elsewhere).
+    Abort,
+    /// SIGTERM or SIGINT.
+    Signal,
+}
+
+impl StopReason {
+    /// The exit code for this reason.
+    pub fn exit_code(self) -> u8 {
+        match self {
+            StopReason::Stop => crate::exit::OK,
+            StopReason::Abort => crate::exit::ABORTED,
+            StopReason::Signal => crate::exit::SIGNALLED,
+        }
+    }
+}
+
+/// The accepted Start of a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Started {
+    /// The rig's Start message.
+    pub control: RunControl,
+    /// Input deadline of the run (`input_deadline_s`).
+    pub deadline: Duration,
+}
+
+/// Health counters of a process, carried by its heartbeats.
+#[derive(Debug, Clone, Copy)]
+pub struct Health {
+    /// \[tick\] last tick handled.
+    pub tick: u64,
+    /// \[s\] its simulation time.
+    pub t_s: f64,
+    /// Life-cycle state.
+    pub state: ProcessState,
+    /// Messages rejected by validation (and stale ones), per reason.
+    pub rejects: RejectCounter,
+    /// Input deadlines missed.
+    pub missed_deadlines: u64,
+    /// Messages lost on the inputs (gaps in `header.seq`).
+    pub lost_messages: u64,
+    counter: u64,
+    last_beat_ns: Option<u64>,
+}
+
+impl Default for Health {
+    fn default() -> Self {
+        Self {
+            tick: 0,
+            t_s: 0.0,
+            state: ProcessState::Starting,
+            rejects: RejectCounter::new(),
+            missed_deadlines: 0,
+            lost_messages: 0,
+            counter: 0,
+            last_beat_ns: None,
+        }
+    }
+}
+
+impl Health {
+    /// Counts the messages lost before a message with sequence number `seq` when `expected`
+    /// was due next, and returns the next expected number.
+    pub fn account_seq(&mut self, expected: Option<u64>, seq: u64) -> u64 {
+        if let Some(e) = expected {
+            if seq > e {
+                self.lost_messages = self.lost_messages.saturating_add(seq - e);
+            }
+        }
+        seq.wrapping_add(1)
+    }
+}
+
+/// A lockstep process's own ports (see the [module docs](self)).
+pub struct Process {
+    role: Role,
+    prefix: String,
+    run_id: Option<u64>,
+    node: Node<ipc::Service>,
+    heartbeat: TopicPublisher<Heartbeat>,
+    control: TopicSubscriber<RunControl>,
+    clock: MonotonicClock,
+    pid: u32,
+}
+
+impl Process {
+    /// Pins the CPU (`args.cpu`), creates node `hil-<role>` on `args.prefix` and opens the
+    /// heartbeat (publisher) and run-control (subscriber) topics.
+    pub fn open(role: Role, args: &NodeArgs) -> Result<Self, NodeError> {
+        crate::sched::place(args.cpu.0)?;
+        let config = rig_config(&args.prefix)?;
+        let node = create_node(&config, &node_name(role))?;
+        let heartbeat = open_heartbeat(&node, role)?.publisher()?;
+        let control = open_run_control(&node)?.subscriber()?;
+        let clock = MonotonicClock::new()?;
+        Ok(Self {
+            role,
+            prefix: args.prefix.clone(),
+            run_id: args.run_id,
+            node,
+            heartbeat,
+            control,
+            clock,
+            pid: std::process::id(),
+        })
+    }
+
+    /// The role.
+    pub fn role(&self) -> Role {
+        self.role
+    }
+    /// The node (to open the role's topics on).
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+    /// The run-control subscriber (to put on the role's [`Waiter`]).
+    pub fn control(&self) -> &TopicSubscriber<RunControl> {
+        &self.control
+    }
+    /// \[ns\] CLOCK_MONOTONIC now.
+    pub fn now_ns(&self) -> u64 {
+        self.clock.now_ns()
+    }
+
+    /// Publishes a heartbeat with `h`'s counters now.
+    pub fn beat(&self, h: &mut Health) -> Result<(), NodeError> {
+        let now = self.clock.now_ns();
+        let hb = Heartbeat {
+            header: Header::new(h.tick, h.t_s, now, h.counter),
+            counter: h.counter,
+            missed_deadlines: h.missed_deadlines,
+            lost_messages: h.lost_messages,
+            rejected: h.rejects.as_array(),
+            pid: self.pid,
+            role: self.role.to_wire(),
+            state: h.state.to_wire(),
+            reserved: [0; 2],
+        };
+        self.heartbeat.publish(&hb)?;
+        h.counter = h.counter.wrapping_add(1);
+        h.last_beat_ns = Some(now);
+        Ok(())
+    }
+
+    /// Publishes a heartbeat if [`HEARTBEAT_PERIOD`] has passed since the last one (one clock
+    /// read otherwise; allocation-free).
+    pub fn beat_if_due(&self, h: &mut Health) -> Result<(), NodeError> {
+        let due = match h.last_beat_ns {
+            None => true,
+            Some(last) => {
+                self.clock.now_ns().saturating_sub(last) >= HEARTBEAT_PERIOD.as_nanos() as u64
+            }
+        };
+        if due {
+            self.beat(h)?;
+        }
+        Ok(())
+    }
+
+    /// Drains run control; returns Stop or Abort of `run_id` when one arrived. Starts (e.g.
+    /// the history replay) and messages of other runs are ignored.
+    pub fn poll_control(
+        &self,
+        run_id: u64,
+        h: &mut Health,
+    ) -> Result<Option<StopReason>, NodeError> {
+        let mut out = None;
+        while let Some(c) = self
+            .control
+            .receive(&mut h.rejects)
+            .map_err(|e| NodeError::ipc("receiving run control", e))?
+        {
+            if c.run_id != run_id {
+                continue;
+            }
+            match c.command() {
+                Some(RunCommand::Stop) => out = out.or(Some(StopReason::Stop)),
+                Some(RunCommand::Abort) => out = Some(StopReason::Abort),
+                _ => {}
+            }
+        }
+        Ok(out)
+    }
+
+    /// Waits for the rig's Start: heartbeats `Starting` meanwhile, accepts a lockstep Start of
+    /// this process's run (`--run-id`, any when omitted) whose `scenario_hash` equals
+    /// `config_hash` (the role file's hash), refuses a mismatching one. `Err(StopReason)`
+    /// inside `Ok` when stopped first (signal, Stop/Abort).
+    pub fn await_start(
+        &self,
+        h: &mut Health,
+        config_hash: u64,
+        timeout: Duration,
+    ) -> Result<Result<Started, StopReason>, NodeError> {
+        let ws = waitset()?;
+        let waiter = Waiter::new(&ws, &[&self.control])?;
+        let t0 = self.clock.now_ns();
+        h.state = ProcessState::Starting;
+        loop {
+            while let Some(c) = self
+                .control
+                .receive(&mut h.rejects)
+                .map_err(|e| NodeError::ipc("receiving run control", e))?
+            {
+                if self.run_id.is_some_and(|id| id != c.run_id) {
+                    continue;
+                }
+                match c.command() {
+                    Some(RunCommand::Start) => {
+                        if c.scenario_hash != config_hash {
+                            return Err(NodeError::StartMismatch(format!(
+                                "run {} was started with role file hash {:016x}, this process loaded {:016x}",
+                                c.run_id, c.scenario_hash, config_hash
+                            )));
+                        }
+                        if c.mode() != Some(RunMode::Lockstep) {
+                            return Err(NodeError::StartMismatch(format!(
+                                "run {} is not a lockstep run (mode {}); this build runs lockstep only",
+                                c.run_id, c.mode
+                            )));
+                        }
+                        return Ok(Ok(Started {
+                            control: c,
+                            deadline: Duration::from_secs_f64(c.input_deadline_s),
+                        }));
+                    }
+                    Some(RunCommand::Stop) => return Ok(Err(StopReason::Stop)),
+                    Some(RunCommand::Abort) => return Ok(Err(StopReason::Abort)),
+                    None => {}
+                }
+            }
+            self.beat_if_due(h)?;
+            let waited = Duration::from_nanos(self.clock.now_ns().saturating_sub(t0));
+            if waited >= timeout {
+                return Err(NodeError::StartTimeout {
+                    timeout_s: timeout.as_secs_f64(),
+                    prefix: self.prefix.clone(),
+                });
+            }
+            let out = waiter.wait(HEARTBEAT_PERIOD.min(timeout - waited))?;
+            if out.signal {
+                return Ok(Err(StopReason::Signal));
+            }
+        }
+    }
+
+    /// After a fault: publishes `Faulted` heartbeats until the rig's Abort/Stop, a signal,
+    /// or `linger` passes, so the rig can read the state and the counters.
+    pub fn linger_faulted(&self, run_id: u64, h: &mut Health, linger: Duration) {
+        h.state = ProcessState::Faulted;
+        let Ok(ws) = waitset() else { return };
+        let Ok(waiter) = Waiter::new(&ws, &[&self.control]) else {
+            return;
+        };
+        let t0 = self.clock.now_ns();
+        loop {
+            if self.beat(h).is_err() {
+                return;
+            }
+            if !matches!(self.poll_control(run_id, h), Ok(None)) {
+                return;
+            }
+            let waited = Duration::from_nanos(self.clock.now_ns().saturating_sub(t0));
+            if waited >= linger {
+                return;
+            }
+            match waiter.wait(HEARTBEAT_PERIOD.min(linger - waited)) {
+                Ok(out) if !out.signal => {}
+                _ => return,
+            }
+        }
+    }
+}
+
+impl Process {
+    /// The role finished its part of the run: heartbeats `Stopping` until the rig's Stop
+    /// (exit 0), Abort, a signal, the rig's control port closing, or [`STOP_WAIT_MAX`].
+    /// Returns the exit code.
+    pub fn wait_for_stop(&self, run_id: u64, h: &mut Health) -> u8 {
+        h.state = ProcessState::Stopping;
+        let Ok(ws) = waitset() else {
+            return crate::exit::FAILURE;
+        };
+        let Ok(waiter) = Waiter::new(&ws, &[&self.control]) else {
+            return crate::exit::FAILURE;
+        };
+        let t0 = self.clock.now_ns();
+        loop {
+            if self.beat(h).is_err() {
+                return crate::exit::FAILURE;
+            }
+            match self.poll_control(run_id, h) {
+                Ok(Some(r)) => return r.exit_code(),
+                Ok(None) => {}
+                Err(_) => return crate::exit::FAILURE,
+            }
+            let waited = Duration::from_nanos(self.clock.now_ns().saturating_sub(t0));
+            if waited >= STOP_WAIT_MAX {
+                return crate::exit::OK;
+            }
+            match waiter.wait(HEARTBEAT_PERIOD) {
+                Ok(out) if out.signal => return StopReason::Signal.exit_code(),
+                Ok(out) if out.publisher_dropped(0) || out.publisher_dead(0) => {
+                    // The rig is gone: nobody will send Stop.
+                    return crate::exit::OK;
+                }
+                Ok(_) => {}
+                Err(_) => return crate::exit::FAILURE,
+            }
+        }
+    }
+
+    /// Reports `err` (one line on stderr), publishes `Faulted` heartbeats until the rig
+    /// stops the process (or [`crate::lockstep::FAULT_LINGER`]), and returns the exit code
+    /// of the error.
+    pub fn fault(&self, run_id: u64, h: &mut Health, err: &NodeError) -> u8 {
+        eprintln!("{}: fault at tick {}: {err}", self.role.slug(), h.tick);
+        self.linger_faulted(run_id, h, crate::lockstep::FAULT_LINGER);
+        err.exit_code()
+    }
+}
+
+/// Longest a process that finished its part waits for the rig's Stop.
+pub const STOP_WAIT_MAX: Duration = Duration::from_secs(30);
+
+/// Node name of a role's process: `hil-<role>` (the rig recognises its processes by it).
+pub fn node_name(role: Role) -> String {
+    format!("hil-{}", role.slug())
+}

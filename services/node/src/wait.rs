@@ -1,0 +1,277 @@
+//! A WaitSet over a process's inputs.
+//!
+//! A subscriber has no file descriptor; each topic's paired event listener does
+//! (iceoryx2-notes.md §1). [`Waiter::wait`] blocks until a listener fires, the timeout passes
+//! or a signal arrives, then **consumes** the notifications of every listener that fired (or
+//! the WaitSet would wake again at once), so the caller only drains its subscribers.
+//!
+//! A listener's notification state stays "notified" until it is consumed, and while it is,
+//! further notifies cost the publisher only an atomic operation (no system call). A process
+//! that does not want to be woken by an input for a while simply does not wait on it
+//! (guidance between its sampling times, see the `guidance` binary).
+
+use core::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::{ipc, CallbackProgression, WaitSet};
+use iceoryx2::waitset::WaitSetGuard;
+use iceoryx2::waitset::WaitSetRunResult;
+use ipc_types::{Notifications, TopicSubscriber, WirePayload};
+
+use crate::error::NodeError;
+
+/// Largest number of inputs one [`Waiter`] serves.
+pub const MAX_INPUTS: usize = 6;
+
+/// Something with a listener that can wake a WaitSet: a topic subscriber.
+pub trait Wakeable {
+    /// The listener to attach.
+    fn listener(&self) -> &Listener<ipc::Service>;
+    /// Consumes the pending notifications (without blocking), counted by kind.
+    fn consume(&self) -> Result<Notifications, NodeError>;
+}
+
+impl<T: WirePayload> Wakeable for TopicSubscriber<T> {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        TopicSubscriber::listener(self)
+    }
+    fn consume(&self) -> Result<Notifications, NodeError> {
+        self.take_notifications()
+            .map_err(|e| NodeError::ipc("consuming notifications", e))
+    }
+}
+
+/// What one [`Waiter::wait`] saw, per input index (the order given to [`Waiter::new`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct WaitOutcome {
+    /// Input `i` fired (its notifications were consumed into `notes[i]`).
+    pub fired: [bool; MAX_INPUTS],
+    /// The consumed notifications of input `i`.
+    pub notes: [Notifications; MAX_INPUTS],
+    /// SIGTERM or SIGINT arrived (iceoryx2's WaitSet signal handling).
+    pub signal: bool,
+}
+
+impl WaitOutcome {
+    /// True when input `i` fired.
+    pub fn fired(&self, i: usize) -> bool {
+        self.fired.get(i).copied().unwrap_or(false)
+    }
+    /// Input `i`'s publisher was found dead (a crashed process cleaned up by someone).
+    pub fn publisher_dead(&self, i: usize) -> bool {
+        self.notes.get(i).is_some_and(|n| n.publisher_dead > 0)
+    }
+    /// Input `i`'s publisher closed its port cleanly (its process finished or stopped).
+    pub fn publisher_dropped(&self, i: usize) -> bool {
+        self.notes.get(i).is_some_and(|n| n.publisher_dropped > 0)
+    }
+}
+
+/// A WaitSet with a fixed set of inputs attached.
+pub struct Waiter<'w, 'a> {
+    ws: &'w WaitSet<ipc::Service>,
+    guards: Vec<WaitSetGuard<'w, 'a, ipc::Service>>,
+    inputs: Vec<&'a dyn Wakeable>,
+}
+
+impl<'w, 'a> Waiter<'w, 'a> {
+    /// Attaches the listeners of `inputs` (at most [`MAX_INPUTS`]) to `ws`.
+    pub fn new(
+        ws: &'w WaitSet<ipc::Service>,
+        inputs: &[&'a dyn Wakeable],
+    ) -> Result<Self, NodeError> {
+        if inputs.len() > MAX_INPUTS {
+            return Err(NodeError::Protocol(format!(
+                "{} inputs on one waiter, at most {MAX_INPUTS}",
+                inputs.len()
+            )));
+        }
+        let mut guards = Vec::with_capacity(inputs.len());
+        for input in inputs {
+            guards.push(
+                ws.attach_notification(input.listener())
+                    .map_err(|e| NodeError::ipc("attaching a listener", e))?,
+            );
+        }
+        Ok(Self {
+            ws,
+            guards,
+            inputs: inputs.to_vec(),
+        })
+    }
+
+    /// Blocks until an input fires, `timeout` passes or a signal arrives; consumes the
+    /// notifications of the inputs that fired. Allocation-free on our side (iceoryx2's
+    /// WaitSet collects the triggered descriptors in a small vector of its own).
+    pub fn wait(&self, timeout: Duration) -> Result<WaitOutcome, NodeError> {
+        let mut out = WaitOutcome::default();
+        let guards = &self.guards;
+        let result = self
+            .ws
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    for (i, g) in guards.iter().enumerate() {
+                        if id.has_event_from(g) {
+                            out.fired[i] = true;
+                        }
+                    }
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map_err(|e| NodeError::ipc("waiting on the WaitSet", e))?;
+        out.signal = matches!(
+            result,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        );
+        for (i, input) in self.inputs.iter().enumerate() {
+            if out.fired[i] {
+                out.notes[i] = input.consume()?;
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// A new WaitSet (default signal handling: SIGTERM and SIGINT end a wait).
+pub fn waitset() -> Result<WaitSet<ipc::Service>, NodeError> {
+    iceoryx2::prelude::WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| NodeError::ipc("creating a WaitSet", e))
+}
+
+/// One tick-driven input of a lockstep loop: a subscriber, its index on the [`Waiter`], the
+/// role that publishes it, and the sequence bookkeeping.
+pub struct Input<'s, T: WirePayload> {
+    sub: &'s TopicSubscriber<T>,
+    index: usize,
+    from: ipc_types::Role,
+    next_seq: Option<u64>,
+    gone: bool,
+}
+
+/// What [`Input::await_tick`] returns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Awaited<T> {
+    /// The message of the tick waited for.
+    Got(T),
+    /// The run was stopped meanwhile.
+    Stopped(crate::process::StopReason),
+    /// The publisher closed its port cleanly and nothing more is buffered: its process
+    /// finished (or stopped after a fault of its own); wait for the rig's Stop/Abort.
+    UpstreamGone,
+}
+
+impl<'s, T: WirePayload> Input<'s, T> {
+    /// Input `sub`, attached as input `index` of the waiter, published by `from`.
+    pub fn new(sub: &'s TopicSubscriber<T>, index: usize, from: ipc_types::Role) -> Self {
+        Self {
+            sub,
+            index,
+            from,
+            next_seq: None,
+            gone: false,
+        }
+    }
+
+    /// The subscriber.
+    pub fn subscriber(&self) -> &TopicSubscriber<T> {
+        self.sub
+    }
+
+    /// The next valid buffered message, if any, without waiting (sequence gaps counted,
+    /// invalid messages rejected and counted).
+    pub fn try_take(&mut self, h: &mut crate::process::Health) -> Result<Option<T>, NodeError> {
+        let m = self
+            .sub
+            .receive(&mut h.rejects)
+            .map_err(|e| NodeError::ipc("receiving", e))?;
+        if let Some(m) = &m {
+            self.next_seq = Some(h.account_seq(self.next_seq, m.header().seq));
+        }
+        Ok(m)
+    }
+
+    /// Waits for the message of tick `tick`: drains the subscriber (invalid messages are
+    /// rejected and counted, older ticks dropped as stale, a later tick is a protocol
+    /// violation), then waits on `waiter` until it arrives, `deadline` passes (a fault:
+    /// [`NodeError::Deadline`], counted), the run is stopped or the publisher is gone.
+    /// Keeps the heartbeat going. `deadline = None` waits without limit (before the first
+    /// tick). Allocation-free.
+    #[allow(clippy::too_many_arguments)]
+    pub fn await_tick(
+        &mut self,
+        proc: &crate::process::Process,
+        h: &mut crate::process::Health,
+        waiter: &Waiter,
+        control_index: usize,
+        run_id: u64,
+        tick: u64,
+        deadline: Option<Duration>,
+    ) -> Result<Awaited<T>, NodeError> {
+        let topic = self.sub.topic().service_name();
+        let t0 = proc.now_ns();
+        loop {
+            while let Some(m) = self
+                .sub
+                .receive(&mut h.rejects)
+                .map_err(|e| NodeError::ipc("receiving", e))?
+            {
+                let hd = *m.header();
+                self.next_seq = Some(h.account_seq(self.next_seq, hd.seq));
+                if hd.tick == tick {
+                    return Ok(Awaited::Got(m));
+                }
+                if hd.tick < tick {
+                    h.rejects.record_stale();
+                    continue;
+                }
+                return Err(NodeError::Protocol(format!(
+                    "{topic}: message for tick {} while waiting for tick {tick}",
+                    hd.tick
+                )));
+            }
+            if self.gone {
+                return Ok(Awaited::UpstreamGone);
+            }
+            proc.beat_if_due(h)?;
+            let waited = Duration::from_nanos(proc.now_ns().saturating_sub(t0));
+            let timeout = match deadline {
+                Some(d) if waited >= d => {
+                    h.missed_deadlines = h.missed_deadlines.saturating_add(1);
+                    return Err(NodeError::Deadline {
+                        topic,
+                        from: self.from,
+                        tick,
+                        deadline_s: d.as_secs_f64(),
+                    });
+                }
+                Some(d) => (d - waited).min(crate::lockstep::HEARTBEAT_PERIOD),
+                None => crate::lockstep::HEARTBEAT_PERIOD,
+            };
+            let out = waiter.wait(timeout)?;
+            if out.signal {
+                return Ok(Awaited::Stopped(crate::process::StopReason::Signal));
+            }
+            if out.fired(control_index) {
+                if let Some(r) = proc.poll_control(run_id, h)? {
+                    return Ok(Awaited::Stopped(r));
+                }
+                if out.publisher_dropped(control_index) || out.publisher_dead(control_index) {
+                    // The rig is gone: stop as if aborted.
+                    return Ok(Awaited::Stopped(crate::process::StopReason::Abort));
+                }
+            }
+            if out.publisher_dead(self.index) {
+                return Err(NodeError::PublisherDead {
+                    topic,
+                    from: self.from,
+                });
+            }
+            if out.publisher_dropped(self.index) {
+                // Drain once more: what it sent before closing is still buffered.
+                self.gone = true;
+            }
+        }
+    }
+}
