@@ -1,0 +1,168 @@
+//! `wheels`: the reaction-wheel process of the lockstep rig, a thin adapter of
+//! [`wheels::WheelModel::step`] to iceoryx2 (started by `rig run`, or by hand for
+//! `rig run --external wheels` with the command line the rig prints).
+//!
+//! | direction | topic | use |
+//! |---|---|---|
+//! | in | `hil/attitude/torque_cmd` | torque request of tick k (deadline `input_deadline_s`) |
+//! | in | `hil/guidance/command` | the command in force: the step length `dt_k = step_dt(t_k, Δt)` (partial last step at the cut-off) |
+//! | out | `hil/wheels/telemetry` | applied torque, wheel speeds and momenta of tick k |
+//! | out | `hil/wheels/heartbeat` | health, ~10 Hz |
+//!
+//! Per tick: wait for `torque(k)`, take the newest command (published before `torque(k)`
+//! could exist: attitude waits for it), `step(max(dt_k, 1e-9), torque)` exactly as the
+//! in-process loop, publish `telemetry(k)`. The run ends for the wheels after the tick whose
+//! step is the last (`step_dt` says so) or a state flagged `FINAL_TICK`; they then wait for
+//! the rig's Stop.
+//!
+//! Hidden test flag `--inject-nan-at-tick K`: at tick K, publish first a copy of the
+//! telemetry whose `torque_b_nm[0]` is NaN (unvalidated), then the real one. The plant must
+//! reject and count the first and integrate only the second (end-to-end NaN test).
+
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Parser;
+use ipc_types::{
+    open_guidance_command, open_torque_command, open_wheel_telemetry, wheel_fault, GuidanceCommand,
+    Header, ProcessState, Role, WheelTelemetry,
+};
+use node::wait::{waitset, Awaited, Input, Waiter};
+use node::{exit, Health, NodeArgs, NodeError, Process, RoleFile, StopReason};
+use wheels::{WheelModel, Wheels, WheelsConfig, FAULT_OVERSPEED};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "wheels",
+    about = "Reaction-wheel process of the HIL rig (lockstep)"
+)]
+struct Cli {
+    #[command(flatten)]
+    node: NodeArgs,
+    /// Test only: at this tick, publish a telemetry copy with a NaN torque before the real one.
+    #[arg(long, hide = true)]
+    inject_nan_at_tick: Option<u64>,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(&cli) {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("wheels: error: {e:#}");
+            ExitCode::from(
+                e.downcast_ref::<NodeError>()
+                    .map_or(exit::FAILURE, NodeError::exit_code),
+            )
+        }
+    }
+}
+
+/// Maps the model's fault bits onto the wire's (over-speed of any wheel).
+fn wire_fault(bits: u32) -> u32 {
+    if FAULT_OVERSPEED.iter().any(|b| bits & b != 0) {
+        wheel_fault::OVER_SPEED
+    } else {
+        0
+    }
+}
+
+fn run(cli: &Cli) -> anyhow::Result<u8> {
+    let file = RoleFile::load(&cli.node.config)?;
+    let run = file.run()?;
+    let cfg: WheelsConfig = file.section("wheels")?;
+    let mut model = Wheels::new(&cfg).map_err(|e| NodeError::Model(e.to_string()))?;
+
+    let proc = Process::open(Role::Wheels, &cli.node)?;
+    let torque_sub = open_torque_command(proc.node())?.subscriber()?;
+    let cmd_sub = open_guidance_command(proc.node())?.subscriber()?;
+    let telemetry = open_wheel_telemetry(proc.node())?.publisher()?;
+    let mut h = Health::default();
+    let timeout = std::time::Duration::from_secs_f64(cli.node.start_timeout_s);
+    let started = match proc.await_start(&mut h, file.hash(), timeout)? {
+        Ok(s) => s,
+        Err(r) => return Ok(r.exit_code()),
+    };
+    let run_id = started.control.run_id;
+    h.state = ProcessState::Running;
+    proc.beat(&mut h)?;
+
+    let ws = waitset()?;
+    let waiter = Waiter::new(&ws, &[&torque_sub, proc.control()])?;
+    let mut torque_in = Input::new(&torque_sub, 0, Role::Attitude);
+    let mut cmd: Option<Box<GuidanceCommand>> = None;
+    let mut tm = WheelTelemetry::default();
+    let mut seq = 0u64;
+    let mut tick = started.control.tick_start;
+    let mut deadline = None; // armed after the first tick
+    loop {
+        let tc = match torque_in.await_tick(&proc, &mut h, &waiter, 1, run_id, tick, deadline) {
+            Ok(Awaited::Got(m)) => m,
+            Ok(Awaited::Stopped(r)) => return Ok(stop(&proc, &mut h, r)),
+            Ok(Awaited::UpstreamGone) => return Ok(proc.wait_for_stop(run_id, &mut h)),
+            Err(e) => return Ok(proc.fault(run_id, &mut h, &e)),
+        };
+        // The command in force: the newest one (guidance published it before attitude could
+        // answer this tick; nothing newer can exist yet).
+        let mut got_cmd = false;
+        while let Some(c) = cmd_sub
+            .receive(&mut h.rejects)
+            .map_err(|e| NodeError::ipc("receiving commands", e))?
+        {
+            if c.header.tick > tick {
+                let e = NodeError::Protocol(format!(
+                    "command for tick {} while answering tick {tick}",
+                    c.header.tick
+                ));
+                return Ok(proc.fault(run_id, &mut h, &e));
+            }
+            **cmd.get_or_insert_with(|| Box::new(GuidanceCommand::ZERO)) = c;
+            got_cmd = true;
+        }
+        if got_cmd {
+            cmd_sub
+                .take_notifications()
+                .map_err(|e| NodeError::ipc("consuming notifications", e))?;
+        }
+        let Some(c) = cmd.as_deref() else {
+            let e = NodeError::Protocol(format!("no guidance command in force at tick {tick}"));
+            return Ok(proc.fault(run_id, &mut h, &e));
+        };
+        let t = tc.header.t_s;
+        let (dt, last) = c.step_dt(t, run.control_period_s);
+        let w = model.step(dt.max(1e-9), tc.torque_b_nm);
+        tm.header = Header::new(tick, t, proc.now_ns(), seq);
+        tm.torque_b_nm = w.torque_b_nm;
+        tm.wheel_speed_rad_s = w.wheel_speed_rad_s;
+        tm.wheel_momentum_nms = w.wheel_momentum_nms;
+        tm.friction_nm = w.friction_nm;
+        tm.cmd_tick = tick;
+        tm.fault = wire_fault(w.fault_bits);
+        tm.saturated = w.saturated_mask & ipc_types::SATURATED_AXES_MASK;
+        if cli.inject_nan_at_tick == Some(tick) {
+            let mut bad = tm;
+            bad.torque_b_nm[0] = f64::NAN;
+            telemetry
+                .publish_unchecked(&bad)
+                .context("injecting a NaN")?;
+            seq += 1;
+            tm.header.seq = seq;
+            eprintln!("wheels: injected a NaN telemetry at tick {tick} (test flag)");
+        }
+        telemetry.publish(&tm)?;
+        seq += 1;
+        h.tick = tick;
+        h.t_s = t;
+        deadline = Some(started.deadline);
+        tick += 1;
+        if last || tc.header.tick >= started.control.tick_end.saturating_sub(1) {
+            return Ok(proc.wait_for_stop(run_id, &mut h));
+        }
+    }
+}
+
+fn stop(proc: &Process, h: &mut Health, r: StopReason) -> u8 {
+    h.state = ProcessState::Stopping;
+    let _ = proc.beat(h);
+    r.exit_code()
+}
