@@ -26,7 +26,7 @@
 //! Records: every run records the per-tick rows (`records.csv`) every `--record-every-s`
 //! (default 3600 s); the first `--detail-runs` runs and the GP run record at the
 //! scenario's `run.record_every_s` during the first `--dense-days` (the paper's zoom
-//! on the first 5 days of the torques, figs. 13 and 15), then at the coarse interval.
+//! on the first days of the torques, figs. 13 and 15), then at the coarse interval.
 
 use std::collections::BTreeMap;
 use std::fs::{self, File, OpenOptions};
@@ -559,8 +559,8 @@ impl Default for CampaignOptions {
             shard: None,
             out: None,
             record_every_s: 3600.0,
-            detail_runs: 10,
-            dense_days: 5.0,
+            detail_runs: 5,
+            dense_days: 2.0,
             retry_failed: false,
             gp: true,
             progress: false,
@@ -1112,10 +1112,10 @@ pub struct McCli {
     #[arg(long, default_value_t = 3600.0)]
     pub record_every_s: f64,
     /// Runs 0..K (and the GP run) record at run.record_every_s during the first --dense-days.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 5)]
     pub detail_runs: u32,
     /// [d] dense recording window of the detail runs.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 2.0)]
     pub dense_days: f64,
     /// Rerun the runs recorded as failed.
     #[arg(long)]

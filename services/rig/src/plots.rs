@@ -57,8 +57,8 @@ pub fn ensure_font() -> anyhow::Result<()> {
 /// One curve: (x, y) points.
 pub type Curve = Vec<(f64, f64)>;
 
-/// A time-history figure: thin lines for the runs, a thick black line for the nominal.
-pub struct Figure<'a> {
+/// One panel of a figure: thin lines for the runs, a thick black line for the nominal.
+pub struct Panel<'a> {
     /// Title (caption).
     pub title: &'a str,
     /// x-axis label with unit.
@@ -67,14 +67,15 @@ pub struct Figure<'a> {
     pub y_label: &'a str,
     /// The runs' curves.
     pub runs: &'a [Curve],
-    /// Legend text of the runs (e.g. "MC runs (100)").
+    /// Legend text of the runs (e.g. "MC campaign: 100 runs"); empty: no legend entry.
     pub runs_label: &'a str,
     /// Nominal (optimal) curve, drawn over the runs.
     pub nominal: Option<&'a Curve>,
     /// Legend text of the nominal curve.
     pub nominal_label: &'a str,
-    /// Add a second panel with x in [x_min, zoom_to] (the paper's insets on the first days).
-    pub zoom_to: Option<f64>,
+    /// The y range covers the points with x ≥ this (a transient before it is clipped;
+    /// `f64::NEG_INFINITY`: all points).
+    pub y_from_x: f64,
 }
 
 fn err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
@@ -122,27 +123,30 @@ fn x_range<'a>(curves: impl Iterator<Item = &'a Curve>) -> (f64, f64) {
 /// Axis tick labels with as many significant digits as the axis span needs.
 fn tick_label(v: &f64, span: f64) -> String {
     let a = v.abs();
-    if a != 0.0 && !(1e-3..1e6).contains(&a) {
+    // A tick at zero computed as a tiny residue (e.g. -1.1e-16) prints as 0.
+    if a <= 1e-9 * span.abs() {
+        return "0".into();
+    }
+    if !(1e-3..1e6).contains(&a) {
         return format!("{v:.2e}");
     }
     let digits = if span <= 0.0 {
         2
     } else {
-        (2.0 - span.log10().floor()).clamp(0.0, 8.0) as usize
+        (1.0 - span.log10().floor()).clamp(0.0, 8.0) as usize
     };
     format!("{v:.digits$}")
 }
 
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
-    fig: &Figure,
-    caption: &str,
-    xr: (f64, f64),
+    fig: &Panel,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let xr = x_range(fig.runs.iter().chain(fig.nominal));
     let all = fig.runs.iter().chain(fig.nominal);
-    let yr = y_range(all, xr.0, xr.1);
+    let yr = y_range(all, fig.y_from_x.max(xr.0), xr.1);
     let mut chart = ChartBuilder::on(area)
-        .caption(caption, (FAMILY, 26))
+        .caption(fig.title, (FAMILY, 26))
         .margin(14)
         .x_label_area_size(56)
         .y_label_area_size(96)
@@ -160,10 +164,17 @@ fn panel<DB: DrawingBackend>(
         .bold_line_style(RGBColor(205, 205, 205))
         .draw()?;
     let n = fig.runs.len();
-    let width = if n > 20 { 1 } else { 2 };
+    // Width 1 only: wider strokes of steep segments escape the plotting area in the
+    // bitmap backend (plotters issue #549).
+    let width = 1;
     for (k, c) in fig.runs.iter().enumerate() {
         let color = Palette99::pick(k).mix(if n > 20 { 0.55 } else { 0.9 });
-        let pts = c.iter().copied().filter(|(x, _)| *x >= xr.0 && *x <= xr.1);
+        // Points beyond the y range (a transient outside `y_from_x`) are drawn at its edge:
+        // the bitmap backend does not clip lines to the plotting area.
+        let pts = c
+            .iter()
+            .filter(|(x, _)| *x >= xr.0 && *x <= xr.1)
+            .map(|&(x, y)| (x, y.clamp(yr.0, yr.1)));
         let s = chart.draw_series(LineSeries::new(pts, color.stroke_width(width)))?;
         if k == 0 && !fig.runs_label.is_empty() {
             s.label(fig.runs_label).legend(move |(x, y)| {
@@ -174,10 +185,10 @@ fn panel<DB: DrawingBackend>(
     if let Some(nom) = fig.nominal {
         let pts = nom
             .iter()
-            .copied()
-            .filter(|(x, _)| *x >= xr.0 && *x <= xr.1);
+            .filter(|(x, _)| *x >= xr.0 && *x <= xr.1)
+            .map(|&(x, y)| (x, y.clamp(yr.0, yr.1)));
         chart
-            .draw_series(LineSeries::new(pts, BLACK.stroke_width(2)))?
+            .draw_series(LineSeries::new(pts, BLACK.stroke_width(1)))?
             .label(fig.nominal_label)
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK.stroke_width(2)));
     }
@@ -194,26 +205,24 @@ fn panel<DB: DrawingBackend>(
     Ok(())
 }
 
-/// Draws `fig` into a PNG at `path` (1400×800, or 1400×1300 with the zoom panel).
-pub fn draw(path: &Path, fig: &Figure) -> anyhow::Result<()> {
+/// Height (px) of the first panel and of each further one; width of all.
+const FIRST_H: u32 = 800;
+const NEXT_H: u32 = 560;
+const WIDTH: u32 = 1400;
+
+/// Draws the panels, stacked top to bottom, into a PNG at `path`.
+pub fn draw(path: &Path, panels: &[Panel]) -> anyhow::Result<()> {
     ensure_font()?;
     let e = err(path);
-    let xr = x_range(fig.runs.iter().chain(fig.nominal));
-    let size = if fig.zoom_to.is_some() {
-        (1400, 1300)
-    } else {
-        (1400, 800)
-    };
-    let root = BitMapBackend::new(path, size).into_drawing_area();
+    let n = panels.len().max(1) as u32;
+    let root = BitMapBackend::new(path, (WIDTH, FIRST_H + (n - 1) * NEXT_H)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
-    match fig.zoom_to {
-        Some(z) => {
-            let (top, bottom) = root.split_vertically(760);
-            panel(&top, fig, fig.title, xr).map_err(&e)?;
-            let zoom = format!("zoom on the first {} days", tick_label(&(z - xr.0), z));
-            panel(&bottom, fig, &zoom, (xr.0, z.min(xr.1))).map_err(&e)?;
-        }
-        None => panel(&root, fig, fig.title, xr).map_err(&e)?,
+    let mut rest = root.clone();
+    for (k, p) in panels.iter().enumerate() {
+        let h = if k == 0 { FIRST_H } else { NEXT_H };
+        let (area, below) = rest.split_vertically(h);
+        panel(&area, p).map_err(&e)?;
+        rest = below;
     }
     root.present().map_err(&e)?;
     Ok(())
@@ -225,10 +234,12 @@ mod tests {
 
     #[test]
     fn tick_labels_carry_the_digits_the_span_needs() {
-        assert_eq!(tick_label(&50.31, 60.0), "50.3");
-        assert_eq!(tick_label(&0.125, 0.5), "0.125");
+        assert_eq!(tick_label(&50.31, 60.0), "50");
+        assert_eq!(tick_label(&50.31, 6.0), "50.3");
+        assert_eq!(tick_label(&0.126, 0.5), "0.13");
         assert_eq!(tick_label(&2.0e-5, 1e-4), "2.00e-5");
-        assert_eq!(tick_label(&0.0, 1e-4), "0.000000");
+        assert_eq!(tick_label(&0.0, 1e-4), "0");
+        assert_eq!(tick_label(&-1.1e-16, 0.3), "0");
     }
 
     #[test]

@@ -23,7 +23,7 @@ use serde::Serialize;
 
 use crate::closed_loop::RunResult;
 use crate::mc::{sample_run, Campaign, CampaignSummary, Quantities, RunStatus};
-use crate::plots::{self, Curve, Figure};
+use crate::plots::{self, Curve, Panel};
 use crate::run::tables_for;
 use crate::scenario::Scenario;
 
@@ -285,10 +285,34 @@ fn nominal_histories(tables: &GuidanceTables, n: usize) -> [Curve; 4] {
     out
 }
 
-/// Points of the nominal curves of figs. 2–5 (enough for ~100 per revolution).
-const NOMINAL_POINTS: usize = 40_000;
-/// [d] the paper's zoom window on the torques (figs. 13 and 15 insets).
-const ZOOM_DAYS: f64 = 5.0;
+/// Points of the nominal curves of figs. 2–5 (~600 per revolution: a dense band, no moiré).
+const NOMINAL_POINTS: usize = 200_000;
+/// [d] zoom window on the torques and the principal angle. The paper's figs. 13 and 15
+/// insets zoom on the first 5 days; here the attitude transient from the initial rates is
+/// over in minutes and the first guidance updates (every 2 h) follow, so the zoom shows the
+/// first 6 hours (recorded densely by `rig mc --dense-days`).
+const ZOOM_DAYS: f64 = 0.25;
+/// [d] a curve is drawn in the zoom panel when its samples there are this close (15 min).
+const ZOOM_MAX_SPACING_DAYS: f64 = 15.0 / 1440.0;
+
+/// The parts of the curves inside the zoom window, in hours, for the curves recorded
+/// densely there.
+fn zoom_curves(curves: &[Curve]) -> Vec<Curve> {
+    curves
+        .iter()
+        .map(|c| {
+            c.iter()
+                .filter(|(t, _)| *t <= ZOOM_DAYS)
+                .map(|(t, v)| (t * 24.0, *v))
+                .collect::<Curve>()
+        })
+        .filter(|c| {
+            c.len() > 2
+                && c.windows(2)
+                    .all(|w| w[1].0 - w[0].0 <= ZOOM_MAX_SPACING_DAYS * 24.0 + 1e-9)
+        })
+        .collect()
+}
 
 fn map(c: &Curve, f: impl Fn(f64) -> f64) -> Curve {
     c.iter().map(|(t, v)| (*t, f(*v))).collect()
@@ -329,7 +353,7 @@ pub fn nominal_figures(tables: &GuidanceTables, plots: &Path) -> anyhow::Result<
         let p = plots.join(file);
         plots::draw(
             &p,
-            &Figure {
+            &[Panel {
                 title,
                 x_label: t,
                 y_label: y,
@@ -337,8 +361,8 @@ pub fn nominal_figures(tables: &GuidanceTables, plots: &Path) -> anyhow::Result<
                 runs_label: "",
                 nominal: Some(&c),
                 nominal_label: "optimal (nominal)",
-                zoom_to: None,
-            },
+                y_from_x: f64::NEG_INFINITY,
+            }],
         )?;
         out.push(p);
     }
@@ -346,22 +370,26 @@ pub fn nominal_figures(tables: &GuidanceTables, plots: &Path) -> anyhow::Result<
 }
 
 /// Writes figs. 7–16 (time histories of the runs) into `plots`; `what` names the runs in
-/// titles and legends ("MC campaign", "run").
+/// titles and legends ("MC campaign", "run"), `of` the number of runs they were drawn from
+/// (failed runs have no complete records and are not drawn; the legend says so).
 pub fn run_figures(
     runs: &[RunRecords],
     tables: &GuidanceTables,
     r_earth_m: f64,
     what: &str,
+    of: Option<u32>,
     plots: &Path,
 ) -> anyhow::Result<Vec<PathBuf>> {
     let [r, vr, vt, _] = nominal_histories(tables, NOMINAL_POINTS / 4);
     let nom_h = map(&r, |v| (v - r_earth_m) / 1e3);
     let nom_vr = vr;
     let nom_vt = map(&vt, |v| v / 1e3);
-    let label = if runs.len() == 1 {
-        what.to_string()
-    } else {
-        format!("{what}: {} runs", runs.len())
+    let label = match (runs.len(), of) {
+        (1, _) => what.to_string(),
+        (n, Some(total)) if total as usize > n => {
+            format!("{what}: the {n} completed of {total} runs")
+        }
+        (n, _) => format!("{what}: {n} runs"),
     };
     let curves = |f: &dyn Fn(&RunRecords) -> Curve| runs.iter().map(f).collect::<Vec<_>>();
     type Spec<'a> = (
@@ -457,19 +485,35 @@ pub fn run_figures(
     let mut out = Vec::new();
     for (file, title, y, runs_c, nominal, zoom) in &specs {
         let p = plots.join(file);
-        plots::draw(
-            &p,
-            &Figure {
-                title,
-                x_label: "t (days)",
+        let full = Panel {
+            title,
+            x_label: "t (days)",
+            y_label: y,
+            runs: runs_c,
+            runs_label: &label,
+            nominal: *nominal,
+            nominal_label: "optimal (nominal)",
+            // The y range follows the transfer, not the initial transient (zoomed below).
+            y_from_x: if *zoom { ZOOM_DAYS } else { f64::NEG_INFINITY },
+        };
+        if *zoom {
+            let dense = zoom_curves(runs_c);
+            let zoom_label = format!("runs recorded densely: {}", dense.len());
+            let zoom_title = format!("zoom on the first {} hours", ZOOM_DAYS * 24.0);
+            let zoomed = Panel {
+                title: &zoom_title,
+                x_label: "t (hours)",
                 y_label: y,
-                runs: runs_c,
-                runs_label: &label,
-                nominal: *nominal,
-                nominal_label: "optimal (nominal)",
-                zoom_to: zoom.then_some(ZOOM_DAYS),
-            },
-        )?;
+                runs: &dense,
+                runs_label: &zoom_label,
+                nominal: None,
+                nominal_label: "",
+                y_from_x: f64::NEG_INFINITY,
+            };
+            plots::draw(&p, &[full, zoomed])?;
+        } else {
+            plots::draw(&p, &[full])?;
+        }
         out.push(p);
     }
     Ok(out)
@@ -546,6 +590,7 @@ fn run_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result<Repo
             &tables,
             sc.mission.r_earth_m,
             "run",
+            None,
             &pdir,
         )?);
     }
@@ -622,6 +667,25 @@ fn runs_csv(c: &Campaign, base: &Scenario) -> String {
     s
 }
 
+/// One line: does every run of the folder have a result that reached τ = 1?
+fn verdict(s: &CampaignSummary) -> String {
+    let missing = s.runs - s.completed - s.failed;
+    if s.failed == 0 && missing == 0 && s.reached_tau1 == s.runs {
+        format!(
+            "every run reached tau = 1 ({} of {})",
+            s.reached_tau1, s.runs
+        )
+    } else {
+        format!(
+            "NOT every run reached tau = 1: {} failed, {} not run yet, {} ended before tau = 1 (of {}); the mean and σ rows cover the completed runs only",
+            s.failed,
+            missing,
+            s.completed - s.reached_tau1,
+            s.runs
+        )
+    }
+}
+
 fn campaign_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result<ReportOutput> {
     let c = Campaign::load(dir)?;
     let base = Scenario::load(&dir.join("base.resolved.toml"))?;
@@ -674,8 +738,10 @@ fn campaign_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result
             f.error
         );
     }
+    let verdict = verdict(&summary);
+    let _ = writeln!(text, "{verdict}");
     for b in &bounds {
-        let _ = writeln!(text, "{b}");
+        let _ = writeln!(text, "{b} (over the {} completed runs)", summary.completed);
     }
     let _ = writeln!(
         text,
@@ -693,8 +759,9 @@ fn campaign_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result
     );
     md.push_str(&table.markdown());
     md.push('\n');
+    let _ = writeln!(md, "**{verdict}**\n");
     for b in &bounds {
-        let _ = writeln!(md, "- {b}");
+        let _ = writeln!(md, "- {b} (over the {} completed runs)", summary.completed);
     }
     write_text(dir, &text, &md)?;
     fs::write(dir.join("runs.csv"), runs_csv(&c, &base))?;
@@ -720,6 +787,7 @@ fn campaign_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result
                 &tables,
                 base.mission.r_earth_m,
                 "MC campaign",
+                Some(summary.runs),
                 &pdir,
             )?);
         }
