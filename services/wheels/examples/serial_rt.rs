@@ -82,10 +82,10 @@ fn request(k: u64, dt_s: f64) -> [f64; 3] {
 fn line(name: &str, st: &SerialStats) {
     println!(
         "{name}: ticks {} exchanges {} replies {} timeouts {} retries {} crc_errors {} framing_errors {} unexpected {} \
-         disconnects {} reconnects {} faulted_ticks {} offline_ticks {}; round trip p50 {:.1} µs p99 {:.1} µs max {:.1} µs; \
+         disconnects {} reconnects {} faulted_ticks {} offline_ticks {} catch_ups {}; round trip p50 {:.1} µs p99 {:.1} µs max {:.1} µs; \
          tick p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
         st.ticks, st.exchanges, st.replies, st.timeouts, st.retries, st.crc_errors, st.framing_errors,
-        st.unexpected_frames, st.disconnects, st.reconnects, st.faulted_ticks, st.offline_ticks,
+        st.unexpected_frames, st.disconnects, st.reconnects, st.faulted_ticks, st.offline_ticks, st.catch_ups,
         st.round_trip_us.p50, st.round_trip_us.p99, st.round_trip_us.max, st.tick_us.p50, st.tick_us.p99, st.tick_us.max
     );
 }

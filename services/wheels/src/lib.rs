@@ -163,8 +163,22 @@ pub enum WheelModelKind {
     Realistic,
 }
 
+/// Where the wheel process gets its wheels from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WheelBackend {
+    /// The model named by `model`, stepped in the wheel process (default).
+    #[default]
+    Emulator,
+    /// Hardware wheels on a serial line ([`driver::SerialWheels`], settings in
+    /// `[wheels.serial]`); `model` then describes the simulated wheel of `wheel-sim` and the
+    /// in-process reference.
+    Serial,
+}
+
 /// Configuration of the wheel assembly (scenario section `[wheels]`, with sub-sections
-/// `[wheels.ideal]` and `[wheels.realistic]`; only the one named by `model` is used).
+/// `[wheels.ideal]` and `[wheels.realistic]`, only the one named by `model` is used, and
+/// `[wheels.serial]`, used with `backend = "serial"`).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WheelsConfig {
@@ -174,11 +188,19 @@ pub struct WheelsConfig {
     pub ideal: IdealConfig,
     /// Parameters of the realistic model.
     pub realistic: RealisticConfig,
+    /// `"emulator"` (default) or `"serial"`. An in-process run always steps the model.
+    pub backend: WheelBackend,
+    /// Settings of the serial backend (the device and baud rate are command-line arguments
+    /// of the wheel process).
+    pub serial: driver::SerialConfig,
 }
 
 impl WheelsConfig {
-    /// Checks the parameters of the selected model.
+    /// Checks the parameters of the selected model (and of the serial backend when selected).
     pub fn validate(&self) -> Result<(), WheelsError> {
+        if self.backend == WheelBackend::Serial {
+            self.serial.validate()?;
+        }
         match self.model {
             WheelModelKind::Ideal => self.ideal.validate(),
             WheelModelKind::Realistic => self.realistic.validate(),
@@ -326,6 +348,19 @@ mod tests {
         assert!(toml::from_str::<WheelsConfig>("model = \"perfect\"").is_err());
         assert!(toml::from_str::<WheelsConfig>("[ideal]\nmax_torque = 0.5").is_err());
         assert!(toml::from_str::<WheelsConfig>("[realistic]\nu_max = 0.5").is_err());
+        // The serial backend's section (defaults: emulator backend, 10 ms timeout, 1 retry).
+        assert_eq!(cfg.backend, WheelBackend::Emulator);
+        let cfg: WheelsConfig = toml::from_str(
+            "model = \"realistic\"\nbackend = \"serial\"\n[serial]\nreply_timeout_s = 0.02\n",
+        )
+        .unwrap();
+        assert_eq!(cfg.backend, WheelBackend::Serial);
+        assert_eq!(cfg.serial.reply_timeout_s, 0.02);
+        assert_eq!(cfg.serial.retries, 1);
+        assert!(toml::from_str::<WheelsConfig>("[serial]\ntimeout_s = 0.02").is_err());
+        let mut bad = cfg;
+        bad.serial.reply_timeout_s = 0.0;
+        assert!(bad.validate().is_err());
     }
 
     #[test]
