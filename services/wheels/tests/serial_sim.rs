@@ -192,7 +192,10 @@ fn corrupted_and_dropped_replies_are_counted_and_the_run_continues() {
     let (mut clean, mut caught_up) = (0, 0);
     let mut missed = [0.0f64; 3]; // [N m] torque of flagged ticks not yet reported
     let (mut impulse_hw, mut impulse_model) = ([0.0f64; 3], [0.0f64; 3]);
-    for k in 0..ticks {
+    // At least `ticks` ticks, and on until no impulse is owed (a late reply on a loaded
+    // machine can flag the last tick too).
+    let mut k = 0;
+    while k < ticks || missed.iter().any(|&m| m != 0.0) {
         let m = request(k, DT_S);
         let got = hw.step(DT_S, m);
         // Requests reach the simulator intact (only replies are damaged) and a retried
@@ -224,16 +227,13 @@ fn corrupted_and_dropped_replies_are_counted_and_the_run_continues() {
         if got.fault_bits == 0 {
             clean += 1;
         }
+        k += 1;
     }
     // The body received the same angular impulse as from the in-process model: per caught-up
     // tick one catch-up rounding, per tick the torque rounding (the last tick must be clean).
-    assert_eq!(
-        missed, [0.0; 3],
-        "run ended on a flagged tick; change the seed"
-    );
     let d_impulse: Vec<f64> = (0..3).map(|i| impulse_hw[i] - impulse_model[i]).collect();
     for (i, d) in d_impulse.iter().enumerate() {
-        let tol = caught_up as f64 * CATCH_UP_TOL_NM * DT_S + ticks as f64 * TORQUE_TOL_NM * DT_S;
+        let tol = caught_up as f64 * CATCH_UP_TOL_NM * DT_S + k as f64 * TORQUE_TOL_NM * DT_S;
         assert!(
             d.abs() <= tol,
             "axis {i}: angular impulse differs by {d:e} N m s (tol {tol:e})"
@@ -250,7 +250,7 @@ fn corrupted_and_dropped_replies_are_counted_and_the_run_continues() {
         "no corrupted reply seen"
     );
     assert!(st.timeouts > 0 && st.retries > 0);
-    assert_eq!(st.ticks, ticks);
+    assert_eq!(st.ticks, k);
     let corrupted = s["replies_corrupted"].as_u64().unwrap();
     assert!(corrupted > 0);
     // Every corrupted reply the driver read was rejected (none accepted): a reply can only be
