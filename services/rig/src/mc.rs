@@ -632,6 +632,9 @@ impl Job {
     }
 }
 
+/// Lines of a failed `rig run`'s stderr kept in its `runs.jsonl` entry.
+const STDERR_LINES_KEPT: usize = 4;
+
 /// Why a run could not be done: the run's own failure, or one that stops the campaign.
 enum JobError {
     Run(String),
@@ -732,13 +735,17 @@ impl Ctx<'_> {
             .output()
             .map_err(|e| JobError::Fatal(format!("spawning {}: {e}", exe.display())))?;
         let stderr = String::from_utf8_lossy(&out.stderr);
-        let last_err = stderr
+        // The rig's own error line comes last; the faulting process's line (which names
+        // the input and the tick) comes before it: keep the last few, in order.
+        let mut tail: Vec<&str> = stderr
             .lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty())
             .rev()
-            .find(|l| !l.trim().is_empty())
-            .unwrap_or("")
-            .trim()
-            .to_string();
+            .take(STDERR_LINES_KEPT)
+            .collect();
+        tail.reverse();
+        let last_err = tail.join(" | ");
         match out.status.code() {
             Some(0) => {}
             Some(2) => {
