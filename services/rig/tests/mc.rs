@@ -209,7 +209,10 @@ fn shards_merged_equal_the_unsharded_campaign_and_the_same_seed_gives_the_same_t
     assert!(rep.text.contains("MC σ      paper"), "{}", rep.text);
     let csv = std::fs::read_to_string(merged_dir.join("runs.csv")).unwrap();
     assert_eq!(csv.lines().count(), SMALL_RUNS as usize + 1);
-    assert!(csv.lines().skip(1).all(|l| l.split(',').nth(1) == Some("ok")));
+    assert!(csv
+        .lines()
+        .skip(1)
+        .all(|l| l.split(',').nth(1) == Some("ok")));
     // Figs. 2-5 and 7-16.
     assert_eq!(rep.plots.len(), 14, "{:?}", rep.plots);
     for p in &rep.plots {
