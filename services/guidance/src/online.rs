@@ -15,6 +15,7 @@ use nalgebra::Vector6;
 use serde::{Deserialize, Serialize};
 
 use crate::dynamics::control_correction;
+use crate::mission::MissionParams;
 use crate::neighboring::linear_rhs;
 use crate::ode::rk4_step;
 use crate::tables::GuidanceTables;
@@ -37,6 +38,26 @@ pub struct OnlineConfig {
     /// [-] RK4 steps of the linear neighboring system between two command samples
     /// (default 1).
     pub substeps_per_sample: u32,
+    /// [deg] bound on each control correction |δα|, |δβ| (default 60°: well beyond the
+    /// GP case's 2.3°, far below a reversal).
+    pub max_du_deg: f64,
+    /// [-] bound on |dt_f^(k)| as a fraction of the plan's t_f* (default 0.5).
+    pub max_dtf_fraction: f64,
+    /// Re-plan: when the displacement from the nominal leaves the linear regime, solve a
+    /// new minimum-time path from the measured state and continue VTD-NOG around it
+    /// (default on; never triggered in the GP case, whose displacements stay below the
+    /// thresholds). Off: the paper's VTD-NOG alone.
+    pub replan: bool,
+    /// [m] re-plan when |δr_k| exceeds this (default 50 km: twice the largest J2-driven
+    /// displacement of the GP case).
+    pub replan_dr_m: f64,
+    /// [m/s] re-plan when |δv_k| exceeds this (default 40 m/s).
+    pub replan_dv_m_s: f64,
+    /// [s] at least this much time between two re-plans (default 1 d).
+    pub replan_spacing_s: f64,
+    /// [s] no re-plan with less time to go than this (default 6 h: the fine-sampling phase
+    /// flies on the current plan).
+    pub replan_min_time_to_go_s: f64,
 }
 
 impl Default for OnlineConfig {
@@ -48,6 +69,13 @@ impl Default for OnlineConfig {
             fine_after_tau: 0.995,
             command_samples: COMMAND_SAMPLES as u32,
             substeps_per_sample: 1,
+            max_du_deg: 60.0,
+            max_dtf_fraction: 0.5,
+            replan: true,
+            replan_dr_m: 50e3,
+            replan_dv_m_s: 40.0,
+            replan_spacing_s: 86_400.0,
+            replan_min_time_to_go_s: 21_600.0,
         }
     }
 }
@@ -85,6 +113,18 @@ impl OnlineConfig {
                 self.substeps_per_sample
             ));
         }
+        for (key, v) in [
+            ("max_du_deg", self.max_du_deg),
+            ("max_dtf_fraction", self.max_dtf_fraction),
+            ("replan_dr_m", self.replan_dr_m),
+            ("replan_dv_m_s", self.replan_dv_m_s),
+            ("replan_spacing_s", self.replan_spacing_s),
+            ("replan_min_time_to_go_s", self.replan_min_time_to_go_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("`{key}` = {v} must be finite and > 0"));
+            }
+        }
         Ok(())
     }
 }
@@ -118,6 +158,8 @@ pub struct UpdateInfo {
     pub max_dbeta_rad: f64,
     /// True for the last interval.
     pub last: bool,
+    /// True when this update re-planned the nominal from the measured state.
+    pub replanned: bool,
 }
 
 /// Why an update could not be made.
@@ -135,6 +177,9 @@ pub enum OnlineError {
     /// V singular (τ_k = 1).
     #[error("no gains at tau = {0}")]
     NoGains(f64),
+    /// A re-plan could not be solved.
+    #[error("re-plan failed: {0}")]
+    Replan(String),
 }
 
 /// Serializable state of the online guidance (for checkpoints).
@@ -152,12 +197,31 @@ pub struct OnlineState {
     pub finished: bool,
     /// [s] thrust cut-off time, once known.
     pub cutoff_t_s: f64,
+    /// Re-plans so far (0: flying the original nominal).
+    pub replans: u32,
+    /// Re-plans that failed to converge (the guidance kept its plan).
+    pub replan_failures: u32,
+    /// [s] start time of the current plan (0 for the original).
+    pub plan_start_s: f64,
+    /// Initial state of the current plan (canonical; re-plans only).
+    pub plan_x0: [f64; 6],
+    /// [m/s²] thrust acceleration at the plan's start (re-plans only).
+    pub plan_n0_m_s2: f64,
+    /// Newton's costate guess for the plan (re-plans only).
+    pub plan_lam_guess: [f64; 6],
+    /// Newton's t_f guess [TU] (re-plans only).
+    pub plan_tf_guess: f64,
+    /// [s] time of the last re-plan attempt (−1e30: none).
+    pub replan_attempt_s: f64,
 }
 
 /// The online guidance: tables plus the sampling state.
 #[derive(Clone, Debug)]
 pub struct OnlineGuidance {
+    /// The plan in force (the offline tables, or the latest re-plan).
     tables: Arc<GuidanceTables>,
+    /// The offline tables (nominal t_f* of the mission, fine-phase rule).
+    base: Arc<GuidanceTables>,
     cfg: OnlineConfig,
     state: OnlineState,
 }
@@ -172,13 +236,60 @@ impl OnlineGuidance {
             dmu: 0.0,
             finished: false,
             cutoff_t_s: 0.0,
+            replans: 0,
+            replan_failures: 0,
+            plan_start_s: 0.0,
+            plan_x0: [0.0; 6],
+            plan_n0_m_s2: 0.0,
+            plan_lam_guess: [0.0; 6],
+            plan_tf_guess: 0.0,
+            replan_attempt_s: -1e30,
         };
-        Self { tables, cfg, state }
+        Self {
+            base: tables.clone(),
+            tables,
+            cfg,
+            state,
+        }
     }
 
-    /// Restores a checkpointed state.
-    pub fn with_state(tables: Arc<GuidanceTables>, cfg: OnlineConfig, state: OnlineState) -> Self {
-        Self { tables, cfg, state }
+    /// Restores a checkpointed state (re-computing the plan in force, deterministically,
+    /// when the state was taken after a re-plan).
+    pub fn with_state(
+        tables: Arc<GuidanceTables>,
+        cfg: OnlineConfig,
+        state: OnlineState,
+    ) -> Result<Self, OnlineError> {
+        let mut g = Self {
+            base: tables.clone(),
+            tables,
+            cfg,
+            state,
+        };
+        if state.replans > 0 {
+            g.tables = Arc::new(g.solve_plan(
+                state.plan_n0_m_s2,
+                &state.plan_x0,
+                &state.plan_lam_guess,
+                state.plan_tf_guess,
+            )?);
+        }
+        Ok(g)
+    }
+
+    fn solve_plan(
+        &self,
+        n0: f64,
+        x0: &[f64; 6],
+        lam: &[f64; 6],
+        tf: f64,
+    ) -> Result<GuidanceTables, OnlineError> {
+        let params = MissionParams {
+            n0_m_s2: n0,
+            ..self.base.params
+        };
+        GuidanceTables::compute_from(&params, &self.base.options, x0, lam, tf)
+            .map_err(|e| OnlineError::Replan(e.to_string()))
     }
 
     /// Current sampling state.
@@ -229,15 +340,23 @@ impl OnlineGuidance {
         if !x_si.iter().all(|v| v.is_finite()) || x_si[0] <= 0.0 {
             return Err(OnlineError::BadState(format!("{x_si:?}")));
         }
+        let replanned = self.cfg.enabled && self.maybe_replan(x_si);
         let t = &*self.tables;
         let u = t.units;
         let tf_star = t.tf;
         let t_k = self.state.t_next_s;
         let tau_k = self.state.tau_next;
-        let dt_s = if tau_k <= self.cfg.fine_after_tau {
-            self.cfg.coarse_interval_s
+        // The paper's rule (fine sampling once τ_k > 0.995); after a re-plan, the same
+        // time-to-go as that rule gives on the offline nominal.
+        let fine = if self.state.replans == 0 {
+            tau_k > self.cfg.fine_after_tau
         } else {
+            (1.0 - tau_k) * t.tf_s() <= (1.0 - self.cfg.fine_after_tau) * self.base.tf_s()
+        };
+        let dt_s = if fine {
             self.cfg.fine_interval_s
+        } else {
+            self.cfg.coarse_interval_s
         };
         let n = self.cfg.command_samples;
 
@@ -275,6 +394,7 @@ impl OnlineGuidance {
                 max_dalpha_rad: 0.0,
                 max_dbeta_rad: 0.0,
                 last,
+                replanned: false,
             };
             self.advance(t_end, t_end / tf_s, 0.0, last, tf_s);
             return Ok(info);
@@ -289,12 +409,20 @@ impl OnlineGuidance {
         // Steps 2–3: δμ_k from the previous interval; da_k = Wᵀδx_k + γ δμ_k.
         let g = t.gains_at(tau_k).ok_or(OnlineError::NoGains(tau_k))?;
         let dmu_k = self.state.dmu;
-        let da = g.w.dot(&dx) + g.gamma * dmu_k;
+        // The first-order time-of-flight correction, bounded so that the time to go of this
+        // plan changes by at most `max_dtf_fraction` of its nominal value (W grows like
+        // 1/(1 − τ) near the end, where a few km give a runaway estimate).
+        let da_lin = g.w.dot(&dx) + g.gamma * dmu_k;
+        let da_max = self.cfg.max_dtf_fraction * tf_star;
+        let da = da_lin.clamp(-da_max, da_max);
         let tf_k = tf_star + da;
+        let du_max = self.cfg.max_du_deg.to_radians();
         // Step 4: τ_{k+1} (eqs. 30–31).
         let dt_can = dt_s / u.tu_s;
         let mut tau_next = tau_k + dt_can / tf_k;
-        let last = tau_next >= 1.0;
+        // Less than half an interval would remain after this one: fly it in this one
+        // (a sliver interval would evaluate the gains where they are near-singular).
+        let last = tau_next >= 1.0 || (1.0 - tau_next) * tf_k < 0.5 * dt_can;
         if last {
             tau_next = 1.0;
         }
@@ -345,7 +473,11 @@ impl OnlineGuidance {
             let p = t.nominal_at(tau);
             let dxv = Vector6::from_column_slice(&y[0..6]);
             let dlv = Vector6::from_column_slice(&y[6..12]);
-            let du = control_correction(&sm, &dxv, &dlv, da);
+            let mut du = control_correction(&sm, &dxv, &dlv, da);
+            // Beyond the linear regime the first-order correction has no meaning (and
+            // past 90° it would turn the thrust around): hold it at the limit.
+            du[0] = du[0].clamp(-du_max, du_max);
+            du[1] = du[1].clamp(-du_max, du_max);
             max_da = max_da.max(du[0].abs());
             max_db = max_db.max(du[1].abs());
             (p.u[0] + du[0], p.u[1] + du[1])
@@ -365,10 +497,69 @@ impl OnlineGuidance {
             max_dalpha_rad: max_da,
             max_dbeta_rad: max_db,
             last,
+            replanned,
         };
         // Step 8 bookkeeping: δμ at the end of the interval feeds the next one.
         self.advance(t_end, tau_next, y[12], last, t_end);
         Ok(info)
+    }
+
+    /// Re-plans from the measured state when the displacement from the plan in force has
+    /// left the linear regime (`replan_dr_m`, `replan_dv_m_s`), at most every
+    /// `replan_spacing_s` and not within `replan_min_time_to_go_s` of the end. The new
+    /// plan is planar: it starts from (r, v_r, v_t) with φ = v_n = 0, and the out-of-plane
+    /// displacement stays with the linear law. Newton starts from the plan's costates at
+    /// τ_k and its remaining time. On success τ restarts at 0 on the new plan, δμ = 0.
+    fn maybe_replan(&mut self, x_si: &[f64; 6]) -> bool {
+        if !self.cfg.replan {
+            return false;
+        }
+        let t = &*self.tables;
+        let u = t.units;
+        let tau_k = self.state.tau_next;
+        let t_k = self.state.t_next_s;
+        let x = u.state_to_canonical(x_si);
+        let nom = t.nominal_at(tau_k);
+        let dr_m = (x[0] - nom.x[0]).abs() * u.du_m;
+        let dv_m_s =
+            ((x[3] - nom.x[3]).powi(2) + (x[4] - nom.x[4]).powi(2) + (x[5] - nom.x[5]).powi(2))
+                .sqrt()
+                * u.vu_m_s();
+        let time_to_go_s = (1.0 - tau_k) * t.tf_s();
+        let due = (dr_m > self.cfg.replan_dr_m || dv_m_s > self.cfg.replan_dv_m_s)
+            && time_to_go_s > self.cfg.replan_min_time_to_go_s
+            && t_k - self.state.replan_attempt_s >= self.cfg.replan_spacing_s;
+        if !due {
+            return false;
+        }
+        self.state.replan_attempt_s = t_k;
+        let p = &self.base.params;
+        let n0 = p.n0_m_s2 * p.c_m_s / (p.c_m_s - p.n0_m_s2 * t_k);
+        let x0 = [x[0], 0.0, 0.0, x[3], x[4], 0.0];
+        let mut lam = [0.0; 6];
+        lam.copy_from_slice(nom.lam.as_slice());
+        lam[2] = 0.0;
+        lam[5] = 0.0;
+        let tf_guess = (1.0 - tau_k) * t.tf;
+        match self.solve_plan(n0, &x0, &lam, tf_guess) {
+            Ok(plan) => {
+                self.tables = Arc::new(plan);
+                let st = &mut self.state;
+                st.replans += 1;
+                st.plan_start_s = t_k;
+                st.plan_x0 = x0;
+                st.plan_n0_m_s2 = n0;
+                st.plan_lam_guess = lam;
+                st.plan_tf_guess = tf_guess;
+                st.tau_next = 0.0;
+                st.dmu = 0.0;
+                true
+            }
+            Err(_) => {
+                self.state.replan_failures += 1;
+                false
+            }
+        }
     }
 
     fn advance(&mut self, t_end: f64, tau_next: f64, dmu: f64, last: bool, cutoff: f64) {

@@ -168,18 +168,35 @@ impl GuidanceTables {
     /// Solves the nominal and runs the sweep from scratch.
     pub fn compute(params: &MissionParams, options: &TableOptions) -> Result<Self, TableError> {
         params.validate()?;
+        let model = params.model();
+        let x0 = [1.0, 0.0, 0.0, 0.0, (model.mu / 1.0f64).sqrt(), 0.0];
+        let guess = default_guess(&model, &x0);
+        let tf_guess = params.rocket_equation_tf_s() / params.units().tu_s;
+        Self::compute_from(params, options, &x0, &guess, tf_guess)
+    }
+
+    /// Tables of the minimum-time transfer from an arbitrary initial polar state `x0`
+    /// (canonical units of `params`), Newton started from `lam_guess` (any scale, λ₅ < 0)
+    /// and `tf_guess` [TU]. Used by the online re-planning from a mid-course state (with
+    /// `params.n0_m_s2` set to the thrust acceleration at that time).
+    pub fn compute_from(
+        params: &MissionParams,
+        options: &TableOptions,
+        x0: &[f64; 6],
+        lam_guess: &[f64; 6],
+        tf_guess: f64,
+    ) -> Result<Self, TableError> {
+        params.validate()?;
         let start = Instant::now();
         let units = params.units();
         let model = params.model();
-        let x0 = [1.0, 0.0, 0.0, 0.0, (model.mu / 1.0f64).sqrt(), 0.0];
+        let x0 = *x0;
         let r_geo = params.r_geo_m / units.du_m;
         let shoot = ShootingOptions {
             ode_tol: options.nominal_tol,
             ..ShootingOptions::default()
         };
-        let guess = default_guess(&model, &x0);
-        let tf_guess = params.rocket_equation_tf_s() / units.tu_s;
-        let ext = nominal::solve(&model, &x0, r_geo, &guess, tf_guess, &shoot)?;
+        let ext = nominal::solve(&model, &x0, r_geo, lam_guess, tf_guess, &shoot)?;
         let table = nominal::tabulate(&model, &ext, options.nodes_per_rev, options.nominal_tol)?;
         let tol = Tolerances {
             rtol: options.sweep_rtol,

@@ -383,7 +383,8 @@ impl ClosedLoop {
         let mut lp = Self::new(sc, tables.clone())?;
         lp.plant = Plant::from_checkpoint(&plant_config(sc, &tables), &c.plant)
             .context("plant checkpoint")?;
-        lp.guidance = OnlineGuidance::with_state(tables, sc.guidance, c.guidance);
+        lp.guidance = OnlineGuidance::with_state(tables, sc.guidance, c.guidance)
+            .context("guidance checkpoint")?;
         *lp.cmd = c.cmd.to_command()?;
         lp.controller.restore(&c.controller);
         lp.wheels = Wheels::restore(&sc.wheels, &c.wheels).context("wheels checkpoint")?;
