@@ -328,3 +328,26 @@ fn attitude_converges_from_10_deg_and_10_deg_per_s() {
     assert!(n_paper.is_some_and(|m| m < 60.0));
     assert!(n_ff.is_some_and(|m| m < 60.0), "{n_ff:?}");
 }
+
+/// An initial transverse-velocity error of −22 m/s (inside the paper's 30 m/s dispersion)
+/// takes pure VTD-NOG out of its linear regime: the displacement from the nominal grows
+/// (phase drift of the orbital oscillation) until the commanded angles leave ±2π and the
+/// run stops. With re-planning from the measured state the same case reaches GEO.
+#[test]
+fn replanning_rescues_a_case_outside_the_linear_regime() {
+    let mut sc = Scenario::load(&scenarios().join("nominal.toml")).unwrap();
+    sc.initial.dv0_rtn_m_s = [0.0, -22.0, 0.0];
+    let r = run(&sc);
+    println!("dv_t0 = -22 m/s with re-planning: {r:?}");
+    assert!(r.reached_tau1);
+    assert!(r.dr_km.abs() < 0.01 && r.dvr_m_s.abs() < 0.01 && r.dvt_m_s.abs() < 0.01, "{r:?}");
+    let mut pure = sc.clone();
+    pure.guidance.replan = false;
+    pure.guidance.max_du_deg = 360.0;
+    let e = ClosedLoop::new(&pure, tables_for(&pure)).unwrap().run(&mut NullSink);
+    let diverged = match &e {
+        Err(err) => format!("{err:#}").contains("out of range"),
+        Ok(r) => r.dr_km.abs() > 100.0,
+    };
+    assert!(diverged, "pure VTD-NOG unexpectedly converged: {:?}", e.map(|r| r.dr_km));
+}
