@@ -95,11 +95,14 @@ impl Default for Health {
 
 impl Health {
     /// Counts the messages lost before a message with sequence number `seq` when `expected`
-    /// was due next, and returns the next expected number.
-    pub fn account_seq(&mut self, expected: Option<u64>, seq: u64) -> u64 {
+    /// was due next, and returns the next expected number. `rejected_between` messages of
+    /// the same stream were received but rejected since the previous valid one: they are
+    /// not lost (they are counted as rejected).
+    pub fn account_seq(&mut self, expected: Option<u64>, seq: u64, rejected_between: u64) -> u64 {
         if let Some(e) = expected {
             if seq > e {
-                self.lost_messages = self.lost_messages.saturating_add(seq - e);
+                let gap = (seq - e).saturating_sub(rejected_between);
+                self.lost_messages = self.lost_messages.saturating_add(gap);
             }
         }
         seq.wrapping_add(1)
@@ -180,11 +183,14 @@ impl Process {
     /// Publishes a heartbeat if [`HEARTBEAT_PERIOD`] has passed since the last one (one clock
     /// read otherwise; allocation-free).
     pub fn beat_if_due(&self, h: &mut Health) -> Result<(), NodeError> {
+        self.beat_if_due_at(h, self.clock.now_ns())
+    }
+
+    /// As [`Self::beat_if_due`] with the time `now_ns` \[ns\] already read.
+    pub fn beat_if_due_at(&self, h: &mut Health, now_ns: u64) -> Result<(), NodeError> {
         let due = match h.last_beat_ns {
             None => true,
-            Some(last) => {
-                self.clock.now_ns().saturating_sub(last) >= HEARTBEAT_PERIOD.as_nanos() as u64
-            }
+            Some(last) => now_ns.saturating_sub(last) >= HEARTBEAT_PERIOD.as_nanos() as u64,
         };
         if due {
             self.beat(h)?;

@@ -182,12 +182,14 @@ impl<'s, T: WirePayload> Input<'s, T> {
     /// The next valid buffered message, if any, without waiting (sequence gaps counted,
     /// invalid messages rejected and counted).
     pub fn try_take(&mut self, h: &mut crate::process::Health) -> Result<Option<T>, NodeError> {
+        let before = h.rejects.total();
         let m = self
             .sub
             .receive(&mut h.rejects)
             .map_err(|e| NodeError::ipc("receiving", e))?;
         if let Some(m) = &m {
-            self.next_seq = Some(h.account_seq(self.next_seq, m.header().seq));
+            let rejected = h.rejects.total() - before;
+            self.next_seq = Some(h.account_seq(self.next_seq, m.header().seq, rejected));
         }
         Ok(m)
     }
@@ -210,15 +212,11 @@ impl<'s, T: WirePayload> Input<'s, T> {
         deadline: Option<Duration>,
     ) -> Result<Awaited<T>, NodeError> {
         let topic = self.sub.topic().service_name();
-        let t0 = proc.now_ns();
+        // The clock is read only when a wait is needed (not when the message is there).
+        let mut t0: Option<u64> = None;
         loop {
-            while let Some(m) = self
-                .sub
-                .receive(&mut h.rejects)
-                .map_err(|e| NodeError::ipc("receiving", e))?
-            {
+            while let Some(m) = self.try_take(h)? {
                 let hd = *m.header();
-                self.next_seq = Some(h.account_seq(self.next_seq, hd.seq));
                 if hd.tick == tick {
                     return Ok(Awaited::Got(m));
                 }
@@ -234,8 +232,9 @@ impl<'s, T: WirePayload> Input<'s, T> {
             if self.gone {
                 return Ok(Awaited::UpstreamGone);
             }
-            proc.beat_if_due(h)?;
-            let waited = Duration::from_nanos(proc.now_ns().saturating_sub(t0));
+            let now = proc.now_ns();
+            proc.beat_if_due_at(h, now)?;
+            let waited = Duration::from_nanos(now.saturating_sub(*t0.get_or_insert(now)));
             let timeout = match deadline {
                 Some(d) if waited >= d => {
                     h.missed_deadlines = h.missed_deadlines.saturating_add(1);

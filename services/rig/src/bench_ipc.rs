@@ -13,8 +13,9 @@
 //! - **raw ring**: plant → ctrl → wheel → plant, three processes on the same CPU, with the
 //!   rig's topics, QoS and payloads (`PlantState` 264 B, `TorqueCommand` 64 B,
 //!   `WheelTelemetry` 144 B), WaitSet wake-ups; each hop copies the header forward and does
-//!   nothing else (no validation unless `--ring-validate`); median of `R` runs of `N`
-//!   cycles after a warm-up (the same design as `ipc-types/benches/ring.rs`).
+//!   nothing else (no validation unless `--ring-validate`); `N` cycles after a warm-up (the
+//!   same design as `ipc-types/benches/ring.rs`), measured after each lockstep run (the two
+//!   interleaved, so both see the same machine); median of `R`.
 //!
 //! Overhead per tick = lockstep µs/tick − in-process µs/tick (what the rig adds to the
 //! models' own cost); ratio = overhead / ring µs/cycle (issue 4 target ≤ 1.3).
@@ -154,8 +155,10 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
     let inprocess = median(ip);
     eprintln!("bench-ipc: in process {inprocess:.0} ticks/s ({ticks} ticks)");
 
-    // Four processes.
+    // Four processes and the raw ring, interleaved (each lockstep run followed by a ring
+    // measurement), so both see the same machine.
     let mut ls = Vec::new();
+    let mut rings = Vec::new();
     let mut identical = true;
     for i in 0..a.runs {
         let dir = PathBuf::from("runs").join(format!("bench-ipc-{}-{i}", std::process::id()));
@@ -175,13 +178,14 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
             .all(|(x, y)| x.to_bits() == y.to_bits());
         ls.push(r.result.ticks as f64 / r.result.wall_s);
         let _ = std::fs::remove_dir_all(&dir);
+        rings.push(ring(a)?);
+        eprintln!(
+            "bench-ipc: run {i}: lockstep {:.0} ticks/s, raw ring {:.0} cycles/s",
+            ls[i], rings[i]
+        );
     }
     let lockstep = median(ls);
-    eprintln!("bench-ipc: lockstep {lockstep:.0} ticks/s");
-
-    // Raw ring.
-    let ring = ring(a)?;
-    eprintln!("bench-ipc: raw ring {ring:.0} cycles/s");
+    let ring = median(rings);
 
     let (ip_us, ls_us, ring_us) = (1e6 / inprocess, 1e6 / lockstep, 1e6 / ring);
     let report = BenchReport {
@@ -330,7 +334,7 @@ fn forward<In: WirePayload, Out: WirePayload>(
     }
 }
 
-/// \[cycles/s\] median of the ring runs.
+/// \[cycles/s\] one ring measurement (three fresh processes, warm-up, `ring_cycles` cycles).
 fn ring(a: &BenchArgs) -> anyhow::Result<f64> {
     let prefix = format!("ring{}_", std::process::id());
     let exe = std::env::current_exe()?;
@@ -345,7 +349,7 @@ fn ring(a: &BenchArgs) -> anyhow::Result<f64> {
         }
         children.push(cmd.spawn().context("starting a ring hop")?);
     }
-    let (cpu, validate, cycles, runs) = (a.cpu, a.ring_validate, a.ring_cycles, a.runs);
+    let (cpu, validate, cycles, runs) = (a.cpu, a.ring_validate, a.ring_cycles, 1);
     let p = prefix.clone();
     let result = std::thread::spawn(move || ring_driver(&p, cpu, validate, cycles, runs))
         .join()

@@ -621,6 +621,16 @@ pub fn run_lockstep(
             last_at: None,
         });
     }
+    // Keep the monitor off the lockstep CPU when there is another one (its wake-ups would
+    // preempt the chain); the children have pinned themselves already.
+    if let Some(c) = args.cpu.0 {
+        if let Ok(cpus) = timing::rt::current_thread_affinity() {
+            let others: Vec<usize> = cpus.into_iter().filter(|&x| x != c).collect();
+            if !others.is_empty() {
+                let _ = timing::rt::set_current_thread_affinity(&others);
+            }
+        }
+    }
     let pids: BTreeMap<&str, Option<u32>> = members
         .iter()
         .map(|m| (m.role.slug(), m.child.as_ref().map(Child::id)))
@@ -783,6 +793,26 @@ impl Rig {
         }
     }
 
+    /// Lists the prefix's nodes; a dead one of a role (its resources removed) is a fault.
+    fn dead_member(&self, started: Option<Instant>) -> anyhow::Result<Option<Fault>> {
+        let s = node::stale::sweep(&self.config)?;
+        for dead in s.removed.iter().chain(&s.failed) {
+            if let Some(m) = self
+                .members
+                .iter()
+                .find(|m| node::process::node_name(m.role) == dead.name)
+            {
+                return Ok(Some(self.fault(
+                    m,
+                    "node-dead",
+                    format!("its node was found dead (process {} gone)", dead.pid),
+                    started,
+                )));
+            }
+        }
+        Ok(None)
+    }
+
     /// Startup, Start, and monitoring until the plant's exit or a fault.
     fn supervise(&mut self, start_timeout_s: f64) -> anyhow::Result<Outcome> {
         let ws = node::wait::waitset()?;
@@ -835,37 +865,29 @@ impl Rig {
                 return Ok(Outcome::Fault(f));
             }
             let mut rejects = std::mem::take(&mut self.rejects);
+            let mut reporter = None;
             for i in 0..self.members.len() {
-                if self.members[i].drain(&mut rejects)? {
-                    let f = self.fault(
-                        &self.members[i],
-                        "faulted",
-                        "reported a fault (its line above says which input)".into(),
-                        started,
-                    );
-                    self.rejects = rejects;
-                    return Ok(Outcome::Fault(f));
+                if self.members[i].drain(&mut rejects)? && reporter.is_none() {
+                    reporter = Some(i);
                 }
             }
             self.rejects = rejects;
-            if last_sweep.elapsed() >= SWEEP_PERIOD {
+            // A reported fault is usually a symptom (an input went silent): look for a dead
+            // node first, so the fault names the cause.
+            if reporter.is_some() || last_sweep.elapsed() >= SWEEP_PERIOD {
                 last_sweep = Instant::now();
-                let s = node::stale::sweep(&self.config)?;
-                for dead in s.removed.iter().chain(&s.failed) {
-                    if let Some(m) = self
-                        .members
-                        .iter()
-                        .find(|m| node::process::node_name(m.role) == dead.name)
-                    {
-                        let f = self.fault(
-                            m,
-                            "node-dead",
-                            format!("its node was found dead (process {} gone)", dead.pid),
-                            started,
-                        );
-                        return Ok(Outcome::Fault(f));
-                    }
+                if let Some(f) = self.dead_member(started)? {
+                    return Ok(Outcome::Fault(f));
                 }
+            }
+            if let Some(i) = reporter {
+                let f = self.fault(
+                    &self.members[i],
+                    "faulted",
+                    "reported a fault (its line above names the input and the tick)".into(),
+                    started,
+                );
+                return Ok(Outcome::Fault(f));
             }
             match started {
                 None => {
@@ -1005,6 +1027,76 @@ mod tests {
         assert_eq!(shell_quote("/a b/c"), "'/a b/c'");
         assert_eq!(shell_quote("it's"), "'it'\\''s'");
         assert_eq!(shell_quote(""), "''");
+    }
+
+    fn gp() -> (Scenario, std::sync::Arc<guidance::tables::GuidanceTables>) {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let sc = Scenario::load(&root.join("scenarios/gp.toml")).expect("gp.toml");
+        let tables = tables_for(&sc, &root.join("cache")).expect("tables");
+        (sc, tables)
+    }
+
+    #[test]
+    fn command_due_says_exactly_when_online_guidance_samples() {
+        // Truth: OnlineGuidance::poll itself, over a whole transfer to tau = 1 fed with the
+        // nominal state on the tick grid: attitude's rule (wait at command_due) must hold at
+        // exactly the ticks where guidance publishes, or lockstep would deadlock or diverge.
+        use guidance::online::OnlineGuidance;
+        use ipc_types::GuidanceCommand;
+        let (sc, tables) = gp();
+        let dt = sc.run.control_period_s;
+        let tf_s = tables.tf_s();
+        let mut g = OnlineGuidance::new(tables.clone(), sc.guidance);
+        let mut cmd = Box::new(GuidanceCommand::ZERO);
+        let mut current: Option<Box<GuidanceCommand>> = None;
+        let (mut updates, mut last) = (0u64, false);
+        let mut tick = 0u64;
+        while !last {
+            let t = tick_time_s(tick, dt);
+            assert!(t < 2.0 * tf_s, "no cut-off by t = {t} s");
+            let x = tables
+                .units
+                .state_to_si(&tables.nominal_at((t / tf_s).min(1.0)).x.into());
+            let due = node::command_due(current.as_deref(), t);
+            let updated = g.poll(t, &x, &mut cmd).expect("poll").is_some();
+            assert_eq!(due, updated, "tick {tick}, t = {t} s");
+            if updated {
+                updates += 1;
+                current = Some(cmd.clone());
+            }
+            last = current.as_ref().expect("a command").step_dt(t, dt).1;
+            tick += 1;
+        }
+        assert_eq!(updates, g.state().k);
+        assert!(g.finished());
+        println!("{updates} updates over {tick} ticks, all at command_due ticks");
+    }
+
+    #[test]
+    fn the_role_file_carries_every_value_of_the_gp_scenario_exactly() {
+        // Truth: the resolved values themselves (PartialEq after the TOML round trip inside
+        // write_role_file, and the initial state's bits here).
+        let (sc, tables) = gp();
+        let dir = std::env::temp_dir().join(format!("rig-roles-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let roles = role_file(&sc, &tables, &dir);
+        let path = dir.join(ROLE_FILE_NAME);
+        let hash = write_role_file(&roles, &path).expect("written");
+        let text = std::fs::read_to_string(&path).expect("read");
+        assert_eq!(hash, role_file_hash(text.as_bytes()));
+        let back: RoleFileOut = toml::from_str(&text).expect("parse");
+        let bits = |s: &plant::PlantState| -> Vec<u64> {
+            let mut v = vec![s.t_s.to_bits(), s.mass_kg.to_bits()];
+            v.extend(s.r_eci_m.iter().chain(&s.v_eci_m_s).map(|x| x.to_bits()));
+            v.extend(s.dcm_body_eci.iter().flatten().map(|x| x.to_bits()));
+            v.extend(s.omega_b_rad_s.iter().map(|x| x.to_bits()));
+            v
+        };
+        assert_eq!(bits(&back.plant.initial), bits(&roles.plant.initial));
+        assert_eq!(back, roles);
+        assert_eq!(roles.run.record_every_ticks, 600);
+        assert_eq!(roles.run.stop_t_s, 60.0 * frames::consts::DAY_S);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -15,6 +15,11 @@
 //! step is the last (`step_dt` says so) or a state flagged `FINAL_TICK`; they then wait for
 //! the rig's Stop.
 //!
+//! Backend (`[wheels] backend` of the scenario): `emulator` steps the model named by `model`
+//! in this process (the default, bit-identical to the in-process run); `serial` drives real
+//! wheels through [`wheels::driver::SerialWheels`] on `--device PATH` at `--baud N` (start it
+//! by hand with `rig run --external wheels` and add the two flags to the printed command).
+//!
 //! Hidden test flag `--inject-nan-at-tick K`: at tick K, publish first a copy of the
 //! telemetry whose `torque_b_nm[0]` is NaN (unvalidated), then the real one. The plant must
 //! reject and count the first and integrate only the second (end-to-end NaN test).
@@ -29,7 +34,11 @@ use ipc_types::{
 };
 use node::wait::{waitset, Awaited, Input, Waiter};
 use node::{exit, Health, NodeArgs, NodeError, Process, RoleFile, StopReason};
-use wheels::{WheelModel, Wheels, WheelsConfig, FAULT_OVERSPEED};
+use wheels::driver::SerialWheels;
+use wheels::{
+    WheelBackend, WheelModel, Wheels, WheelsConfig, FAULT_CRC, FAULT_DRIVER_OFFLINE,
+    FAULT_NO_REPLY, FAULT_OVERSPEED, FAULT_STUCK,
+};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -39,6 +48,12 @@ use wheels::{WheelModel, Wheels, WheelsConfig, FAULT_OVERSPEED};
 struct Cli {
     #[command(flatten)]
     node: NodeArgs,
+    /// Serial device of the wheels (`backend = "serial"` only), e.g. `/dev/ttyUSB0`.
+    #[arg(long)]
+    device: Option<std::path::PathBuf>,
+    /// \[baud\] line speed of `--device`.
+    #[arg(long, default_value_t = 115_200)]
+    baud: u32,
     /// Test only: at this tick, publish a telemetry copy with a NaN torque before the real one.
     #[arg(long, hide = true)]
     inject_nan_at_tick: Option<u64>,
@@ -58,12 +73,48 @@ fn main() -> ExitCode {
     }
 }
 
-/// Maps the model's fault bits onto the wire's (over-speed of any wheel).
+/// Maps the model's (or driver's) per-wheel fault bits onto the wire's per-assembly bits.
 fn wire_fault(bits: u32) -> u32 {
-    if FAULT_OVERSPEED.iter().any(|b| bits & b != 0) {
-        wheel_fault::OVER_SPEED
-    } else {
-        0
+    let any = |per_wheel: &[u32; 3]| per_wheel.iter().any(|b| bits & b != 0);
+    let mut out = 0;
+    if any(&FAULT_OVERSPEED) {
+        out |= wheel_fault::OVER_SPEED;
+    }
+    if any(&FAULT_NO_REPLY) {
+        out |= wheel_fault::NO_REPLY;
+    }
+    if any(&FAULT_CRC) {
+        out |= wheel_fault::CRC;
+    }
+    if any(&FAULT_STUCK) {
+        out |= wheel_fault::STUCK;
+    }
+    if bits & FAULT_DRIVER_OFFLINE != 0 {
+        out |= wheel_fault::DRIVER_OFFLINE;
+    }
+    out
+}
+
+/// The wheels of the configuration: the model (emulator) or the serial driver.
+fn wheels_of(cfg: &WheelsConfig, cli: &Cli) -> Result<Box<dyn WheelModel>, NodeError> {
+    cfg.validate()
+        .map_err(|e| NodeError::Model(e.to_string()))?;
+    match cfg.backend {
+        WheelBackend::Emulator => Ok(Box::new(
+            Wheels::new(cfg).map_err(|e| NodeError::Model(e.to_string()))?,
+        )),
+        WheelBackend::Serial => {
+            let Some(dev) = &cli.device else {
+                return Err(NodeError::Config {
+                    path: cli.node.config.clone(),
+                    message: "[wheels] backend = \"serial\" needs --device PATH (and --baud N): start this process with `rig run --external wheels` and add them".into(),
+                });
+            };
+            Ok(Box::new(
+                SerialWheels::open(dev, cli.baud, cfg.serial)
+                    .map_err(|e| NodeError::Model(format!("{}: {e}", dev.display())))?,
+            ))
+        }
     }
 }
 
@@ -71,7 +122,7 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
     let file = RoleFile::load(&cli.node.config)?;
     let run = file.run()?;
     let cfg: WheelsConfig = file.section("wheels")?;
-    let mut model = Wheels::new(&cfg).map_err(|e| NodeError::Model(e.to_string()))?;
+    let mut model = wheels_of(&cfg, cli)?;
 
     let proc = Process::open(Role::Wheels, &cli.node)?;
     let torque_sub = open_torque_command(proc.node())?.subscriber()?;

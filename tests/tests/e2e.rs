@@ -1,0 +1,485 @@
+//! End-to-end tests of the four-process lockstep rig (issue 4): real processes, each test in
+//! its own sandbox (`target/e2e/<test>`) and on its own iceoryx2 prefix, every wait under the
+//! harness watchdog. Shortened GP scenarios (`[run] stop_after_days`) keep CI short.
+//!
+//! Truth:
+//! - results: the same scenario run in one process (`rig run --inprocess`), compared byte for
+//!   byte (`records.csv`, `guidance.csv`, `result.json` except `wall_s`) and `final_polar` bit
+//!   for bit;
+//! - faults: the process the test killed (its pid, the signal), the CLOCK_MONOTONIC time of
+//!   the kill against the rig's detection stamp, and the in-process records (every recorded
+//!   row must be one of them, in order);
+//! - schema: `ipc_types::SCHEMA_ATTRIBUTE` of this build and the other build's attribute;
+//! - NaN: the wheels' test flag injects exactly one message with a NaN torque.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::OnceLock;
+
+use e2e::*;
+
+/// \[s\] input deadline of the fault tests.
+const DEADLINE_S: f64 = 1.0;
+/// The issue's detection bound, in input deadlines.
+const DETECTION_DEADLINES: f64 = 2.0;
+/// Rows of `records.csv` (600 s apart) to wait for before a kill: the run is well under way.
+const ROWS_BEFORE_KILL: usize = 30;
+
+struct Rig {
+    child: Child,
+    out: PathBuf,
+    err: PathBuf,
+}
+
+impl Rig {
+    fn spawn(sb: &Sandbox, name: &str, args: &[&str]) -> Self {
+        let out = sb.path(&format!("{name}.stdout"));
+        let err = sb.path(&format!("{name}.stderr"));
+        let child = rig()
+            .args(args)
+            .stdout(File::create(&out).expect("stdout file"))
+            .stderr(File::create(&err).expect("stderr file"))
+            .spawn()
+            .expect("spawning rig");
+        Self { child, out, err }
+    }
+
+    fn wait(&mut self, what: &str) -> std::process::ExitStatus {
+        wait_exit(&mut self.child, what)
+    }
+
+    fn stderr(&self) -> String {
+        read(&self.err)
+    }
+
+    fn json(&self) -> serde_json::Value {
+        let text = read(&self.out);
+        let line = text
+            .lines()
+            .last()
+            .unwrap_or_else(|| panic!("no stdout; stderr:\n{}", self.stderr()));
+        serde_json::from_str(line).expect("JSON line")
+    }
+}
+
+fn path_str(p: &Path) -> &str {
+    p.to_str().expect("UTF-8 path")
+}
+
+/// `rig run --inprocess` of `sc` into `<sandbox>/<name>`.
+fn inprocess(sb: &Sandbox, sc: &Path, name: &str) -> PathBuf {
+    let dir = sb.path(name);
+    let mut r = Rig::spawn(
+        sb,
+        name,
+        &[
+            "run",
+            path_str(sc),
+            "--inprocess",
+            "--json",
+            "--out",
+            path_str(&dir),
+        ],
+    );
+    let st = r.wait("rig run --inprocess");
+    assert!(st.success(), "in-process run failed: {st}\n{}", r.stderr());
+    dir
+}
+
+/// A successful lockstep run of `sc` into `<sandbox>/<name>`; returns the folder and the JSON.
+fn lockstep(sb: &Sandbox, sc: &Path, name: &str, extra: &[&str]) -> (PathBuf, serde_json::Value) {
+    let dir = sb.path(name);
+    let mut args = vec!["run", path_str(sc), "--json", "--out", path_str(&dir)];
+    args.extend_from_slice(extra);
+    let mut r = Rig::spawn(sb, name, &args);
+    let st = r.wait("rig run (lockstep)");
+    assert!(st.success(), "lockstep run failed: {st}\n{}", r.stderr());
+    (dir, r.json())
+}
+
+/// The two run folders hold the same run: records and guidance log byte for byte, the same
+/// result except the wall time, `final_polar` bit for bit.
+fn assert_same_run(ip: &Path, ls: &Path) {
+    for f in ["records.csv", "guidance.csv", "scenario.resolved.toml"] {
+        let (a, b) = (read(&ip.join(f)), read(&ls.join(f)));
+        assert!(a.lines().count() > 1, "{f} has no rows");
+        assert!(
+            a == b,
+            "{f} differs between {} and {}",
+            ip.display(),
+            ls.display()
+        );
+    }
+    assert_eq!(result_without_wall(ip), result_without_wall(ls));
+    let bits = |d: &Path| -> Vec<u64> {
+        json(&d.join("result.json"))["final_polar"]
+            .as_array()
+            .expect("final_polar")
+            .iter()
+            .map(|v| v.as_f64().expect("f64").to_bits())
+            .collect()
+    };
+    assert_eq!(bits(ip), bits(ls));
+}
+
+fn assert_healthy(v: &serde_json::Value) {
+    for role in ["plant", "guidance", "attitude", "wheels"] {
+        let h = &v["health"][role];
+        assert_eq!(h["state"], "Stopping", "{role}: {h}");
+        assert_eq!(h["missed_deadlines"], 0, "{role}: {h}");
+        assert_eq!(h["lost_messages"], 0, "{role}: {h}");
+    }
+}
+
+#[test]
+fn lockstep_gp_is_bit_identical_to_the_in_process_loop() {
+    prepare_tables();
+    let sb = Sandbox::new("bit_identical");
+    let sc = sb.scenario("gp", "gp.toml", 0.1, &[]);
+    let ip = inprocess(&sb, &sc, "inprocess");
+    let (ls, v) = lockstep(&sb, &sc, "lockstep", &[]);
+    assert_same_run(&ip, &ls);
+    assert_healthy(&v);
+    for role in ["plant", "guidance", "attitude", "wheels"] {
+        assert_eq!(
+            v["health"][role]["rejected"],
+            serde_json::json!({}),
+            "{role}"
+        );
+    }
+    assert_eq!(v["mode"], "lockstep");
+    assert!(v["wall_s"].as_f64().is_some_and(|w| w > 0.0));
+    let prefix = v["prefix"].as_str().expect("prefix");
+    assert!(shm_files(prefix).is_empty(), "{:?}", shm_files(prefix));
+}
+
+#[test]
+fn nan_telemetry_is_rejected_counted_and_never_integrated() {
+    prepare_tables();
+    let sb = Sandbox::new("nan");
+    let sc = sb.scenario("gp", "gp.toml", 0.1, &[]);
+    let ip = inprocess(&sb, &sc, "inprocess");
+    let (ls, v) = lockstep(&sb, &sc, "lockstep", &["--inject-nan-at-tick", "100"]);
+    // The plant dropped the NaN message and integrated the valid one that followed: the run
+    // is still the in-process run, bit for bit.
+    assert_same_run(&ip, &ls);
+    assert_eq!(
+        v["health"]["plant"]["rejected"],
+        serde_json::json!({"non-finite": 1})
+    );
+    assert_eq!(v["health"]["plant"]["lost_messages"], 0);
+}
+
+fn kill_case(role: &str, external: bool) {
+    prepare_tables();
+    let name = format!("kill_{role}{}", if external { "_external" } else { "" });
+    let sb = Sandbox::new(&name);
+    let sc = sb.scenario("gp", "gp.toml", 5.0, &[]);
+    let ip = inprocess(&sb, &sc, "inprocess");
+    let ls = sb.path("lockstep");
+    let deadline = DEADLINE_S.to_string();
+    let mut args = vec![
+        "run",
+        path_str(&sc),
+        "--json",
+        "--out",
+        path_str(&ls),
+        "--deadline-s",
+        &deadline,
+    ];
+    if external {
+        args.extend(["--external", role]);
+    }
+    let mut r = Rig::spawn(&sb, "lockstep", &args);
+    let mut ext = external.then(|| {
+        let cmd = wait_until("the rig prints the external command", || {
+            external_command(&r.stderr(), role)
+        });
+        Command::new(&cmd[0])
+            .args(&cmd[1..])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(File::create(sb.path("external.stderr")).expect("stderr file"))
+            .spawn()
+            .expect("starting the external process")
+    });
+    wait_until("the run is under way", || {
+        (read(&ls.join("records.csv")).lines().count() > ROWS_BEFORE_KILL).then_some(())
+    });
+    let procs = json(&ls.join("processes.json"));
+    let pid = match &ext {
+        Some(c) => c.id(),
+        None => procs["pids"][role].as_u64().expect("pid") as u32,
+    };
+    let killed_ns = monotonic_ns();
+    kill(pid, libc::SIGKILL);
+    let st = r.wait("rig after a kill");
+    if let Some(c) = ext.as_mut() {
+        let _ = wait_exit(c, "the killed external process");
+    }
+    assert!(!st.success(), "the rig must fail after {role} was killed");
+    let f = json(&ls.join("fault.json"));
+    assert_eq!(
+        f["role"],
+        role,
+        "fault names the killed service: {f}\n{}",
+        r.stderr()
+    );
+    assert_eq!(f["pid"].as_u64(), Some(u64::from(pid)), "{f}");
+    let kind = f["kind"].as_str().expect("kind");
+    if external {
+        assert!(kind == "node-dead" || kind == "silent", "{f}");
+    } else {
+        assert_eq!(kind, "died", "{f}");
+        assert!(
+            f["detail"].as_str().expect("detail").contains("signal 9"),
+            "{f}"
+        );
+    }
+    let detected_ns = f["detected_monotonic_ns"].as_u64().expect("stamp");
+    let latency_s = detected_ns.saturating_sub(killed_ns) as f64 * 1e-9;
+    println!("{name}: detected {latency_s:.3} s after the kill ({kind})");
+    assert!(detected_ns >= killed_ns, "detected before the kill? {f}");
+    assert!(
+        latency_s <= DETECTION_DEADLINES * DEADLINE_S,
+        "detected {latency_s} s after the kill, more than {DETECTION_DEADLINES} deadlines of {DEADLINE_S} s"
+    );
+    assert!(r.stderr().contains("fault:"), "{}", r.stderr());
+    // Every record written before the fault is intact: the in-process rows, in order.
+    let got = read(&ls.join("records.csv"));
+    let want = read(&ip.join("records.csv"));
+    let got: Vec<&str> = got.lines().collect();
+    assert!(got.len() > ROWS_BEFORE_KILL, "{} rows", got.len());
+    assert!(
+        got.len() < want.lines().count(),
+        "the run was not cut short"
+    );
+    for (i, (g, w)) in got.iter().zip(want.lines()).enumerate() {
+        assert_eq!(*g, w, "records.csv row {i}");
+    }
+    for (r2, p) in procs["pids"].as_object().expect("pids") {
+        if let Some(p) = p.as_u64() {
+            assert!(
+                !alive(p as u32),
+                "{r2} (pid {p}) still running after the rig exited"
+            );
+        }
+    }
+    let prefix = procs["prefix"].as_str().expect("prefix");
+    assert!(shm_files(prefix).is_empty(), "{:?}", shm_files(prefix));
+}
+
+#[test]
+fn kill_9_of_the_plant_is_a_named_fault_with_records_kept() {
+    kill_case("plant", false);
+}
+
+#[test]
+fn kill_9_of_guidance_is_a_named_fault_with_records_kept() {
+    kill_case("guidance", false);
+}
+
+#[test]
+fn kill_9_of_attitude_is_a_named_fault_with_records_kept() {
+    kill_case("attitude", false);
+}
+
+#[test]
+fn kill_9_of_the_wheels_is_a_named_fault_with_records_kept() {
+    kill_case("wheels", false);
+}
+
+#[test]
+fn kill_9_of_an_external_wheels_process_is_found_dead_and_named() {
+    kill_case("wheels", true);
+}
+
+/// The wheels binary built with `ipc-types/alt-schema` (another schema hash), in its own
+/// target folder.
+fn alt_schema_wheels() -> &'static Path {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        let target = bin_dir().parent().expect("target").join("e2e-alt-schema");
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        // Debug info off: the build is only for this refusal and costs a minute less.
+        let out = Command::new(cargo)
+            .current_dir(workspace())
+            .env("CARGO_PROFILE_DEV_DEBUG", "0")
+            .args([
+                "build",
+                "--quiet",
+                "-p",
+                "wheels",
+                "--bin",
+                "wheels",
+                "--features",
+                "ipc-types/alt-schema",
+                "--target-dir",
+            ])
+            .arg(&target)
+            .output()
+            .expect("cargo build of the alt-schema wheels");
+        assert!(
+            out.status.success(),
+            "alt-schema build failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        target.join("debug").join("wheels")
+    })
+}
+
+#[test]
+fn a_service_built_with_another_schema_is_refused_naming_both_and_the_right_build_joins() {
+    prepare_tables();
+    let alt = alt_schema_wheels();
+    let sb = Sandbox::new("schema");
+    let sc = sb.scenario("gp", "gp.toml", 0.1, &[]);
+    let ip = inprocess(&sb, &sc, "inprocess");
+    let ls = sb.path("lockstep");
+    let mut r = Rig::spawn(
+        &sb,
+        "lockstep",
+        &[
+            "run",
+            path_str(&sc),
+            "--json",
+            "--out",
+            path_str(&ls),
+            "--external",
+            "wheels",
+        ],
+    );
+    let cmd = wait_until("the rig prints the external command", || {
+        external_command(&r.stderr(), "wheels")
+    });
+    // The foreign build is refused when it opens the rig's services, with both schemas named.
+    let out = Command::new(alt)
+        .args(&cmd[1..])
+        .stdin(Stdio::null())
+        .output()
+        .expect("alt-schema wheels");
+    let msg = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "refused (exit 4): {msg}");
+    let ours = ipc_types::SCHEMA_ATTRIBUTE;
+    assert!(
+        msg.contains(ours),
+        "names this build's schema {ours}: {msg}"
+    );
+    let other = msg
+        .split(|c: char| c.is_whitespace() || c == ',')
+        .map(|w| w.trim_end_matches([':', '.', ';']))
+        .find(|w| w.starts_with("hil/v") && *w != ours)
+        .unwrap_or_else(|| panic!("names the other schema: {msg}"));
+    println!("refused: this build {ours}, the other {other}");
+    // The rig keeps waiting; the right build, started with the printed command, joins.
+    let mut good = Command::new(&cmd[0])
+        .args(&cmd[1..])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(File::create(sb.path("wheels.stderr")).expect("stderr file"))
+        .spawn()
+        .expect("wheels");
+    let st = r.wait("rig with an external wheels");
+    assert!(st.success(), "{st}\n{}", r.stderr());
+    assert!(wait_exit(&mut good, "external wheels").success());
+    assert_same_run(&ip, &ls);
+    assert_healthy(&r.json());
+}
+
+#[test]
+fn two_rigs_with_different_prefixes_run_side_by_side_without_cross_talk() {
+    prepare_tables();
+    let sb = Sandbox::new("two_rigs");
+    let a = sb.scenario("a", "gp.toml", 0.2, &[]);
+    let b = sb.scenario("b", "gp.toml", 0.2, &[("initial", "xi0_deg", 45.0)]);
+    let (ip_a, ip_b) = (inprocess(&sb, &a, "ip_a"), inprocess(&sb, &b, "ip_b"));
+    assert_ne!(result_without_wall(&ip_a), result_without_wall(&ip_b));
+    let pid = std::process::id();
+    let (pa, pb) = (format!("e2eA{pid}_"), format!("e2eB{pid}_"));
+    let (la, lb) = (sb.path("ls_a"), sb.path("ls_b"));
+    let mut ra = Rig::spawn(
+        &sb,
+        "ls_a",
+        &[
+            "run",
+            path_str(&a),
+            "--json",
+            "--out",
+            path_str(&la),
+            "--prefix",
+            &pa,
+        ],
+    );
+    let mut rb = Rig::spawn(
+        &sb,
+        "ls_b",
+        &[
+            "run",
+            path_str(&b),
+            "--json",
+            "--out",
+            path_str(&lb),
+            "--prefix",
+            &pb,
+        ],
+    );
+    let (sa, sb_) = (ra.wait("rig A"), rb.wait("rig B"));
+    assert!(sa.success(), "{}", ra.stderr());
+    assert!(sb_.success(), "{}", rb.stderr());
+    assert_same_run(&ip_a, &la);
+    assert_same_run(&ip_b, &lb);
+    assert_eq!(ra.json()["prefix"], pa.as_str());
+    assert_eq!(rb.json()["prefix"], pb.as_str());
+}
+
+#[test]
+fn what_a_crashed_rig_left_on_its_prefix_is_removed_at_the_next_start() {
+    prepare_tables();
+    let sb = Sandbox::new("stale");
+    let long = sb.scenario("long", "gp.toml", 5.0, &[]);
+    let short = sb.scenario("short", "gp.toml", 0.1, &[]);
+    let prefix = format!("e2eS{}_", std::process::id());
+    let crashed = sb.path("crashed");
+    let mut r = Rig::spawn(
+        &sb,
+        "crashed",
+        &[
+            "run",
+            path_str(&long),
+            "--json",
+            "--out",
+            path_str(&crashed),
+            "--prefix",
+            &prefix,
+        ],
+    );
+    wait_until("the run is under way", || {
+        (read(&crashed.join("records.csv")).lines().count() > ROWS_BEFORE_KILL).then_some(())
+    });
+    // Crash everything: the rig first (so nobody cleans up), then its four processes.
+    kill(r.child.id(), libc::SIGKILL);
+    let _ = r.wait("killed rig");
+    let procs = json(&crashed.join("processes.json"));
+    for (_, p) in procs["pids"].as_object().expect("pids") {
+        let p = p.as_u64().expect("pid") as u32;
+        if alive(p) {
+            kill(p, libc::SIGKILL);
+        }
+    }
+    for (_, p) in procs["pids"].as_object().expect("pids") {
+        let p = p.as_u64().expect("pid") as u32;
+        wait_until("the killed process is gone", || (!alive(p)).then_some(()));
+    }
+    assert!(
+        !shm_files(&prefix).is_empty(),
+        "a crash leaves shared memory behind"
+    );
+    // The next rig on the same prefix removes the five dead nodes (rig + four roles) and runs.
+    let ip = inprocess(&sb, &short, "inprocess");
+    let (ls, _) = lockstep(&sb, &short, "next", &["--prefix", &prefix]);
+    assert_same_run(&ip, &ls);
+    let err = read(&sb.path("next.stderr"));
+    assert!(err.contains("removed what 5 dead node(s) left"), "{err}");
+    assert!(shm_files(&prefix).is_empty(), "{:?}", shm_files(&prefix));
+}
