@@ -433,53 +433,64 @@ fn two_rigs_with_different_prefixes_run_side_by_side_without_cross_talk() {
     assert_eq!(rb.json()["prefix"], pb.as_str());
 }
 
+/// Starts a rig on `sc` (with `extra` arguments), waits until it is under way, then crashes
+/// it and its four processes with SIGKILL (the rig first, so nobody cleans up); returns the
+/// crashed run's prefix.
+fn crash_a_rig(sb: &Sandbox, name: &str, sc: &Path, extra: &[&str]) -> String {
+    let dir = sb.path(name);
+    let mut args = vec!["run", path_str(sc), "--json", "--out", path_str(&dir)];
+    args.extend_from_slice(extra);
+    let mut r = Rig::spawn(sb, name, &args);
+    wait_until("the run is under way", || {
+        (read(&dir.join("records.csv")).lines().count() > ROWS_BEFORE_KILL).then_some(())
+    });
+    kill(r.child.id(), libc::SIGKILL);
+    let _ = r.wait("killed rig");
+    let procs = json(&dir.join("processes.json"));
+    let pids: Vec<u32> = procs["pids"]
+        .as_object()
+        .expect("pids")
+        .values()
+        .map(|p| p.as_u64().expect("pid") as u32)
+        .collect();
+    for &p in &pids {
+        if alive(p) {
+            kill(p, libc::SIGKILL);
+        }
+    }
+    for &p in &pids {
+        wait_until("the killed process is gone", || (!alive(p)).then_some(()));
+    }
+    let prefix = procs["prefix"].as_str().expect("prefix").to_string();
+    assert!(
+        !shm_files(&prefix).is_empty(),
+        "a crash leaves shared memory behind on {prefix}"
+    );
+    prefix
+}
+
 #[test]
-fn what_a_crashed_rig_left_on_its_prefix_is_removed_at_the_next_start() {
+fn what_crashed_rigs_left_is_removed_at_the_next_start() {
     prepare_tables();
     let sb = Sandbox::new("stale");
     let long = sb.scenario("long", "gp.toml", 5.0, &[]);
     let short = sb.scenario("short", "gp.toml", 0.1, &[]);
     let prefix = format!("e2eS{}_", std::process::id());
-    let crashed = sb.path("crashed");
-    let mut r = Rig::spawn(
-        &sb,
-        "crashed",
-        &[
-            "run",
-            path_str(&long),
-            "--json",
-            "--out",
-            path_str(&crashed),
-            "--prefix",
-            &prefix,
-        ],
+    // One crashed rig on a prefix of its own, one on the default prefix rig<pid>_.
+    assert_eq!(
+        crash_a_rig(&sb, "crashed", &long, &["--prefix", &prefix]),
+        prefix
     );
-    wait_until("the run is under way", || {
-        (read(&crashed.join("records.csv")).lines().count() > ROWS_BEFORE_KILL).then_some(())
-    });
-    // Crash everything: the rig first (so nobody cleans up), then its four processes.
-    kill(r.child.id(), libc::SIGKILL);
-    let _ = r.wait("killed rig");
-    let procs = json(&crashed.join("processes.json"));
-    for (_, p) in procs["pids"].as_object().expect("pids") {
-        let p = p.as_u64().expect("pid") as u32;
-        if alive(p) {
-            kill(p, libc::SIGKILL);
-        }
-    }
-    for (_, p) in procs["pids"].as_object().expect("pids") {
-        let p = p.as_u64().expect("pid") as u32;
-        wait_until("the killed process is gone", || (!alive(p)).then_some(()));
-    }
-    assert!(
-        !shm_files(&prefix).is_empty(),
-        "a crash leaves shared memory behind"
-    );
-    // The next rig on the same prefix removes the five dead nodes (rig + four roles) and runs.
+    let default = crash_a_rig(&sb, "crashed_default", &long, &[]);
+    assert!(default.starts_with("rig"), "{default}");
+    // The next rig on the first prefix removes its five dead nodes (rig + four roles), and
+    // what the crashed default-prefix run left, then runs as usual.
     let ip = inprocess(&sb, &short, "inprocess");
     let (ls, _) = lockstep(&sb, &short, "next", &["--prefix", &prefix]);
     assert_same_run(&ip, &ls);
     let err = read(&sb.path("next.stderr"));
     assert!(err.contains("removed what 5 dead node(s) left"), "{err}");
     assert!(shm_files(&prefix).is_empty(), "{:?}", shm_files(&prefix));
+    // Another test's rig may have cleaned the default prefix first; either way it is gone.
+    assert!(shm_files(&default).is_empty(), "{:?}", shm_files(&default));
 }

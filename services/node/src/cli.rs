@@ -22,7 +22,7 @@ pub struct NodeArgs {
     /// lockstep process to one CPU (only one is runnable at a time; iceoryx2-notes.md 2(ii)).
     #[arg(long, default_value = "none")]
     pub cpu: Cpu,
-    /// \[s\] how long to wait for the rig's Start before giving up.
+    /// Seconds to wait for the rig's Start before giving up.
     #[arg(long, default_value_t = 120.0)]
     pub start_timeout_s: f64,
 }

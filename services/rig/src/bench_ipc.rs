@@ -55,7 +55,7 @@ pub struct BenchArgs {
     /// Scenario flown by the in-process and lockstep runs.
     #[arg(long, default_value = "scenarios/gp.toml")]
     pub scenario: PathBuf,
-    /// \[d\] simulated days of the in-process and lockstep runs.
+    /// Simulated days of the in-process and lockstep runs.
     #[arg(long, default_value_t = 2.0)]
     pub days: f64,
     /// Measured runs of each kind (the median is reported).

@@ -7,8 +7,9 @@
 //!    (the same functions as the in-process loop: `plant_config`, `initial_state`) and
 //!    writes it to `<run>/roles.toml` (checked to read back equal); creates the run folder
 //!    with [`FolderSink`] (resolved scenario, the CSV headers).
-//! 2. Picks a fresh iceoryx2 prefix (`rig<pid>_`, or `--prefix`) and removes what dead nodes
-//!    of crashed runs left on it (`node::stale::sweep`).
+//! 2. Removes what crashed runs left: on every default prefix (`rig<pid>_`, `ring<pid>_`)
+//!    whose process is gone, and on this run's prefix (a fresh `rig<pid>_`, or `--prefix`):
+//!    dead nodes' resources (`node::stale::sweep`), then the prefix's leftover files.
 //! 3. Starts the four binaries found next to the `rig` executable, each pinned to `--cpu`
 //!    (default 0: lockstep processes take turns, one CPU avoids the VM's ~35 µs cross-CPU
 //!    wake-up); for `--external ROLE` it prints the exact command line instead and waits.
@@ -80,10 +81,10 @@ pub struct LockstepArgs {
     /// CPU every lockstep process is pinned to, or `none`.
     #[arg(long, default_value = "0")]
     pub cpu: node::cli::Cpu,
-    /// \[s\] input deadline of every lockstep wait; a miss is a fault.
+    /// Input deadline of every lockstep wait, in seconds; a miss is a fault.
     #[arg(long, default_value_t = DEFAULT_INPUT_DEADLINE_S)]
     pub deadline_s: f64,
-    /// \[s\] how long to wait for the processes (external ones included) to come up.
+    /// Seconds to wait for the processes (external ones included) to come up.
     #[arg(long, default_value_t = 120.0)]
     pub start_timeout_s: f64,
     /// Test only: the wheels publish one NaN telemetry at this tick (see the `wheels` binary).
@@ -542,6 +543,12 @@ pub fn run_lockstep(
         .prefix
         .clone()
         .unwrap_or_else(|| format!("rig{}_", std::process::id()));
+    // iceoryx2 warns about every dead-node signal it cannot deliver while cleaning up;
+    // the rig reports what it cleaned itself (IOX2_LOG_LEVEL overrides).
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    for (p, n) in clean_crashed_default_prefixes() {
+        eprintln!("rig: removed what a crashed run left on prefix {p} ({n} dead node(s))");
+    }
     let config = rig_config(&prefix)?;
     let swept = node::stale::sweep(&config)?;
     if !swept.removed.is_empty() || !swept.failed.is_empty() {
@@ -715,6 +722,54 @@ pub fn run_lockstep(
             bail!("stopped by a signal; records kept in {}", dir.display())
         }
     }
+}
+
+/// Default prefixes of rigs (`rig<pid>_`) and of `bench-ipc` rings (`ring<pid>_`) found in
+/// `/dev/shm` whose process is gone: what crashed runs left behind.
+pub fn crashed_default_prefixes() -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    let Ok(entries) = fs::read_dir("/dev/shm") else {
+        return out;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        for head in ["rig", "ring"] {
+            let Some(rest) = name.strip_prefix(head) else {
+                continue;
+            };
+            let digits: String = rest.chars().take_while(char::is_ascii_digit).collect();
+            if digits.is_empty() || !rest[digits.len()..].starts_with('_') {
+                continue;
+            }
+            let prefix = format!("{head}{digits}_");
+            let alive = Path::new("/proc").join(&digits).exists();
+            if !alive && !out.contains(&prefix) {
+                out.push(prefix);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Removes what crashed runs on default prefixes left (see [`crashed_default_prefixes`]):
+/// their dead nodes' resources, then the prefix's remaining files once no node is alive.
+/// Returns `(prefix, dead nodes removed)` per prefix cleaned.
+pub fn clean_crashed_default_prefixes() -> Vec<(String, usize)> {
+    let mut cleaned = Vec::new();
+    for prefix in crashed_default_prefixes() {
+        let Ok(config) = rig_config(&prefix) else {
+            continue;
+        };
+        let Ok(s) = node::stale::sweep(&config) else {
+            continue;
+        };
+        if s.alive.is_empty() {
+            remove_prefix_files(&prefix);
+            cleaned.push((prefix, s.removed.len()));
+        }
+    }
+    cleaned
 }
 
 /// Removes the per-prefix node-management file iceoryx2 leaves in `/dev/shm` once every

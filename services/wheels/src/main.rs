@@ -51,7 +51,7 @@ struct Cli {
     /// Serial device of the wheels (`backend = "serial"` only), e.g. `/dev/ttyUSB0`.
     #[arg(long)]
     device: Option<std::path::PathBuf>,
-    /// \[baud\] line speed of `--device`.
+    /// Line speed of `--device`, in baud.
     #[arg(long, default_value_t = 115_200)]
     baud: u32,
     /// Test only: at this tick, publish a telemetry copy with a NaN torque before the real one.
