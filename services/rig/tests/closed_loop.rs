@@ -340,14 +340,23 @@ fn replanning_rescues_a_case_outside_the_linear_regime() {
     let r = run(&sc);
     println!("dv_t0 = -22 m/s with re-planning: {r:?}");
     assert!(r.reached_tau1);
-    assert!(r.dr_km.abs() < 0.01 && r.dvr_m_s.abs() < 0.01 && r.dvt_m_s.abs() < 0.01, "{r:?}");
+    assert!(
+        r.dr_km.abs() < 0.01 && r.dvr_m_s.abs() < 0.01 && r.dvt_m_s.abs() < 0.01,
+        "{r:?}"
+    );
     let mut pure = sc.clone();
     pure.guidance.replan = false;
     pure.guidance.max_du_deg = 360.0;
-    let e = ClosedLoop::new(&pure, tables_for(&pure)).unwrap().run(&mut NullSink);
+    let e = ClosedLoop::new(&pure, tables_for(&pure))
+        .unwrap()
+        .run(&mut NullSink);
     let diverged = match &e {
         Err(err) => format!("{err:#}").contains("out of range"),
         Ok(r) => r.dr_km.abs() > 100.0,
     };
-    assert!(diverged, "pure VTD-NOG unexpectedly converged: {:?}", e.map(|r| r.dr_km));
+    assert!(
+        diverged,
+        "pure VTD-NOG unexpectedly converged: {:?}",
+        e.map(|r| r.dr_km)
+    );
 }
