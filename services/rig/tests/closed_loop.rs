@@ -335,7 +335,8 @@ fn attitude_converges_from_10_deg_and_10_deg_per_s() {
 /// run stops. With re-planning from the measured state the same case reaches GEO.
 #[test]
 fn replanning_rescues_a_case_outside_the_linear_regime() {
-    let mut sc = Scenario::load(&scenarios().join("nominal.toml")).unwrap();
+    let mut sc = gp();
+    sc.plant.perturbations = plant::PerturbationConfig::none();
     sc.initial.dv0_rtn_m_s = [0.0, -22.0, 0.0];
     let r = run(&sc);
     println!("dv_t0 = -22 m/s with re-planning: {r:?}");
