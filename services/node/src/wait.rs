@@ -147,6 +147,10 @@ pub struct Input<'s, T: WirePayload> {
     index: usize,
     from: ipc_types::Role,
     next_seq: Option<u64>,
+    /// Messages rejected since the last valid one: a rejected message used a sequence
+    /// number, so it is not a lost one, even when the valid message after it is taken by a
+    /// later call (the two can be published on either side of a drain).
+    rejected_since_valid: u64,
     gone: bool,
 }
 
@@ -170,6 +174,7 @@ impl<'s, T: WirePayload> Input<'s, T> {
             index,
             from,
             next_seq: None,
+            rejected_since_valid: 0,
             gone: false,
         }
     }
@@ -187,8 +192,9 @@ impl<'s, T: WirePayload> Input<'s, T> {
             .sub
             .receive(&mut h.rejects)
             .map_err(|e| NodeError::ipc("receiving", e))?;
+        self.rejected_since_valid += h.rejects.total() - before;
         if let Some(m) = &m {
-            let rejected = h.rejects.total() - before;
+            let rejected = std::mem::take(&mut self.rejected_since_valid);
             self.next_seq = Some(h.account_seq(self.next_seq, m.header().seq, rejected));
         }
         Ok(m)
