@@ -45,6 +45,47 @@ pub const DEFAULT_INPUT_DEADLINE_S: f64 = 1.0;
 /// rig's Abort (or a signal) before it exits on its own.
 pub const FAULT_LINGER: Duration = Duration::from_secs(5);
 
+/// Brings the command in force up to date for tick `tick`: drains `sub` (invalid messages
+/// rejected and counted in `rejects`), keeps the newest command in `cmd` and consumes the
+/// notifications when something arrived. Plant and wheels read the command this way
+/// without waiting (guidance published it before attitude could answer the tick).
+///
+/// `Err` is an IPC failure; `Ok(Some(e))` a protocol fault to report (a command for a later
+/// tick than `tick`, or none in force at all), `doing` naming the caller's activity in it.
+pub fn refresh_command(
+    sub: &ipc_types::TopicSubscriber<GuidanceCommand>,
+    rejects: &mut ipc_types::RejectCounter,
+    cmd: &mut Option<Box<GuidanceCommand>>,
+    tick: u64,
+    doing: &str,
+) -> Result<Option<crate::NodeError>, crate::NodeError> {
+    use crate::NodeError;
+    let mut got = false;
+    while let Some(c) = sub
+        .receive(rejects)
+        .map_err(|e| NodeError::ipc("receiving commands", e))?
+    {
+        if c.header.tick > tick {
+            return Ok(Some(NodeError::Protocol(format!(
+                "command for tick {} while {doing} tick {tick}",
+                c.header.tick
+            ))));
+        }
+        **cmd.get_or_insert_with(|| Box::new(GuidanceCommand::ZERO)) = c;
+        got = true;
+    }
+    if got {
+        sub.take_notifications()
+            .map_err(|e| NodeError::ipc("consuming notifications", e))?;
+    }
+    if cmd.is_none() {
+        return Ok(Some(NodeError::Protocol(format!(
+            "no guidance command in force at tick {tick}"
+        ))));
+    }
+    Ok(None)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -237,29 +237,18 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
             Err(e) => return Ok(proc.fault(run_id, &mut h, &e)),
         };
         // The command in force (published before attitude answered this tick).
-        let mut got_cmd = false;
-        while let Some(c) = cmd_sub
-            .receive(&mut h.rejects)
-            .map_err(|e| NodeError::ipc("receiving commands", e))?
-        {
-            if c.header.tick > tick {
-                let e = NodeError::Protocol(format!(
-                    "command for tick {} while integrating tick {tick}",
-                    c.header.tick
-                ));
-                return Ok(proc.fault(run_id, &mut h, &e));
-            }
-            **cmd.get_or_insert_with(|| Box::new(GuidanceCommand::ZERO)) = c;
-            got_cmd = true;
-        }
-        if got_cmd {
-            cmd_sub
-                .take_notifications()
-                .map_err(|e| NodeError::ipc("consuming notifications", e))?;
+        if let Some(e) = node::lockstep::refresh_command(
+            &cmd_sub,
+            &mut h.rejects,
+            &mut cmd,
+            tick,
+            "integrating",
+        )? {
+            return Ok(proc.fault(run_id, &mut h, &e));
         }
         let Some(c) = cmd.as_deref() else {
-            let e = NodeError::Protocol(format!("no guidance command in force at tick {tick}"));
-            return Ok(proc.fault(run_id, &mut h, &e));
+            // refresh_command has reported a missing command already; never reached.
+            return Ok(proc.fault(run_id, &mut h, &NodeError::Protocol("no command".into())));
         };
         let (alpha_c, beta_c) = c.angles_at(t);
         let (step, last) = c.step_dt(t, dt);

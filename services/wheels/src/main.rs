@@ -155,29 +155,14 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
         };
         // The command in force: the newest one (guidance published it before attitude could
         // answer this tick; nothing newer can exist yet).
-        let mut got_cmd = false;
-        while let Some(c) = cmd_sub
-            .receive(&mut h.rejects)
-            .map_err(|e| NodeError::ipc("receiving commands", e))?
+        if let Some(e) =
+            node::lockstep::refresh_command(&cmd_sub, &mut h.rejects, &mut cmd, tick, "answering")?
         {
-            if c.header.tick > tick {
-                let e = NodeError::Protocol(format!(
-                    "command for tick {} while answering tick {tick}",
-                    c.header.tick
-                ));
-                return Ok(proc.fault(run_id, &mut h, &e));
-            }
-            **cmd.get_or_insert_with(|| Box::new(GuidanceCommand::ZERO)) = c;
-            got_cmd = true;
-        }
-        if got_cmd {
-            cmd_sub
-                .take_notifications()
-                .map_err(|e| NodeError::ipc("consuming notifications", e))?;
+            return Ok(proc.fault(run_id, &mut h, &e));
         }
         let Some(c) = cmd.as_deref() else {
-            let e = NodeError::Protocol(format!("no guidance command in force at tick {tick}"));
-            return Ok(proc.fault(run_id, &mut h, &e));
+            // refresh_command has reported a missing command already; never reached.
+            return Ok(proc.fault(run_id, &mut h, &NodeError::Protocol("no command".into())));
         };
         let t = tc.header.t_s;
         let (dt, last) = c.step_dt(t, run.control_period_s);
