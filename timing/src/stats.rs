@@ -539,6 +539,16 @@ impl IntervalLog {
         &self.buf
     }
 
+    /// Write what the log holds so far to `out` and forget it (the buffer keeps its
+    /// capacity), so a long run can append its intervals to a file with flat memory. The
+    /// lines written by successive calls concatenate to the whole log.
+    pub fn drain_to<W: std::io::Write>(&mut self, out: &mut W) -> Result<(), TimingError> {
+        out.write_all(&self.buf)
+            .map_err(|e| TimingError::IntervalLog(e.to_string()))?;
+        self.buf.clear();
+        Ok(())
+    }
+
     /// Write the log to `out` (e.g. a `timing.hlog` file beside a run's results).
     pub fn write_to<W: std::io::Write>(&self, out: &mut W) -> Result<(), TimingError> {
         out.write_all(&self.buf)

@@ -137,7 +137,11 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
             reason.map(|r| format!(" ({r})")).unwrap_or_default()
         );
     }
-    let mut g = OnlineGuidance::new(Arc::new(t), sec.online);
+    let mut g = match node::segment::part::<guidance::online::OnlineState>(&file, "guidance")? {
+        Some(st) => OnlineGuidance::with_state(Arc::new(t), sec.online, st)
+            .map_err(|e| NodeError::Model(format!("guidance segment state: {e}")))?,
+        None => OnlineGuidance::new(Arc::new(t), sec.online),
+    };
     let log_path = run.run_dir.join("guidance.csv");
     let mut log = OpenOptions::new()
         .append(true)
@@ -154,8 +158,16 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
         Err(r) => return Ok(r.exit_code()),
     };
     let run_id = started.control.run_id;
+    let realtime = match node::realtime::section_for(&file, &started) {
+        Ok(r) => r,
+        Err(e) => return Ok(proc.fault(run_id, &mut h, &e)),
+    };
     h.state = ProcessState::Running;
     proc.beat(&mut h)?;
+    let mut rt = match &realtime {
+        Some(sec) => Some(RtGuidance::new(&proc, &run, sec, run_id)?),
+        None => None,
+    };
 
     let ws_near = waitset()?;
     let near = Waiter::new(&ws_near, &[&state_sub, proc.control()])?;
@@ -188,11 +200,15 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
             advanced = Some(s.header.tick);
             h.tick = s.header.tick;
             h.t_s = s.header.t_s;
+            let polled_ns = rt.as_mut().map(|r| r.on_state(&proc, &s));
             match g.poll(s.header.t_s, &s.nav_polar, &mut cmd) {
                 Ok(Some(info)) => {
                     cmd.header = Header::new(s.header.tick, s.header.t_s, proc.now_ns(), seq);
                     cmd_pub.publish(&cmd)?;
                     seq += 1;
+                    if let (Some(r), Some(p)) = (rt.as_mut(), polled_ns) {
+                        r.on_update(&proc, &s, p, cmd.header.stamp_ns);
+                    }
                     log_row(&mut log, &info).with_context(|| log_path.display().to_string())?;
                 }
                 Ok(None) => {}
@@ -214,6 +230,9 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
             progress_ns = now;
         }
         proc.beat_if_due(&mut h)?;
+        if let Some(r) = rt.as_mut() {
+            r.rec.maybe_flush(now)?;
+        }
         let waiting_for_states = !g.finished() && !upstream_gone;
         let stalled = Duration::from_nanos(now.saturating_sub(progress_ns));
         if waiting_for_states && newest.is_some() && stalled >= started.deadline {
@@ -275,6 +294,9 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
     };
     h.state = ProcessState::Stopping;
     let _ = proc.beat(&mut h);
+    if let Some(r) = rt {
+        r.finish(&proc, &h, &wakes)?;
+    }
     eprintln!(
         "guidance: {} updates; wake-ups: {} timed (far), {} per state (near)",
         g.state().k,
@@ -311,4 +333,101 @@ fn fault(proc: &Process, run_id: u64, h: &mut Health, e: &NodeError, w: &Wakes) 
         w.far, w.near
     );
     proc.fault(run_id, h, e)
+}
+
+/// What the realtime metrics mean for guidance (written into its timing report).
+const GUIDANCE_MEANING: &str = "ticks: guidance updates; lateness: state(k) publish stamp -> read for the update (guidance reads far-off states late on purpose); compute: poll() of an update; e2e: state(k) published -> command(k) published; misses: updates published later than attitude's command wait (command_wait_fraction of the period)";
+
+/// Guidance's real-time statistics: one tick per update.
+struct RtGuidance {
+    rec: node::realtime::RtRecorder,
+    state_mon: node::timing::DeadlineMonitor,
+    cmd_wait_ns: u64,
+    warnings: Vec<String>,
+    late_commands: u64,
+    states: u64,
+}
+
+impl RtGuidance {
+    fn new(
+        proc: &Process,
+        run: &node::RunSection,
+        sec: &node::realtime::RealtimeSection,
+        run_id: u64,
+    ) -> Result<Self, NodeError> {
+        let warnings =
+            node::realtime::prepare_thread(Role::Guidance, sec.config.settings(Role::Guidance));
+        let period_ns = sec.period_ns(run.control_period_s);
+        let deadline_ns = ((sec.config.input_deadline_periods * period_ns as f64) as u64).max(1);
+        Ok(Self {
+            rec: node::realtime::RtRecorder::new(
+                Role::Guidance,
+                &run.run_dir,
+                period_ns,
+                proc.now_ns(),
+                sec.config.interval_log_s,
+                &format!("guidance run {run_id:016x} time_scale {}", sec.time_scale),
+            )?,
+            state_mon: node::timing::DeadlineMonitor::new(deadline_ns).map_err(NodeError::Sched)?,
+            cmd_wait_ns: (sec.config.command_wait_fraction * period_ns as f64) as u64,
+            warnings,
+            late_commands: 0,
+            states: 0,
+        })
+    }
+
+    /// A state was read; returns when (ns), the start of a possible update.
+    fn on_state(&mut self, proc: &Process, s: &ipc_types::PlantState) -> u64 {
+        self.state_mon.on_input(s.header.stamp_ns);
+        self.states += 1;
+        proc.now_ns()
+    }
+
+    /// An update from state `s`, polled from `polled_ns`, published at `published_ns`.
+    fn on_update(
+        &mut self,
+        proc: &Process,
+        s: &ipc_types::PlantState,
+        polled_ns: u64,
+        published_ns: u64,
+    ) {
+        let stamp = s.header.stamp_ns;
+        self.rec.stats.record_tick(&node::timing::Tick {
+            seq: self.rec.stats.ticks(),
+            slot: s.header.tick,
+            deadline_ns: stamp,
+            woke_ns: polled_ns,
+            lateness_ns: polled_ns.saturating_sub(stamp),
+            missed_slots: 0,
+            overrun: false,
+        });
+        self.rec
+            .stats
+            .record_compute_ns(proc.now_ns().saturating_sub(polled_ns));
+        let e2e = published_ns.saturating_sub(stamp);
+        self.rec.stats.record_e2e_ns(e2e);
+        if e2e > self.cmd_wait_ns {
+            self.late_commands += 1;
+            self.rec.stats.record_miss();
+        }
+    }
+
+    fn finish(self, proc: &Process, h: &Health, w: &Wakes) -> Result<(), NodeError> {
+        let counters = [
+            ("late_commands", self.late_commands),
+            ("states_read", self.states),
+            ("wakeups_far", w.far),
+            ("wakeups_near", w.near),
+            ("lost_messages", h.lost_messages),
+            ("rejected", h.rejects.total()),
+        ];
+        self.rec.finish(
+            proc.now_ns(),
+            GUIDANCE_MEANING,
+            &[("hil/plant/state", &self.state_mon)],
+            self.warnings,
+            &counters,
+        )?;
+        Ok(())
+    }
 }

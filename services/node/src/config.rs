@@ -109,6 +109,20 @@ impl RoleFile {
     pub fn run(&self) -> Result<RunSection, NodeError> {
         self.section("run")
     }
+
+    /// The parsed table (for optional sections: `[realtime]`, `[segment]`).
+    pub fn table(&self) -> &toml::Table {
+        &self.table
+    }
+
+    /// The `[realtime]` section, present only in real-time runs.
+    pub fn realtime(&self) -> Result<Option<crate::realtime::RealtimeSection>, NodeError> {
+        if self.table.contains_key("realtime") {
+            self.section("realtime").map(Some)
+        } else {
+            Ok(None)
+        }
+    }
 }
 
 /// Collapses a multi-line parser message into one line.

@@ -9,6 +9,8 @@
 //! | [`process`] | a process's iceoryx2 node, heartbeat publisher and run-control subscriber; Start handshake, Stop/Abort, health counters |
 //! | [`wait`] | a WaitSet over a process's inputs: per-input wake-ups, notifications consumed, signals (SIGTERM/SIGINT) reported |
 //! | [`lockstep`] | the lockstep rules every role applies identically (when a guidance command is due), time grid, deadlines |
+//! | [`realtime`] | the real-time mode: `[realtime]` settings, precise input waits (`ppoll`), loop statistics and `timing-<role>.json` |
+//! | [`segment`] | segments: the `[segment]` table of the role file (a checkpoint's parts) |
 //! | [`sched`] | CPU placement of a process |
 //! | [`stale`] | dead iceoryx2 nodes of crashed runs: listing and cleanup |
 //! | [`error`] | [`NodeError`] and the process exit codes ([`exit`]) |
@@ -34,7 +36,9 @@ pub mod config;
 pub mod error;
 pub mod lockstep;
 pub mod process;
+pub mod realtime;
 pub mod sched;
+pub mod segment;
 pub mod stale;
 pub mod wait;
 
@@ -43,4 +47,6 @@ pub use config::{RoleFile, RunSection, ROLE_FILE_NAME};
 pub use error::{exit, NodeError};
 pub use lockstep::{command_due, tick_time_s};
 pub use process::{Health, Process, Started, StopReason};
+/// The `timing` crate, re-exported for the role binaries (pacer, monitors, statistics).
+pub use timing;
 pub use wait::{WaitOutcome, Waiter, Wakeable};

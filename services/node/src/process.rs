@@ -59,6 +59,13 @@ pub struct Started {
     pub deadline: Duration,
 }
 
+impl Started {
+    /// True for a real-time run (`RunMode::Realtime`).
+    pub fn realtime(&self) -> bool {
+        self.control.mode() == Some(RunMode::Realtime)
+    }
+}
+
 /// Health counters of a process, carried by its heartbeats.
 #[derive(Debug, Clone, Copy)]
 pub struct Health {
@@ -223,7 +230,8 @@ impl Process {
         Ok(out)
     }
 
-    /// Waits for the rig's Start: heartbeats `Starting` meanwhile, accepts a lockstep Start of
+    /// Waits for the rig's Start: heartbeats `Starting` meanwhile, accepts a Start (lockstep or
+    /// real-time) of
     /// this process's run (`--run-id`, any when omitted) whose `scenario_hash` equals
     /// `config_hash` (the role file's hash), refuses a mismatching one. `Err(StopReason)`
     /// inside `Ok` when stopped first (signal, Stop/Abort).
@@ -254,10 +262,13 @@ impl Process {
                                 c.run_id, c.scenario_hash, config_hash
                             )));
                         }
-                        if c.mode() != Some(RunMode::Lockstep) {
+                        if c.mode().is_none() {
                             return Err(NodeError::StartMismatch(format!(
-                                "run {} is not a lockstep run (mode {}); this build runs lockstep only",
-                                c.run_id, c.mode
+                                "run {} has an unknown mode {} (lockstep = {}, realtime = {})",
+                                c.run_id,
+                                c.mode,
+                                RunMode::Lockstep.to_wire(),
+                                RunMode::Realtime.to_wire()
                             )));
                         }
                         return Ok(Ok(Started {

@@ -29,12 +29,12 @@ use anyhow::Context;
 use clap::Parser;
 use ipc_types::{
     open_guidance_command, open_plant_state, open_wheel_telemetry, plant_flags, GuidanceCommand,
-    Header, PlantState as WireState, ProcessState, Role,
+    Header, PlantState as WireState, ProcessState, Role, WheelTelemetry,
 };
 use nalgebra::Matrix3;
 use node::wait::{waitset, Awaited, Input, Waiter};
 use node::{exit, tick_time_s, Health, NodeArgs, NodeError, Process, RoleFile, StopReason};
-use plant::{Navigation, Plant, PlantConfig, PlantState};
+use plant::{Navigation, Plant, PlantCheckpoint, PlantConfig, PlantState};
 use serde::{Deserialize, Serialize};
 
 #[derive(Parser, Debug)]
@@ -172,8 +172,12 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
     let file = RoleFile::load(&cli.node.config)?;
     let run = file.run()?;
     let sec: PlantSection = file.section("plant")?;
-    let mut plant =
-        Plant::new(&sec.config, sec.initial).map_err(|e| NodeError::Model(e.to_string()))?;
+    let segment = node::segment::start(&file)?;
+    let mut plant = match node::segment::part::<PlantCheckpoint>(&file, "plant")? {
+        Some(c) => Plant::from_checkpoint(&sec.config, &c),
+        None => Plant::new(&sec.config, sec.initial),
+    }
+    .map_err(|e| NodeError::Model(e.to_string()))?;
     let records_path = run.run_dir.join("records.csv");
     let mut records = OpenOptions::new()
         .append(true)
@@ -192,13 +196,36 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
     };
     let run_id = started.control.run_id;
     let tick_end = started.control.tick_end;
+    let seg_tick = segment.as_ref().map_or(0, |s| s.tick);
+    if started.control.tick_start != seg_tick {
+        let e = NodeError::StartMismatch(format!(
+            "run {run_id} starts at tick {}, the role file's segment at tick {seg_tick}",
+            started.control.tick_start
+        ));
+        return Ok(proc.fault(run_id, &mut h, &e));
+    }
+    let realtime = match node::realtime::section_for(&file, &started) {
+        Ok(r) => r,
+        Err(e) => return Ok(proc.fault(run_id, &mut h, &e)),
+    };
     h.state = ProcessState::Running;
     proc.beat(&mut h)?;
+    let mut cmd: Option<Box<GuidanceCommand>> = segment.and_then(|s| s.cmd);
+    if let Some(rt) = realtime {
+        let io = Io {
+            proc: &proc,
+            state_pub: &state_pub,
+            tm_sub: &tm_sub,
+            cmd_sub: &cmd_sub,
+            records: &mut records,
+            records_path: &records_path,
+        };
+        return realtime_loop(io, &mut h, &started, &run, &rt, &mut plant, &mut cmd);
+    }
 
     let ws = waitset()?;
     let waiter = Waiter::new(&ws, &[&tm_sub, proc.control()])?;
     let mut tm_in = Input::new(&tm_sub, 0, Role::Wheels);
-    let mut cmd: Option<Box<GuidanceCommand>> = None;
     let dt = run.control_period_s;
     let mut buf = String::with_capacity(512);
     let mut seq = 0u64;
@@ -295,14 +322,54 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
         tick += 1;
     }
     let wall_s = wall.elapsed().as_secs_f64();
+    let end = End {
+        done,
+        tick,
+        wall_s,
+        max_torque,
+        max_err_1h,
+    };
+    if let Err(e) = write_result(&run, &mut plant, cmd.as_deref(), &end)? {
+        return Ok(proc.fault(run_id, &mut h, &e));
+    }
+    h.state = ProcessState::Stopping;
+    proc.beat(&mut h)?;
+    Ok(exit::OK)
+}
+
+/// How the loop ended, for `result.json`.
+struct End {
+    done: bool,
+    tick: u64,
+    wall_s: f64,
+    max_torque: [f64; 3],
+    max_err_1h: f64,
+}
+
+/// Thrust off after the cut-off, final errors from `navigation()`, `result.json`. The inner
+/// `Err` is a fault to report (a non-finite final state).
+fn write_result(
+    run: &node::RunSection,
+    plant: &mut Plant,
+    cmd: Option<&GuidanceCommand>,
+    end: &End,
+) -> anyhow::Result<Result<(), NodeError>> {
+    let End {
+        done,
+        tick,
+        wall_s,
+        max_torque,
+        max_err_1h,
+    } = *end;
     if done {
         plant.set_thrust(false);
     }
     let nav = plant.navigation();
     let x = nav.polar;
     if !x.iter().all(|v| v.is_finite()) {
-        let e = NodeError::Model(format!("non-finite final state {x:?}"));
-        return Ok(proc.fault(run_id, &mut h, &e));
+        return Ok(Err(NodeError::Model(format!(
+            "non-finite final state {x:?}"
+        ))));
     }
     let result = RunResult {
         dr_km: (x[0] - run.r_geo_m) / 1e3,
@@ -313,7 +380,7 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
         tf_days: nav.t_s / frames::consts::DAY_S,
         wall_s,
         ticks: tick,
-        guidance_intervals: cmd.as_deref().map_or(0, |c| c.interval_j + 1),
+        guidance_intervals: cmd.map_or(0, |c| c.interval_j + 1),
         reached_tau1: done,
         max_torque_nm: max_torque,
         max_pointing_err_deg_after_1h: max_err_1h.to_degrees(),
@@ -323,13 +390,243 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
     let p = run.run_dir.join("result.json");
     std::fs::write(&p, serde_json::to_string_pretty(&result)?)
         .with_context(|| p.display().to_string())?;
-    h.state = ProcessState::Stopping;
-    proc.beat(&mut h)?;
-    Ok(exit::OK)
+    Ok(Ok(()))
 }
 
 fn stop(proc: &Process, h: &mut Health, r: StopReason) -> u8 {
     h.state = ProcessState::Stopping;
     let _ = proc.beat(h);
     r.exit_code()
+}
+
+/// The plant's ports and files, handed to [`realtime_loop`].
+struct Io<'a> {
+    proc: &'a Process,
+    state_pub: &'a ipc_types::TopicPublisher<WireState>,
+    tm_sub: &'a ipc_types::TopicSubscriber<WheelTelemetry>,
+    cmd_sub: &'a ipc_types::TopicSubscriber<GuidanceCommand>,
+    records: &'a mut File,
+    records_path: &'a std::path::Path,
+}
+
+/// What the realtime metrics mean for the plant (written into its timing report).
+const PLANT_MEANING: &str = "lateness: wake-up - slot deadline (clock_nanosleep TIMER_ABSTIME); compute: tick work without the wait for telemetry; e2e: state(k) published -> telemetry(k) applied; misses: ticks integrated with the held (ZOH) telemetry";
+
+/// The real-time loop (see `node::realtime`): tick k on the absolute-deadline grid at
+/// `Δt / time_scale`; publish state(k); wait for telemetry(k) until the slot's deadline plus
+/// the e2e budget, else hold the last telemetry (ZOH) and count a miss; integrate exactly as
+/// in lockstep. Never waits longer than its budget. Allocation-free per tick except the
+/// interval log once per `interval_log_s`.
+#[allow(clippy::too_many_arguments)]
+fn realtime_loop(
+    io: Io<'_>,
+    h: &mut Health,
+    started: &node::Started,
+    run: &node::RunSection,
+    rt: &node::realtime::RealtimeSection,
+    plant: &mut Plant,
+    cmd: &mut Option<Box<GuidanceCommand>>,
+) -> anyhow::Result<u8> {
+    use node::realtime::{prepare_thread, wait_inputs_until, RtRecorder};
+    use node::timing::{Clock, DeadlineMonitor, MonotonicClock, OverrunPolicy, Pacer};
+    let Io {
+        proc,
+        state_pub,
+        tm_sub,
+        cmd_sub,
+        records,
+        records_path,
+    } = io;
+    let run_id = started.control.run_id;
+    let tick_end = started.control.tick_end;
+    let warnings = prepare_thread(Role::Plant, rt.config.settings(Role::Plant));
+    let clock = MonotonicClock::new().map_err(NodeError::Sched)?;
+    let dt = run.control_period_s;
+    let period_ns = rt.period_ns(dt);
+    let budget_ns = (rt.config.e2e_budget_fraction * period_ns as f64) as u64;
+    let deadline_ns = ((rt.config.input_deadline_periods * period_ns as f64) as u64).max(1);
+    let ctl_ws = waitset()?;
+    let ctl = Waiter::new(&ctl_ws, &[proc.control()])?;
+    let mut tm_in = Input::new(tm_sub, 0, Role::Wheels);
+    let mut monitor = DeadlineMonitor::new(deadline_ns).map_err(NodeError::Sched)?;
+    let start_ns = clock.now_ns();
+    let mut rec = RtRecorder::new(
+        Role::Plant,
+        &run.run_dir,
+        period_ns,
+        start_ns,
+        rt.config.interval_log_s,
+        &format!("plant run {run_id:016x} time_scale {}", rt.time_scale),
+    )?;
+    // First slot a little after the Start, so every process is in its loop.
+    let lead_ns = period_ns.max(20_000_000);
+    let mut pacer = Pacer::new(period_ns, start_ns + lead_ns, OverrunPolicy::KeepGrid)
+        .map_err(NodeError::Sched)?;
+    let mut held = WheelTelemetry::default();
+    let mut have_held = false;
+    let (mut zoh, mut late_tm, mut future_tm, mut no_cmd) = (0u64, 0u64, 0u64, 0u64);
+    let mut buf = String::with_capacity(512);
+    let mut seq = 0u64;
+    let mut tick = started.control.tick_start;
+    let mut rejected_before = 0u64;
+    let mut max_torque = [0.0f64; 3];
+    let mut max_err_1h: f64 = 0.0;
+    let mut done = false;
+    let mut next_ctl_ns = start_ns;
+    let wall = Instant::now();
+    let mut code = None;
+    while !done {
+        let t = tick_time_s(tick, dt);
+        if t >= run.stop_t_s {
+            break;
+        }
+        let tk = pacer.wait(&clock).map_err(NodeError::Sched)?;
+        rec.stats.record_tick(&tk);
+        let nav = plant.navigation();
+        let mut flags = 0;
+        if tick.saturating_add(1) >= tick_end {
+            flags |= plant_flags::FINAL_TICK;
+        }
+        if h.rejects.total() != rejected_before {
+            flags |= plant_flags::INPUT_REJECTED;
+            rejected_before = h.rejects.total();
+        }
+        let stamp = clock.now_ns();
+        state_pub.publish(&wire_state(&nav, tick, t, stamp, seq, flags))?;
+        seq += 1;
+        // Telemetry(k) until the budget runs out; older answers are late, dropped.
+        let budget_end = tk.deadline_ns.saturating_add(budget_ns);
+        let mut got = false;
+        let mut waited_ns = 0u64;
+        let applied_ns = loop {
+            while let Some(m) = tm_in.try_take(h)? {
+                monitor.on_input(m.header.stamp_ns);
+                match m.header.tick.cmp(&tick) {
+                    core::cmp::Ordering::Equal => {
+                        held = m;
+                        have_held = true;
+                        got = true;
+                    }
+                    core::cmp::Ordering::Less => late_tm += 1,
+                    core::cmp::Ordering::Greater => future_tm += 1,
+                }
+            }
+            let now = clock.now_ns();
+            if got || now >= budget_end {
+                break now;
+            }
+            let _ = wait_inputs_until(&[tm_sub], now, budget_end)?;
+            waited_ns += clock.now_ns().saturating_sub(now);
+        };
+        if got {
+            rec.stats.record_e2e_ns(applied_ns.saturating_sub(stamp));
+        } else {
+            zoh += 1;
+            rec.stats.record_miss();
+        }
+        if let Some(e) =
+            node::lockstep::refresh_command(cmd_sub, &mut h.rejects, cmd, tick, "integrating")?
+        {
+            if cmd.is_some() {
+                code = Some(proc.fault(run_id, h, &e));
+                break;
+            }
+            no_cmd += 1; // no command yet: full steps, zero angles in the record
+        }
+        let (alpha_c, beta_c) = cmd.as_deref().map_or((0.0, 0.0), |c| c.angles_at(t));
+        let (step, last) = cmd.as_deref().map_or((dt, false), |c| c.step_dt(t, dt));
+        done = last;
+        let w = &held;
+        if have_held {
+            for (m, tq) in max_torque.iter_mut().zip(w.torque_b_nm) {
+                *m = m.max(tq.abs());
+            }
+        }
+        let recorded = tick.is_multiple_of(run.record_every_ticks);
+        if t >= 3600.0 || recorded {
+            let r = mat(&nav.dcm_body_eci);
+            let (xi, phi) = (nav.polar[1], nav.polar[2]);
+            let err = frames::principal_angle(
+                &r,
+                &attitude::commanded_attitude(alpha_c, beta_c, xi, phi),
+            );
+            if t >= 3600.0 {
+                max_err_1h = max_err_1h.max(err);
+            }
+            if recorded {
+                let a = attitude::actual_thrust_angles(&r, xi, phi);
+                record(
+                    records,
+                    &mut buf,
+                    t,
+                    &nav,
+                    (alpha_c, beta_c),
+                    a,
+                    err,
+                    &w.torque_b_nm,
+                    plant.n0p_m_s2(t),
+                )
+                .with_context(|| records_path.display().to_string())?;
+            }
+        }
+        if step > 0.0 {
+            if let Err(e) = plant.step(step, w.torque_b_nm, w.wheel_momentum_nms) {
+                let e = NodeError::Model(format!("plant at t = {t} s: {e}"));
+                code = Some(proc.fault(run_id, h, &e));
+                break;
+            }
+        }
+        h.tick = tick;
+        h.t_s = t;
+        tick += 1;
+        let now = clock.now_ns();
+        rec.stats
+            .record_compute_ns(now.saturating_sub(tk.woke_ns).saturating_sub(waited_ns));
+        proc.beat_if_due_at(h, now)?;
+        if now >= next_ctl_ns {
+            next_ctl_ns = now + node::lockstep::HEARTBEAT_PERIOD.as_nanos() as u64;
+            let o = ctl.wait(std::time::Duration::ZERO)?;
+            if o.signal {
+                code = Some(stop(proc, h, StopReason::Signal));
+                break;
+            }
+            if let Some(r) = proc.poll_control(run_id, h)? {
+                code = Some(stop(proc, h, r));
+                break;
+            }
+        }
+        rec.maybe_flush(now)?;
+    }
+    let wall_s = wall.elapsed().as_secs_f64();
+    let counters = [
+        ("zoh_ticks", zoh),
+        ("late_telemetry", late_tm),
+        ("future_telemetry", future_tm),
+        ("ticks_without_command", no_cmd),
+        ("lost_messages", h.lost_messages),
+        ("rejected", h.rejects.total()),
+    ];
+    rec.finish(
+        clock.now_ns(),
+        PLANT_MEANING,
+        &[("hil/wheels/telemetry", &monitor)],
+        warnings,
+        &counters,
+    )?;
+    if let Some(c) = code {
+        return Ok(c);
+    }
+    let end = End {
+        done,
+        tick,
+        wall_s,
+        max_torque,
+        max_err_1h,
+    };
+    if let Err(e) = write_result(run, plant, cmd.as_deref(), &end)? {
+        return Ok(proc.fault(run_id, h, &e));
+    }
+    h.state = ProcessState::Stopping;
+    proc.beat(h)?;
+    Ok(exit::OK)
 }

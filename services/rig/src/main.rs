@@ -122,10 +122,15 @@ fn main() -> ExitCode {
                     out.as_deref(),
                     from_checkpoint.as_deref(),
                 )
-            } else if from_checkpoint.is_some() {
-                Err(UsageError("rig run: --from-checkpoint needs --inprocess".into()).into())
             } else {
-                rig::procs::run(file, &cache, *json, out.as_deref(), lockstep)
+                rig::procs::run(
+                    file,
+                    &cache,
+                    *json,
+                    out.as_deref(),
+                    from_checkpoint.as_deref(),
+                    lockstep,
+                )
             }
         }
     };

@@ -52,7 +52,7 @@ use timing::{Clock, MonotonicClock};
 
 use crate::closed_loop::{initial_state, plant_config, RunResult};
 use crate::run::{default_run_dir, tables_for, FolderSink};
-use crate::scenario::Scenario;
+use crate::scenario::{RunModeConfig, Scenario};
 use crate::UsageError;
 
 /// The four lockstep roles, in start order.
@@ -90,6 +90,12 @@ pub struct LockstepArgs {
     /// Test only: the wheels publish one NaN telemetry at this tick (see the `wheels` binary).
     #[arg(long, hide = true)]
     pub inject_nan_at_tick: Option<u64>,
+    /// Test only (real time): attitude sleeps this many µs before answering a state.
+    #[arg(long, hide = true, default_value_t = 0)]
+    pub inject_delay_us: u64,
+    /// Test only: the delay at the ticks that are multiples of this.
+    #[arg(long, hide = true, default_value_t = 1)]
+    pub inject_delay_every: u64,
 }
 
 impl Default for LockstepArgs {
@@ -101,6 +107,8 @@ impl Default for LockstepArgs {
             deadline_s: DEFAULT_INPUT_DEADLINE_S,
             start_timeout_s: 120.0,
             inject_nan_at_tick: None,
+            inject_delay_us: 0,
+            inject_delay_every: 1,
         }
     }
 }
@@ -128,6 +136,54 @@ pub struct RoleFileOut {
     pub attitude: attitude::AttitudeConfig,
     /// Wheel model settings.
     pub wheels: wheels::WheelsConfig,
+    /// Real-time runs only: time scale and the scenario's `[realtime]` settings.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<node::realtime::RealtimeSection>,
+    /// Segments only (`--from-checkpoint`): every role's part of the checkpoint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub segment: Option<SegmentOut>,
+}
+
+/// `[segment]` of the role file: a checkpoint split by role (see `node::segment`).
+#[derive(Debug, Serialize, Deserialize, PartialEq)]
+pub struct SegmentOut {
+    /// First tick of the segment.
+    pub tick: u64,
+    /// The command in force at that tick.
+    pub cmd: node::segment::SegmentCommand,
+    /// Truth plant.
+    pub plant: plant::PlantCheckpoint,
+    /// Online guidance.
+    pub guidance: guidance::online::OnlineState,
+    /// Attitude controller.
+    pub attitude: attitude::ControllerState,
+    /// Wheels.
+    pub wheels: wheels::WheelsSnapshot,
+}
+
+impl SegmentOut {
+    /// Splits a checkpoint written by an earlier run of the scenario whose tables are
+    /// `tables` (refused with other tables, as the in-process segment does).
+    pub fn of(
+        c: &crate::closed_loop::LoopCheckpoint,
+        tables: &guidance::tables::GuidanceTables,
+    ) -> anyhow::Result<Self> {
+        let key = guidance::tables::cache_key(&tables.params, &tables.options);
+        if c.tables_key != key {
+            bail!(
+                "checkpoint was written with guidance tables {:016x}, this scenario uses {key:016x}",
+                c.tables_key
+            );
+        }
+        Ok(Self {
+            tick: c.tick,
+            cmd: node::segment::SegmentCommand::of(&c.cmd.to_command()?),
+            plant: c.plant,
+            guidance: c.guidance,
+            attitude: c.controller,
+            wheels: c.wheels.clone(),
+        })
+    }
 }
 
 /// `[plant]` of the role file.
@@ -201,6 +257,13 @@ pub fn role_file(
         },
         attitude: sc.attitude,
         wheels: sc.wheels,
+        realtime: (sc.run.mode == RunModeConfig::Realtime).then(|| {
+            node::realtime::RealtimeSection {
+                time_scale: sc.run.time_scale,
+                config: sc.realtime.clone(),
+            }
+        }),
+        segment: None,
     }
 }
 
@@ -285,6 +348,10 @@ pub struct LockstepRun {
     pub wall_total_s: f64,
     /// \[s\] wall time from the Start to the plant's exit, as the rig saw it.
     pub wall_supervised_s: f64,
+    /// Real-time runs: every role's timing (also `timing.json`, `timing.txt`).
+    pub timing: Option<RunTiming>,
+    /// \[tick\] first tick (a segment's checkpoint tick, else 0).
+    pub tick_start: u64,
 }
 
 /// One role's process as the rig sees it.
@@ -383,27 +450,124 @@ fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
     })
 }
 
-fn run_control(
+/// What every RunControl of a run carries besides the command.
+#[derive(Debug, Clone, Copy)]
+struct RunParams {
     run_id: u64,
     hash: u64,
+    tick_start: u64,
     tick_end: u64,
     dt: f64,
     deadline_s: f64,
-    command: RunCommand,
-    seq: u64,
-) -> RunControl {
+    /// 0 in lockstep; the time scale in real time.
+    time_scale: f64,
+}
+
+fn run_control(p: &RunParams, command: RunCommand, seq: u64) -> RunControl {
     RunControl {
         header: Header::new(0, 0.0, 0, seq),
-        run_id,
-        scenario_hash: hash,
-        tick_start: 0,
-        tick_end,
-        control_period_s: dt,
-        time_scale: 0.0,
-        input_deadline_s: deadline_s,
+        run_id: p.run_id,
+        scenario_hash: p.hash,
+        tick_start: p.tick_start,
+        tick_end: p.tick_end,
+        control_period_s: p.dt,
+        time_scale: p.time_scale,
+        input_deadline_s: p.deadline_s,
         command: command.to_wire(),
-        mode: RunMode::Lockstep.to_wire(),
+        mode: if p.time_scale > 0.0 {
+            RunMode::Realtime
+        } else {
+            RunMode::Lockstep
+        }
+        .to_wire(),
         reserved: [0; 6],
+    }
+}
+
+/// How often the rig samples its children's resident memory during a run.
+pub const RSS_PERIOD: Duration = Duration::from_secs(1);
+
+/// VmRSS of process `pid` in kB (`/proc/<pid>/status`), `None` when unreadable.
+pub fn rss_kb(pid: u32) -> Option<u64> {
+    let text = fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    text.lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+}
+
+/// The timing of a real-time run: every role's `timing-<role>.json`, as `timing.json`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct RunTiming {
+    /// `"realtime"`.
+    pub mode: String,
+    /// \[-\] simulation seconds per wall second.
+    pub time_scale: f64,
+    /// \[Hz\] plant tick rate.
+    pub rate_hz: f64,
+    /// Per role (`plant`, `guidance`, `attitude`, `wheels`).
+    pub roles: BTreeMap<String, node::realtime::RoleTiming>,
+    /// Per role: VmRSS \[kB\] ~1 s after the Start and at the last sample before the end.
+    pub rss_kb: BTreeMap<String, RssKb>,
+}
+
+/// Resident memory of a process at the start and end of a run.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct RssKb {
+    /// \[kB\] first sample, ≥ 1 s after the Start.
+    pub start: u64,
+    /// \[kB\] last sample (≤ 1 s before the plant finished).
+    pub end: u64,
+}
+
+impl RunTiming {
+    /// The text table of every role (`timing.txt`).
+    pub fn text(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = format!(
+            "real-time run: {:.3} Hz, time_scale {}\n",
+            self.rate_hz, self.time_scale
+        );
+        for (role, t) in &self.roles {
+            let _ = writeln!(s, "\n== {role} ==  ({})", t.meaning);
+            s.push_str(&t.report.text_table());
+            let c: Vec<String> = t.counters.iter().map(|(k, v)| format!("{k} {v}")).collect();
+            let _ = writeln!(s, "counters: {}", c.join(", "));
+            for w in &t.rt_warnings {
+                let _ = writeln!(s, "warning: {w}");
+            }
+            if let Some(r) = self.rss_kb.get(role) {
+                let _ = writeln!(s, "rss: {} kB at start, {} kB at end", r.start, r.end);
+            }
+        }
+        s
+    }
+
+    /// Reads the roles' reports from the run folder `dir`.
+    pub fn collect(
+        dir: &Path,
+        time_scale: f64,
+        rss: &BTreeMap<String, (u64, u64)>,
+    ) -> anyhow::Result<Self> {
+        let mut roles = BTreeMap::new();
+        for r in ROLES {
+            let p = dir.join(node::realtime::timing_file_name(r));
+            let text = fs::read_to_string(&p).with_context(|| p.display().to_string())?;
+            let t: node::realtime::RoleTiming =
+                serde_json::from_str(&text).with_context(|| p.display().to_string())?;
+            roles.insert(r.slug().to_string(), t);
+        }
+        let rate_hz = roles.get("plant").map_or(0.0, |t| t.report.rate_hz);
+        Ok(Self {
+            mode: "realtime".into(),
+            time_scale,
+            rate_hz,
+            roles,
+            rss_kb: rss
+                .iter()
+                .map(|(k, (a, b))| (k.clone(), RssKb { start: *a, end: *b }))
+                .collect(),
+        })
     }
 }
 
@@ -443,6 +607,7 @@ pub fn run(
     cache: &Path,
     json: bool,
     out: Option<&Path>,
+    from: Option<&Path>,
     args: &LockstepArgs,
 ) -> anyhow::Result<()> {
     let t_total = Instant::now();
@@ -450,14 +615,22 @@ pub fn run(
     let dir = out
         .map(Path::to_path_buf)
         .unwrap_or_else(|| default_run_dir(file));
-    match run_lockstep(&sc, cache, &dir, args, t_total) {
+    let mode = match sc.run.mode {
+        RunModeConfig::Lockstep => "lockstep",
+        RunModeConfig::Realtime => "realtime",
+    };
+    match run_processes(&sc, cache, &dir, from, args, t_total) {
         Ok(r) => {
             let result = &r.result;
             if json {
                 let mut v = serde_json::to_value(result)?;
                 if let Some(o) = v.as_object_mut() {
                     o.insert("run_dir".into(), r.run_dir.display().to_string().into());
-                    o.insert("mode".into(), "lockstep".into());
+                    o.insert("mode".into(), mode.into());
+                    o.insert("tick_start".into(), r.tick_start.into());
+                    if let Some(t) = &r.timing {
+                        o.insert("timing".into(), serde_json::to_value(t)?);
+                    }
                     o.insert("prefix".into(), r.prefix.clone().into());
                     o.insert("wall_total_s".into(), r.wall_total_s.into());
                     o.insert("wall_supervised_s".into(), r.wall_supervised_s.into());
@@ -470,15 +643,18 @@ pub fn run(
                     result.dr_km, result.dphi_deg, result.dvr_m_s, result.dvt_m_s, result.dvn_m_s, result.tf_days
                 );
                 println!(
-                    "{} ticks, {} guidance intervals, tau=1 reached: {}; four processes in lockstep: loop {:.2} s ({:.3} us/tick), total {:.2} s; folder {}",
+                    "{} ticks, {} guidance intervals, tau=1 reached: {}; four processes in {mode}: loop {:.2} s ({:.3} us/tick), total {:.2} s; folder {}",
                     result.ticks,
                     result.guidance_intervals,
                     result.reached_tau1,
                     result.wall_s,
-                    result.wall_s * 1e6 / result.ticks.max(1) as f64,
+                    result.wall_s * 1e6 / result.ticks.saturating_sub(r.tick_start).max(1) as f64,
                     r.wall_total_s,
                     r.run_dir.display()
                 );
+                if let Some(t) = &r.timing {
+                    print!("{}", t.text());
+                }
             }
             Ok(())
         }
@@ -488,7 +664,7 @@ pub fn run(
                     println!(
                         "{}",
                         serde_json::to_string(&serde_json::json!({
-                            "run_dir": f.run_dir.display().to_string(), "mode": "lockstep",
+                            "run_dir": f.run_dir.display().to_string(), "mode": mode,
                             "prefix": f.prefix, "fault": f.fault, "health": f.health,
                         }))?
                     );
@@ -506,6 +682,19 @@ pub fn run_lockstep(
     sc: &Scenario,
     cache: &Path,
     dir: &Path,
+    args: &LockstepArgs,
+    t_total: Instant,
+) -> anyhow::Result<LockstepRun> {
+    run_processes(sc, cache, dir, None, args, t_total)
+}
+
+/// As [`run_lockstep`], in the scenario's mode (`[run] mode`: lockstep or real time), from
+/// the start or from the checkpoint `from` (a segment: every role starts from its part).
+pub fn run_processes(
+    sc: &Scenario,
+    cache: &Path,
+    dir: &Path,
+    from: Option<&Path>,
     args: &LockstepArgs,
     t_total: Instant,
 ) -> anyhow::Result<LockstepRun> {
@@ -533,11 +722,26 @@ pub fn run_lockstep(
     let tables = tables_for(sc, cache)?;
     let dir = absolute(dir)?;
     drop(FolderSink::create(&dir, sc)?);
-    let roles = role_file(sc, &tables, &dir);
+    let mut roles = role_file(sc, &tables, &dir);
+    if let Some(p) = from {
+        let c = crate::closed_loop::LoopCheckpoint::read(p)?;
+        roles.segment = Some(SegmentOut::of(&c, &tables).with_context(|| p.display().to_string())?);
+    }
     let role_path = dir.join(ROLE_FILE_NAME);
     let hash = write_role_file(&roles, &role_path)?;
     let dt = roles.run.control_period_s;
     let tick_end = tick_end(roles.run.stop_t_s, dt);
+    let tick_start = roles.segment.as_ref().map_or(0, |g| g.tick);
+    let time_scale = roles.realtime.as_ref().map_or(0.0, |r| r.time_scale);
+    // Real time: an input can legitimately be silent for a few wall periods; the fault
+    // deadline (and the heartbeat timeout, twice it) must exceed them.
+    let deadline_s = match &roles.realtime {
+        Some(r) => args
+            .deadline_s
+            .max(3.0 * r.period_ns(dt) as f64 * 1e-9)
+            .min(ipc_types::limits::PERIOD_MAX_S),
+        None => args.deadline_s,
+    };
 
     let prefix = args
         .prefix
@@ -587,6 +791,12 @@ pub fn run_lockstep(
             argv.push("--cache-dir".into());
             argv.push(cache_abs.display().to_string());
         }
+        if role == Role::Attitude && args.inject_delay_us > 0 {
+            argv.push("--inject-delay-us".into());
+            argv.push(args.inject_delay_us.to_string());
+            argv.push("--inject-delay-every".into());
+            argv.push(args.inject_delay_every.to_string());
+        }
         if role == Role::Wheels {
             if let Some(k) = args.inject_nan_at_tick {
                 argv.push("--inject-nan-at-tick".into());
@@ -628,11 +838,26 @@ pub fn run_lockstep(
             last_at: None,
         });
     }
-    // Keep the monitor off the lockstep CPU when there is another one (its wake-ups would
-    // preempt the chain); the children have pinned themselves already.
-    if let Some(c) = args.cpu.0 {
+    // Keep the monitor off the CPUs of the chain when there is another one (its wake-ups
+    // would preempt the chain); the children have pinned themselves already.
+    let mut chain_cpus: Vec<usize> = Vec::new();
+    for r in ROLES {
+        let own = roles
+            .realtime
+            .as_ref()
+            .and_then(|rt| rt.config.settings(r).cpu_affinity.clone());
+        match (own, args.cpu.0) {
+            (Some(v), _) => chain_cpus.extend(v),
+            (None, Some(c)) => chain_cpus.push(c),
+            (None, None) => {}
+        }
+    }
+    if !chain_cpus.is_empty() {
         if let Ok(cpus) = timing::rt::current_thread_affinity() {
-            let others: Vec<usize> = cpus.into_iter().filter(|&x| x != c).collect();
+            let others: Vec<usize> = cpus
+                .into_iter()
+                .filter(|x| !chain_cpus.contains(x))
+                .collect();
             if !others.is_empty() {
                 let _ = timing::rt::set_current_thread_affinity(&others);
             }
@@ -655,13 +880,19 @@ pub fn run_lockstep(
         config,
         clock: MonotonicClock::new()?,
         rejects: RejectCounter::new(),
-        run_id,
-        hash,
-        tick_end,
-        dt,
-        deadline_s: args.deadline_s,
+        params: RunParams {
+            run_id,
+            hash,
+            tick_start,
+            tick_end,
+            dt,
+            deadline_s,
+            time_scale,
+        },
+        deadline_s,
         seq: 0,
         dir: dir.clone(),
+        rss: BTreeMap::new(),
     };
     let outcome = rig.supervise(args.start_timeout_s);
     let outcome = match outcome {
@@ -683,6 +914,15 @@ pub fn run_lockstep(
                 dir.join("health.json"),
                 serde_json::to_string_pretty(&health)?,
             )?;
+            let timing = match &roles.realtime {
+                Some(r) => {
+                    let t = RunTiming::collect(&dir, r.time_scale, &rig.rss)?;
+                    fs::write(dir.join("timing.json"), serde_json::to_string_pretty(&t)?)?;
+                    fs::write(dir.join("timing.txt"), t.text())?;
+                    Some(t)
+                }
+                None => None,
+            };
             drop(rig);
             drop(rig_node);
             remove_prefix_files(&prefix);
@@ -693,6 +933,8 @@ pub fn run_lockstep(
                 prefix,
                 wall_total_s: t_total.elapsed().as_secs_f64(),
                 wall_supervised_s: loop_wall_s,
+                timing,
+                tick_start,
             })
         }
         Outcome::Fault(f) => {
@@ -803,26 +1045,17 @@ struct Rig {
     config: iceoryx2::config::Config,
     clock: MonotonicClock,
     rejects: RejectCounter,
-    run_id: u64,
-    hash: u64,
-    tick_end: u64,
-    dt: f64,
+    params: RunParams,
     deadline_s: f64,
     seq: u64,
     dir: PathBuf,
+    /// Per role: (first sample ≥ 1 s after the Start, latest sample) of VmRSS \[kB\].
+    rss: BTreeMap<String, (u64, u64)>,
 }
 
 impl Rig {
     fn send(&mut self, command: RunCommand) -> anyhow::Result<()> {
-        let msg = run_control(
-            self.run_id,
-            self.hash,
-            self.tick_end,
-            self.dt,
-            self.deadline_s,
-            command,
-            self.seq,
-        );
+        let msg = run_control(&self.params, command, self.seq);
         self.control.publish(&msg)?;
         self.seq += 1;
         Ok(())
@@ -879,7 +1112,14 @@ impl Rig {
         let hb_timeout = heartbeat_timeout(self.deadline_s);
         let mut started: Option<Instant> = None;
         let mut last_sweep = Instant::now();
+        let mut last_rss = Instant::now();
         loop {
+            if let Some(st) = started {
+                if st.elapsed() >= RSS_PERIOD && last_rss.elapsed() >= RSS_PERIOD {
+                    last_rss = Instant::now();
+                    self.sample_rss();
+                }
+            }
             let r = ws
                 .wait_and_process_once(|_| CallbackProgression::Continue)
                 .map_err(|e| anyhow::anyhow!("rig WaitSet: {e:?}"))?;
@@ -1034,6 +1274,22 @@ impl Rig {
             let _ = m.drain(&mut rejects);
         }
         let _ = &self.dir;
+    }
+
+    /// Reads every running child's VmRSS (kB) into `rss`.
+    fn sample_rss(&mut self) {
+        for m in &self.members {
+            let (Some(c), None) = (&m.child, m.status) else {
+                continue;
+            };
+            if let Some(kb) = rss_kb(c.id()) {
+                let e = self
+                    .rss
+                    .entry(m.role.slug().to_string())
+                    .or_insert((kb, kb));
+                e.1 = kb;
+            }
+        }
     }
 
     fn health(&self) -> BTreeMap<String, RoleHealth> {

@@ -39,7 +39,26 @@ pub struct Scenario {
     pub run: RunConfig,
     /// Monte Carlo dispersions (used by `rig mc`; zero = none).
     pub dispersions: DispersionConfig,
+    /// Real-time mode settings (`[run] mode = "realtime"`): budgets, monitors, interval
+    /// log, and per role (`[realtime.plant]`, ...) SCHED_FIFO priority, CPU affinity,
+    /// mlockall. See `node::realtime::RealtimeConfig` for every default.
+    pub realtime: node::realtime::RealtimeConfig,
 }
+
+/// How `rig run` paces the four processes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RunModeConfig {
+    /// Deterministic, as fast as possible, bit-identical to the in-process loop (default).
+    #[default]
+    Lockstep,
+    /// Paced against the wall clock at `control_period_s / time_scale`; late inputs are
+    /// held (zero-order hold) and counted (processes only; `--inprocess` ignores it).
+    Realtime,
+}
+
+/// \[s\] shortest wall period of a real-time tick the rig accepts (10 kHz).
+pub const REALTIME_PERIOD_MIN_S: f64 = 1e-4;
 
 /// Monte Carlo dispersions, all Gaussian with zero mean (paper, MC row of Table 1). Run i of
 /// a campaign draws from a generator seeded by (`seed`, i). All zero by default (no
@@ -100,6 +119,11 @@ pub struct RunConfig {
     /// [-] write `checkpoint.bin` at the first guidance sampling time with τ_k ≥ this
     /// (e.g. 0.995, the start of the final approach); 0 = none.
     pub checkpoint_at_tau: f64,
+    /// `"lockstep"` (default) or `"realtime"`.
+    pub mode: RunModeConfig,
+    /// [-] simulation seconds per wall second in real-time mode (default 1: 1×); the
+    /// plant ticks every `control_period_s / time_scale` of wall time.
+    pub time_scale: f64,
 }
 
 impl Default for RunConfig {
@@ -110,6 +134,8 @@ impl Default for RunConfig {
             max_duration_days: 60.0,
             stop_after_days: 0.0,
             checkpoint_at_tau: 0.0,
+            mode: RunModeConfig::Lockstep,
+            time_scale: 1.0,
         }
     }
 }
@@ -195,6 +221,32 @@ impl Scenario {
                 ));
             }
         }
+        let r = &self.run;
+        if !(r.time_scale > 0.0 && r.time_scale <= ipc_types::limits::TIME_SCALE_MAX) {
+            return Err(invalid(
+                "run",
+                format!(
+                    "`time_scale` = {} must be in (0, {}]",
+                    r.time_scale,
+                    ipc_types::limits::TIME_SCALE_MAX
+                ),
+            ));
+        }
+        if r.mode == RunModeConfig::Realtime {
+            let wall = r.control_period_s / r.time_scale;
+            if wall.is_nan() || wall < REALTIME_PERIOD_MIN_S {
+                return Err(invalid(
+                    "run",
+                    format!(
+                        "`time_scale` = {} gives a wall period of {wall} s (control_period_s {} / time_scale); the real-time mode needs at least {REALTIME_PERIOD_MIN_S} s",
+                        r.time_scale, r.control_period_s
+                    ),
+                ));
+            }
+        }
+        self.realtime
+            .validate()
+            .map_err(|m| invalid("realtime", m))?;
         Ok(())
     }
 }

@@ -122,7 +122,23 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
     let file = RoleFile::load(&cli.node.config)?;
     let run = file.run()?;
     let cfg: WheelsConfig = file.section("wheels")?;
-    let mut model = wheels_of(&cfg, cli)?;
+    let segment = node::segment::start(&file)?;
+    let mut model = match node::segment::part::<wheels::WheelsSnapshot>(&file, "wheels")? {
+        Some(snap) if cfg.backend == WheelBackend::Emulator => {
+            cfg.validate()
+                .map_err(|e| NodeError::Model(e.to_string()))?;
+            Box::new(Wheels::restore(&cfg, &snap).map_err(|e| NodeError::Model(e.to_string()))?)
+                as Box<dyn WheelModel>
+        }
+        Some(_) => {
+            return Err(NodeError::Config {
+                path: cli.node.config.clone(),
+                message: "[segment.wheels]: a segment restores the emulated wheels only (backend = \"emulator\")".into(),
+            }
+            .into())
+        }
+        None => wheels_of(&cfg, cli)?,
+    };
 
     let proc = Process::open(Role::Wheels, &cli.node)?;
     let torque_sub = open_torque_command(proc.node())?.subscriber()?;
@@ -135,13 +151,26 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
         Err(r) => return Ok(r.exit_code()),
     };
     let run_id = started.control.run_id;
+    let realtime = match node::realtime::section_for(&file, &started) {
+        Ok(r) => r,
+        Err(e) => return Ok(proc.fault(run_id, &mut h, &e)),
+    };
     h.state = ProcessState::Running;
     proc.beat(&mut h)?;
+    let mut cmd: Option<Box<GuidanceCommand>> = segment.and_then(|s| s.cmd);
+    if let Some(rt) = realtime {
+        let io = Io {
+            proc: &proc,
+            torque_sub: &torque_sub,
+            cmd_sub: &cmd_sub,
+            telemetry: &telemetry,
+        };
+        return realtime_loop(io, &mut h, &started, &run, &rt, model.as_mut(), &mut cmd);
+    }
 
     let ws = waitset()?;
     let waiter = Waiter::new(&ws, &[&torque_sub, proc.control()])?;
     let mut torque_in = Input::new(&torque_sub, 0, Role::Attitude);
-    let mut cmd: Option<Box<GuidanceCommand>> = None;
     let mut tm = WheelTelemetry::default();
     let mut seq = 0u64;
     let mut tick = started.control.tick_start;
@@ -201,4 +230,152 @@ fn stop(proc: &Process, h: &mut Health, r: StopReason) -> u8 {
     h.state = ProcessState::Stopping;
     let _ = proc.beat(h);
     r.exit_code()
+}
+
+/// The wheel process's ports, handed to [`realtime_loop`].
+struct Io<'a> {
+    proc: &'a Process,
+    torque_sub: &'a ipc_types::TopicSubscriber<ipc_types::TorqueCommand>,
+    cmd_sub: &'a ipc_types::TopicSubscriber<GuidanceCommand>,
+    telemetry: &'a ipc_types::TopicPublisher<WheelTelemetry>,
+}
+
+/// What the realtime metrics mean for the wheels (written into their timing report).
+const WHEELS_MEANING: &str = "lateness: wake-up - torque(k) publish stamp; compute: torque taken -> telemetry published; e2e: torque(k) published -> telemetry(k) published; misses: torques skipped because a newer one was already there";
+
+/// The real-time loop (see `node::realtime`): the newest torque (older ones skipped and
+/// counted), the command in force, one model step, telemetry published.
+fn realtime_loop(
+    io: Io<'_>,
+    h: &mut Health,
+    started: &node::Started,
+    run: &node::RunSection,
+    rt: &node::realtime::RealtimeSection,
+    model: &mut dyn WheelModel,
+    cmd: &mut Option<Box<GuidanceCommand>>,
+) -> anyhow::Result<u8> {
+    use node::realtime::{prepare_thread, wait_inputs_until, RtRecorder};
+    use node::timing::{Clock, DeadlineMonitor, MonotonicClock, Tick};
+    let Io {
+        proc,
+        torque_sub,
+        cmd_sub,
+        telemetry,
+    } = io;
+    let run_id = started.control.run_id;
+    let warnings = prepare_thread(Role::Wheels, rt.config.settings(Role::Wheels));
+    let clock = MonotonicClock::new().map_err(NodeError::Sched)?;
+    let dt_sim = run.control_period_s;
+    let period_ns = rt.period_ns(dt_sim);
+    let deadline_ns = ((rt.config.input_deadline_periods * period_ns as f64) as u64).max(1);
+    let hb_ns = node::lockstep::HEARTBEAT_PERIOD.as_nanos() as u64;
+    let ctl_ws = waitset()?;
+    let ctl = Waiter::new(&ctl_ws, &[proc.control()])?;
+    let mut torque_in = Input::new(torque_sub, 0, Role::Attitude);
+    let mut mon = DeadlineMonitor::new(deadline_ns).map_err(NodeError::Sched)?;
+    let start_ns = clock.now_ns();
+    let mut rec = RtRecorder::new(
+        Role::Wheels,
+        &run.run_dir,
+        period_ns,
+        start_ns,
+        rt.config.interval_log_s,
+        &format!("wheels run {run_id:016x} time_scale {}", rt.time_scale),
+    )?;
+    let (mut skipped, mut no_cmd) = (0u64, 0u64);
+    let mut tm = WheelTelemetry::default();
+    let mut seq = 0u64;
+    let mut next_ctl_ns = start_ns;
+    let tick_end = started.control.tick_end;
+    let code = loop {
+        let now = clock.now_ns();
+        proc.beat_if_due_at(h, now)?;
+        if now >= next_ctl_ns {
+            next_ctl_ns = now + hb_ns;
+            let o = ctl.wait(std::time::Duration::ZERO)?;
+            if o.signal {
+                break Some(stop(proc, h, StopReason::Signal));
+            }
+            if let Some(r) = proc.poll_control(run_id, h)? {
+                break Some(stop(proc, h, r));
+            }
+        }
+        let mut newest = None;
+        while let Some(m) = torque_in.try_take(h)? {
+            mon.on_input(m.header.stamp_ns);
+            if newest.is_some() {
+                skipped += 1;
+                rec.stats.record_miss();
+            }
+            newest = Some(m);
+        }
+        let Some(tc) = newest else {
+            let o = wait_inputs_until(&[torque_sub], now, now + hb_ns)?;
+            if o.publisher_dropped(0) || o.publisher_dead(0) {
+                break None;
+            }
+            continue;
+        };
+        let woke = clock.now_ns();
+        let tick = tc.header.tick;
+        rec.stats.record_tick(&Tick {
+            seq: rec.stats.ticks(),
+            slot: tick,
+            deadline_ns: tc.header.stamp_ns,
+            woke_ns: woke,
+            lateness_ns: woke.saturating_sub(tc.header.stamp_ns),
+            missed_slots: 0,
+            overrun: false,
+        });
+        if let Some(e) =
+            node::lockstep::refresh_command(cmd_sub, &mut h.rejects, cmd, tick, "answering")?
+        {
+            if cmd.is_some() {
+                break Some(proc.fault(run_id, h, &e));
+            }
+            no_cmd += 1;
+        }
+        let t = tc.header.t_s;
+        let (dt, last) = cmd
+            .as_deref()
+            .map_or((dt_sim, false), |c| c.step_dt(t, dt_sim));
+        let w = model.step(dt.max(1e-9), tc.torque_b_nm);
+        let stamp = clock.now_ns();
+        tm.header = Header::new(tick, t, stamp, seq);
+        tm.torque_b_nm = w.torque_b_nm;
+        tm.wheel_speed_rad_s = w.wheel_speed_rad_s;
+        tm.wheel_momentum_nms = w.wheel_momentum_nms;
+        tm.friction_nm = w.friction_nm;
+        tm.cmd_tick = tick;
+        tm.fault = wire_fault(w.fault_bits);
+        tm.saturated = w.saturated_mask & ipc_types::SATURATED_AXES_MASK;
+        telemetry.publish(&tm)?;
+        seq += 1;
+        rec.stats
+            .record_e2e_ns(stamp.saturating_sub(tc.header.stamp_ns));
+        rec.stats.record_compute_ns(stamp.saturating_sub(woke));
+        h.tick = tick;
+        h.t_s = t;
+        rec.maybe_flush(stamp)?;
+        if last || tick >= tick_end.saturating_sub(1) {
+            break None;
+        }
+    };
+    let counters = [
+        ("skipped_torques", skipped),
+        ("ticks_without_command", no_cmd),
+        ("lost_messages", h.lost_messages),
+        ("rejected", h.rejects.total()),
+    ];
+    rec.finish(
+        clock.now_ns(),
+        WHEELS_MEANING,
+        &[("hil/attitude/torque_cmd", &mon)],
+        warnings,
+        &counters,
+    )?;
+    Ok(match code {
+        Some(c) => c,
+        None => proc.wait_for_stop(run_id, h),
+    })
 }

@@ -1,0 +1,447 @@
+//! The real-time mode of the four processes (architecture.md, "Real-time mode"): the
+//! settings every role reads from the role file, a precise wait on input listeners, and the
+//! loop statistics each process records and writes beside the run's results.
+//!
+//! ```text
+//! plant     paced by timing::Pacer at Δt/time_scale: publish state(k); wait for
+//!           telemetry(k) until deadline_k + e2e_budget_fraction·period; else hold the last
+//!           telemetry (ZOH) and count a miss; integrate; sleep to the next slot
+//! attitude  newest state (older ones skipped, counted); if a command is due, wait for it until
+//!           stamp(state) + command_wait_fraction·period, else keep the old one (counted);
+//!           publish torque(k)
+//! wheels    newest torque (older ones skipped, counted); step; publish telemetry(k)
+//! guidance  as in lockstep; an update published later than the attitude's wait is counted
+//! ```
+//!
+//! **Why not the WaitSet timeout.** iceoryx2's WaitSet rounds its timeout up to whole
+//! milliseconds (`epoll_wait`), so a 300 µs budget at 1 kHz would become 1 ms and push the
+//! next tick late. [`wait_inputs_until`] polls the listeners' file descriptors with `ppoll`
+//! and a nanosecond timeout instead (timer slack set to 1 ns by [`prepare_thread`]).
+//!
+//! **Statistics.** [`RtRecorder`] holds a `timing::LoopStats` (allocation-free recording)
+//! and appends the HdrHistogram interval log to `timing-<role>.hlog` every
+//! `interval_log_s` (the log's buffer is written out and cleared each time, so memory stays
+//! flat); at the end it writes `timing-<role>.json` ([`RoleTiming`]).
+
+use std::fs::File;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use iceoryx2::prelude::FileDescriptorBased;
+use serde::{Deserialize, Serialize};
+use timing::{
+    DeadlineMonitor, IntervalLog, LoopStats, LoopStatsConfig, RtSettings, TimingReport, NS_PER_S,
+};
+
+use crate::error::NodeError;
+use crate::wait::{WaitOutcome, Wakeable, MAX_INPUTS};
+
+/// Real-time settings of a run: the scenario's `[realtime]` table (every default below).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeConfig {
+    /// \[-\] the plant waits for telemetry(k) until its slot's deadline plus this fraction
+    /// of the period; later telemetry is a miss (default 0.5, the budget of
+    /// iceoryx2-notes.md §2(iii)).
+    pub e2e_budget_fraction: f64,
+    /// \[-\] attitude waits for a due guidance command until the state's publish stamp plus
+    /// this fraction of the period, then keeps the command in force (default 0.25).
+    pub command_wait_fraction: f64,
+    /// \[periods\] input deadline of every monitor: an input stream whose publish stamps are
+    /// further apart than this many periods counts a miss (default 1.5).
+    pub input_deadline_periods: f64,
+    /// \[s\] wall time between two intervals of the HdrHistogram interval logs (default 1).
+    pub interval_log_s: f64,
+    /// Real-time knobs of the plant process (default: none).
+    pub plant: RtSettings,
+    /// Real-time knobs of the guidance process.
+    pub guidance: RtSettings,
+    /// Real-time knobs of the attitude process.
+    pub attitude: RtSettings,
+    /// Real-time knobs of the wheels process.
+    pub wheels: RtSettings,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        Self {
+            e2e_budget_fraction: 0.5,
+            command_wait_fraction: 0.25,
+            input_deadline_periods: 1.5,
+            interval_log_s: 1.0,
+            plant: RtSettings::default(),
+            guidance: RtSettings::default(),
+            attitude: RtSettings::default(),
+            wheels: RtSettings::default(),
+        }
+    }
+}
+
+impl RealtimeConfig {
+    /// The knobs of `role`.
+    pub fn settings(&self, role: ipc_types::Role) -> &RtSettings {
+        use ipc_types::Role as R;
+        match role {
+            R::Plant => &self.plant,
+            R::Guidance => &self.guidance,
+            R::Attitude => &self.attitude,
+            _ => &self.wheels,
+        }
+    }
+
+    /// Checks the values; the error names the key and the value (`[realtime] key = value
+    /// ...`), the caller adds the file.
+    pub fn validate(&self) -> Result<(), String> {
+        let frac = |key: &str, v: f64| {
+            if v > 0.0 && v <= 1.0 {
+                Ok(())
+            } else {
+                Err(format!("`{key}` = {v} must be in (0, 1]"))
+            }
+        };
+        frac("e2e_budget_fraction", self.e2e_budget_fraction)?;
+        frac("command_wait_fraction", self.command_wait_fraction)?;
+        if !(self.input_deadline_periods >= 1.0 && self.input_deadline_periods <= 1e6) {
+            return Err(format!(
+                "`input_deadline_periods` = {} must be in [1, 1e6]",
+                self.input_deadline_periods
+            ));
+        }
+        if !(self.interval_log_s >= 0.01 && self.interval_log_s <= 3600.0) {
+            return Err(format!(
+                "`interval_log_s` = {} must be in [0.01, 3600]",
+                self.interval_log_s
+            ));
+        }
+        for (name, s) in [
+            ("plant", &self.plant),
+            ("guidance", &self.guidance),
+            ("attitude", &self.attitude),
+            ("wheels", &self.wheels),
+        ] {
+            if let Some(p) = s.sched_fifo_priority {
+                if !(1..=99).contains(&p) {
+                    return Err(format!(
+                        "[realtime.{name}] `sched_fifo_priority` = {p} must be in 1..=99"
+                    ));
+                }
+            }
+            if let Some(c) = &s.cpu_affinity {
+                if c.is_empty() {
+                    return Err(format!(
+                        "[realtime.{name}] `cpu_affinity` = [] must name at least one CPU"
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The role file's `[realtime]` section (present only in real-time runs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealtimeSection {
+    /// \[-\] simulation seconds per wall second: the plant ticks every
+    /// `control_period_s / time_scale` of wall time.
+    pub time_scale: f64,
+    /// The scenario's `[realtime]` settings.
+    pub config: RealtimeConfig,
+}
+
+impl RealtimeSection {
+    /// \[ns\] wall period of a tick, rounded to the nearest ns (at least 1).
+    pub fn period_ns(&self, control_period_s: f64) -> u64 {
+        ((control_period_s / self.time_scale) * NS_PER_S as f64)
+            .round()
+            .max(1.0) as u64
+    }
+}
+
+/// The `[realtime]` section for the run `started` (`None` in lockstep); refuses a Start
+/// whose mode or time scale disagrees with the role file.
+pub fn section_for(
+    file: &crate::RoleFile,
+    started: &crate::Started,
+) -> Result<Option<RealtimeSection>, NodeError> {
+    let sec = file.realtime()?;
+    match (&sec, started.realtime()) {
+        (None, false) => Ok(None),
+        (Some(s), true) if s.time_scale == started.control.time_scale => Ok(sec),
+        (Some(s), true) => Err(NodeError::StartMismatch(format!(
+            "run {} has time_scale {}, the role file {}",
+            started.control.run_id, started.control.time_scale, s.time_scale
+        ))),
+        (None, true) => Err(NodeError::StartMismatch(format!(
+            "run {} is a real-time run but the role file has no [realtime] section",
+            started.control.run_id
+        ))),
+        (Some(_), false) => Err(NodeError::StartMismatch(format!(
+            "run {} is a lockstep run but the role file has a [realtime] section",
+            started.control.run_id
+        ))),
+    }
+}
+
+/// Applies `settings` to the calling thread (mlockall, affinity, SCHED_FIFO; each refused
+/// one printed as a warning naming it, and the run goes on) and sets the timer slack to 1 ns.
+/// Returns the warnings as lines (they go into the role's timing report).
+pub fn prepare_thread(role: ipc_types::Role, settings: &RtSettings) -> Vec<String> {
+    let mut out: Vec<String> = timing::rt::apply(settings)
+        .into_iter()
+        .map(|w| w.to_string())
+        .collect();
+    if let Err(e) = timing::set_timer_slack_ns(1) {
+        out.push(format!(
+            "timer slack 1 ns refused: {e}; continuing without it"
+        ));
+    }
+    for w in &out {
+        eprintln!("{}: warning: {w}", role.slug());
+    }
+    out
+}
+
+/// Waits until one of `inputs` has a notification or the clock reaches `deadline_ns`
+/// (CLOCK_MONOTONIC, ns precision through `ppoll`); consumes the notifications of the inputs
+/// that fired (as [`crate::Waiter::wait`] does). Returns at once when the deadline has
+/// passed. Signals are not reported here (`signal` stays false): the caller polls its
+/// control waiter at heartbeat rate. Allocation-free.
+pub fn wait_inputs_until(
+    inputs: &[&dyn Wakeable],
+    now_ns: u64,
+    deadline_ns: u64,
+) -> Result<WaitOutcome, NodeError> {
+    let mut out = WaitOutcome::default();
+    if inputs.len() > MAX_INPUTS {
+        return Err(NodeError::Protocol(format!(
+            "{} inputs on one wait, at most {MAX_INPUTS}",
+            inputs.len()
+        )));
+    }
+    let mut fds = [libc::pollfd {
+        fd: -1,
+        events: 0,
+        revents: 0,
+    }; MAX_INPUTS];
+    for (slot, input) in fds.iter_mut().zip(inputs) {
+        // SAFETY: the descriptor belongs to the listener, which outlives this call; it is only
+        // polled, never closed.
+        slot.fd = unsafe { input.listener().file_descriptor().native_handle() };
+        slot.events = libc::POLLIN;
+    }
+    let left = deadline_ns.saturating_sub(now_ns);
+    let ts = libc::timespec {
+        tv_sec: (left / NS_PER_S) as libc::time_t,
+        tv_nsec: (left % NS_PER_S) as libc::c_long,
+    };
+    // SAFETY: `fds` holds `inputs.len()` valid pollfd entries; `ts` is a valid timespec; no
+    // signal mask is passed.
+    let rc = unsafe {
+        libc::ppoll(
+            fds.as_mut_ptr(),
+            inputs.len() as libc::nfds_t,
+            &ts,
+            core::ptr::null(),
+        )
+    };
+    if rc < 0 {
+        let e = std::io::Error::last_os_error();
+        if e.kind() == std::io::ErrorKind::Interrupted {
+            return Ok(out);
+        }
+        return Err(NodeError::ipc("ppoll on the input listeners", e));
+    }
+    for (i, input) in inputs.iter().enumerate() {
+        if fds[i].revents != 0 {
+            out.fired[i] = true;
+            out.notes[i] = input.consume()?;
+        }
+    }
+    Ok(out)
+}
+
+/// What one role's process measured in a real-time run: `timing-<role>.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoleTiming {
+    /// The role (`plant`, `guidance`, `attitude`, `wheels`).
+    pub role: String,
+    /// What each metric means for this role (one line).
+    pub meaning: String,
+    /// The loop statistics: lateness, compute, end-to-end, misses, input monitors.
+    pub report: TimingReport,
+    /// Real-time settings the host refused (the warnings printed at start).
+    pub rt_warnings: Vec<String>,
+    /// Role-specific counters (`zoh_ticks`, `late_telemetry`, `skipped_states`,
+    /// `command_misses`, `late_commands`, ...).
+    pub counters: std::collections::BTreeMap<String, u64>,
+}
+
+/// File name of a role's timing report inside the run folder.
+pub fn timing_file_name(role: ipc_types::Role) -> String {
+    format!("timing-{}.json", role.slug())
+}
+
+/// File name of a role's HdrHistogram interval log inside the run folder.
+pub fn hlog_file_name(role: ipc_types::Role) -> String {
+    format!("timing-{}.hlog", role.slug())
+}
+
+fn timing_err(e: timing::TimingError) -> NodeError {
+    NodeError::Model(format!("timing: {e}"))
+}
+
+/// A role's loop statistics and its interval log (see the [module docs](self)).
+pub struct RtRecorder {
+    role: ipc_types::Role,
+    /// The statistics (record into them on the per-tick path; allocation-free).
+    pub stats: LoopStats,
+    log: IntervalLog,
+    log_file: File,
+    log_path: PathBuf,
+    dir: PathBuf,
+    interval_ns: u64,
+    next_flush_ns: u64,
+}
+
+impl RtRecorder {
+    /// Statistics of a loop of period `period_ns` starting at `start_ns` (CLOCK_MONOTONIC),
+    /// the interval log created in `dir` (`timing-<role>.hlog`).
+    pub fn new(
+        role: ipc_types::Role,
+        dir: &Path,
+        period_ns: u64,
+        start_ns: u64,
+        interval_log_s: f64,
+        comment: &str,
+    ) -> Result<Self, NodeError> {
+        let stats =
+            LoopStats::new(&LoopStatsConfig::default(), period_ns, start_ns).map_err(timing_err)?;
+        let log = IntervalLog::new(std::time::SystemTime::now(), start_ns, comment)
+            .map_err(timing_err)?;
+        let log_path = dir.join(hlog_file_name(role));
+        let log_file = File::create(&log_path).map_err(|source| NodeError::Io {
+            path: log_path.clone(),
+            source,
+        })?;
+        let interval_ns = ((interval_log_s * NS_PER_S as f64) as u64).max(1);
+        Ok(Self {
+            role,
+            stats,
+            log,
+            log_file,
+            log_path,
+            dir: dir.to_path_buf(),
+            interval_ns,
+            next_flush_ns: start_ns.saturating_add(interval_ns),
+        })
+    }
+
+    /// Closes the interval and appends it to the log file when `interval_log_s` has passed
+    /// (a few hundred µs of serialising once a second; call it after a tick's work).
+    pub fn maybe_flush(&mut self, now_ns: u64) -> Result<(), NodeError> {
+        if now_ns < self.next_flush_ns {
+            return Ok(());
+        }
+        self.next_flush_ns = now_ns.saturating_add(self.interval_ns);
+        self.flush(now_ns)
+    }
+
+    fn flush(&mut self, now_ns: u64) -> Result<(), NodeError> {
+        self.stats
+            .end_interval(now_ns, &mut self.log)
+            .map_err(timing_err)?;
+        self.log.drain_to(&mut self.log_file).map_err(timing_err)?;
+        Ok(())
+    }
+
+    /// Closes the last interval and writes `timing-<role>.json`.
+    pub fn finish(
+        mut self,
+        now_ns: u64,
+        meaning: &str,
+        monitors: &[(&str, &DeadlineMonitor)],
+        rt_warnings: Vec<String>,
+        counters: &[(&str, u64)],
+    ) -> Result<RoleTiming, NodeError> {
+        self.flush(now_ns)?;
+        self.log_file.flush().map_err(|source| NodeError::Io {
+            path: self.log_path.clone(),
+            source,
+        })?;
+        let t = RoleTiming {
+            role: self.role.slug().to_string(),
+            meaning: meaning.to_string(),
+            report: TimingReport::from_stats(&self.stats, monitors),
+            rt_warnings,
+            counters: counters
+                .iter()
+                .map(|(k, v)| ((*k).to_string(), *v))
+                .collect(),
+        };
+        let p = self.dir.join(timing_file_name(self.role));
+        let text = serde_json::to_string_pretty(&t)
+            .map_err(|e| NodeError::Model(format!("timing report JSON: {e}")))?;
+        std::fs::write(&p, text).map_err(|source| NodeError::Io { path: p, source })?;
+        Ok(t)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_bad_values_are_named() {
+        let c = RealtimeConfig::default();
+        assert_eq!(c.validate(), Ok(()));
+        let mut b = c.clone();
+        b.e2e_budget_fraction = 1.5;
+        let e = b.validate().unwrap_err();
+        assert!(
+            e.contains("e2e_budget_fraction") && e.contains("1.5"),
+            "{e}"
+        );
+        let mut b = c.clone();
+        b.attitude.sched_fifo_priority = Some(0);
+        let e = b.validate().unwrap_err();
+        assert!(
+            e.contains("realtime.attitude") && e.contains("sched_fifo_priority") && e.contains('0'),
+            "{e}"
+        );
+        let mut b = c;
+        b.wheels.cpu_affinity = Some(vec![]);
+        assert!(b.validate().unwrap_err().contains("cpu_affinity"));
+    }
+
+    #[test]
+    fn period_is_control_period_over_time_scale() {
+        let s = RealtimeSection {
+            time_scale: 100.0,
+            config: RealtimeConfig::default(),
+        };
+        assert_eq!(s.period_ns(1.0), 10_000_000);
+        let s = RealtimeSection {
+            time_scale: 1000.0,
+            config: RealtimeConfig::default(),
+        };
+        assert_eq!(s.period_ns(1.0), 1_000_000);
+        assert_eq!(s.period_ns(0.1), 100_000);
+    }
+
+    #[test]
+    fn section_round_trips_through_toml() {
+        let mut c = RealtimeConfig::default();
+        c.plant.sched_fifo_priority = Some(80);
+        c.plant.cpu_affinity = Some(vec![1]);
+        c.plant.mlockall = true;
+        let s = RealtimeSection {
+            time_scale: 123.25,
+            config: c,
+        };
+        let text = toml::to_string(&s).expect("toml");
+        let back: RealtimeSection = toml::from_str(&text).expect("parse");
+        assert_eq!(back, s);
+    }
+}
