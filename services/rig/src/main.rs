@@ -61,6 +61,9 @@ enum Command {
         #[command(flatten)]
         lockstep: rig::procs::LockstepArgs,
     },
+    /// Real-time soak: the four processes paced for a fixed wall time, the timing table, and
+    /// with --baseline cyclictest at the same rate and priority, as ratios.
+    Soak(rig::soak::SoakCli),
     /// Monte Carlo campaign of a scenario's [dispersions] (Table 1, MC row), or `merge`.
     Mc(rig::mc::McCli),
     /// Table 1 report, CSV and plots of a run or campaign folder, from its recorded files.
@@ -100,6 +103,7 @@ fn main() -> ExitCode {
             force,
         } => nominal::run(scenario.as_deref(), &cache, *json, *force),
         Command::Mc(a) => rig::mc::main(a, &cache),
+        Command::Soak(a) => rig::soak::main(a, &cache),
         Command::Report(a) => rig::report::main(a, &cache),
         Command::BenchIpc(a) => rig::bench_ipc::main(a, &cache),
         Command::RingHop(a) => rig::bench_ipc::hop_main(a),

@@ -486,6 +486,8 @@ fn run_control(p: &RunParams, command: RunCommand, seq: u64) -> RunControl {
 
 /// How often the rig samples its children's resident memory during a run.
 pub const RSS_PERIOD: Duration = Duration::from_secs(1);
+/// When, after the Start, the rig takes the first ("start") memory sample.
+pub const RSS_FIRST_SAMPLE: Duration = Duration::from_millis(200);
 
 /// VmRSS of process `pid` in kB (`/proc/<pid>/status`), `None` when unreadable.
 pub fn rss_kb(pid: u32) -> Option<u64> {
@@ -507,14 +509,15 @@ pub struct RunTiming {
     pub rate_hz: f64,
     /// Per role (`plant`, `guidance`, `attitude`, `wheels`).
     pub roles: BTreeMap<String, node::realtime::RoleTiming>,
-    /// Per role: VmRSS \[kB\] ~1 s after the Start and at the last sample before the end.
+    /// Per role: VmRSS \[kB\] 0.2 s after the Start and at the last sample (every second)
+    /// before the end.
     pub rss_kb: BTreeMap<String, RssKb>,
 }
 
 /// Resident memory of a process at the start and end of a run.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct RssKb {
-    /// \[kB\] first sample, ≥ 1 s after the Start.
+    /// \[kB\] first sample, [`RSS_FIRST_SAMPLE`] after the Start.
     pub start: u64,
     /// \[kB\] last sample (≤ 1 s before the plant finished).
     pub end: u64,
@@ -1049,7 +1052,7 @@ struct Rig {
     deadline_s: f64,
     seq: u64,
     dir: PathBuf,
-    /// Per role: (first sample ≥ 1 s after the Start, latest sample) of VmRSS \[kB\].
+    /// Per role: (first sample, latest sample) of VmRSS \[kB\].
     rss: BTreeMap<String, (u64, u64)>,
 }
 
@@ -1112,11 +1115,17 @@ impl Rig {
         let hb_timeout = heartbeat_timeout(self.deadline_s);
         let mut started: Option<Instant> = None;
         let mut last_sweep = Instant::now();
-        let mut last_rss = Instant::now();
+        let mut last_rss: Option<Instant> = None;
         loop {
             if let Some(st) = started {
-                if st.elapsed() >= RSS_PERIOD && last_rss.elapsed() >= RSS_PERIOD {
-                    last_rss = Instant::now();
+                // First sample once the loops run (their mlockall and first ticks done),
+                // then every RSS_PERIOD.
+                let due = match last_rss {
+                    None => st.elapsed() >= RSS_FIRST_SAMPLE,
+                    Some(t) => t.elapsed() >= RSS_PERIOD,
+                };
+                if due {
+                    last_rss = Some(Instant::now());
                     self.sample_rss();
                 }
             }

@@ -297,6 +297,51 @@ mod tests {
     }
 
     #[test]
+    fn realtime_keys_are_checked_and_errors_name_file_key_and_value() {
+        let ok = Scenario::parse(
+            "[run]\nmode = \"realtime\"\ntime_scale = 100.0\n[realtime.plant]\nsched_fifo_priority = 80\ncpu_affinity = [1]\n",
+            Path::new("rt.toml"),
+        )
+        .unwrap();
+        assert_eq!(ok.run.mode, RunModeConfig::Realtime);
+        assert_eq!(ok.run.time_scale, 100.0);
+        assert_eq!(ok.realtime.plant.sched_fifo_priority, Some(80));
+        assert_eq!(Scenario::default().run.mode, RunModeConfig::Lockstep);
+        for (text, words) in [
+            ("[run]\nmode = \"fast\"\n", &["rt.toml", "mode", "fast"][..]),
+            ("[run]\ntime_scale = -2.0\n", &["rt.toml", "time_scale", "-2"]),
+            (
+                "[run]\nmode = \"realtime\"\ntime_scale = 1e5\n",
+                &["rt.toml", "time_scale", "100000", "wall period"],
+            ),
+            (
+                "[realtime]\ne2e_budget_fraction = 2.0\n",
+                &["rt.toml", "[realtime]", "e2e_budget_fraction", "2"],
+            ),
+            (
+                "[realtime.attitude]\nsched_fifo_priority = 0\n",
+                &["rt.toml", "realtime.attitude", "sched_fifo_priority", "0"],
+            ),
+            (
+                "[realtime.wheels]\ncpu_affinity = []\n",
+                &["rt.toml", "realtime.wheels", "cpu_affinity"],
+            ),
+            (
+                "[realtime.plant]\nsched_fifo = 3\n",
+                &["rt.toml", "sched_fifo"],
+            ),
+        ] {
+            let e = Scenario::parse(text, Path::new("rt.toml"))
+                .unwrap_err()
+                .to_string();
+            for w in words {
+                assert!(e.contains(w), "`{w}` not in: {e}");
+            }
+            assert!(!e.contains('\n'), "one line: {e}");
+        }
+    }
+
+    #[test]
     fn every_shipped_scenario_loads() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios");
         let mut n = 0;

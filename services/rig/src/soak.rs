@@ -1,0 +1,310 @@
+//! `rig soak FILE --duration D [--rate HZ] [--json] [--baseline]`: a real-time run of the
+//! four processes for a fixed wall time (the scenario forced to `mode = "realtime"`, the
+//! time scale set from the rate, the stop time from the duration), its timing table, and
+//! with `--baseline` a `cyclictest` run (package rt-tests) at the same rate, SCHED_FIFO
+//! priority, CPU and mlockall as the plant, on the same machine, right after it, with each
+//! lateness percentile as a ratio rig / cyclictest.
+//!
+//! `--json` prints one object:
+//! `{"rate_hz","ticks","misses","lateness_us":{"p50","p99","p999","max"},"e2e_us":{...},
+//! "baseline_lateness_us":{...}}` (baseline `null` without `--baseline` or without
+//! cyclictest), plus `duration_s`, `run_dir`, `ratios` (p50/p90/p99/p999/max),
+//! `rss_kb` (per role `start`/`end`), `misses_by_role`, `baseline_command`.
+//! `lateness`, `e2e` and `misses` are the plant's: wake-up lateness on its absolute grid,
+//! state published → telemetry applied, ticks flown on held (ZOH) telemetry.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use serde::Serialize;
+use timing::{BaselineRatios, CyclictestOptions, MetricSummary};
+
+use crate::procs::{run_processes, LockstepArgs, RunTiming};
+use crate::run::default_run_dir;
+use crate::scenario::{RunModeConfig, Scenario};
+use crate::UsageError;
+
+/// `rig soak` arguments.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SoakCli {
+    /// Scenario file (TOML), e.g. scenarios/soak.toml; run in real-time mode whatever its
+    /// `[run] mode`.
+    pub file: PathBuf,
+    /// Wall time of the soak: seconds, or with a unit (`90s`, `10m`, `1h`).
+    #[arg(long, value_parser = parse_duration_s)]
+    pub duration: f64,
+    /// Plant tick rate in Hz (default: the scenario's time_scale / control_period_s).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Print one JSON object instead of the tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Also run cyclictest at the same rate, priority, CPU and mlockall for the same time,
+    /// and print the ratios rig / cyclictest.
+    #[arg(long)]
+    pub baseline: bool,
+    /// Run folder (default runs/<scenario>-<time>-<pid>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Process options of `rig run` (prefix, CPU, deadline, test flags).
+    #[command(flatten)]
+    pub procs: LockstepArgs,
+}
+
+/// Parses `600`, `600s`, `10m`, `1h`, `1.5m` into seconds.
+pub fn parse_duration_s(s: &str) -> Result<f64, String> {
+    let t = s.trim();
+    let (num, mul) = if let Some(n) = t.strip_suffix("ms") {
+        (n, 1e-3)
+    } else if let Some(n) = t.strip_suffix('s') {
+        (n, 1.0)
+    } else if let Some(n) = t.strip_suffix('m') {
+        (n, 60.0)
+    } else if let Some(n) = t.strip_suffix('h') {
+        (n, 3600.0)
+    } else {
+        (t, 1.0)
+    };
+    let v: f64 = num
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a duration (seconds, or 90s, 10m, 1h)"))?;
+    let d = v * mul;
+    if !(d.is_finite() && d > 0.0) {
+        return Err(format!("duration `{s}` must be > 0"));
+    }
+    Ok(d)
+}
+
+/// Percentiles in the soak JSON (µs).
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Pcts {
+    /// Median.
+    pub p50: f64,
+    /// 90th percentile.
+    pub p90: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile.
+    pub p999: f64,
+    /// Largest.
+    pub max: f64,
+    /// Values.
+    pub count: u64,
+}
+
+impl From<&MetricSummary> for Pcts {
+    fn from(m: &MetricSummary) -> Self {
+        Self {
+            p50: m.p50,
+            p90: m.p90,
+            p99: m.p99,
+            p999: m.p999,
+            max: m.max,
+            count: m.count,
+        }
+    }
+}
+
+/// Ratios rig / cyclictest of the lateness percentiles.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Ratios {
+    /// p50.
+    pub p50: f64,
+    /// p90.
+    pub p90: f64,
+    /// p99.
+    pub p99: f64,
+    /// p99.9.
+    pub p999: f64,
+    /// max.
+    pub max: f64,
+}
+
+/// The soak's result (the `--json` object).
+#[derive(Debug, Clone, Serialize)]
+pub struct SoakResult {
+    /// \[Hz\] plant tick rate.
+    pub rate_hz: f64,
+    /// Plant ticks run.
+    pub ticks: u64,
+    /// Plant ticks flown on held telemetry (ZOH).
+    pub misses: u64,
+    /// Plant wake-up lateness (µs).
+    pub lateness_us: Pcts,
+    /// State published → telemetry applied (µs).
+    pub e2e_us: Pcts,
+    /// cyclictest's lateness at the same settings (µs), `None` without a baseline.
+    pub baseline_lateness_us: Option<Pcts>,
+    /// Rig / cyclictest lateness ratios.
+    pub ratios: Option<Ratios>,
+    /// cyclictest's samples above its histogram range.
+    pub baseline_overflows: Option<u64>,
+    /// The cyclictest command line, or why there is no baseline.
+    pub baseline_command: String,
+    /// \[s\] requested wall time.
+    pub duration_s: f64,
+    /// \[s\] wall time of the plant's loop.
+    pub loop_wall_s: f64,
+    /// Misses per role (each role's own deadlines).
+    pub misses_by_role: BTreeMap<String, u64>,
+    /// Grid slots the plant skipped (a tick late by a period or more).
+    pub missed_slots: u64,
+    /// VmRSS per role at start and end (kB).
+    pub rss_kb: BTreeMap<String, crate::procs::RssKb>,
+    /// Run folder.
+    pub run_dir: String,
+}
+
+/// `rig soak`.
+pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let mut sc = Scenario::load(&a.file)?;
+    let dt = sc.run.control_period_s;
+    let rate = a.rate.unwrap_or(sc.run.time_scale / dt);
+    if !(rate.is_finite() && rate > 0.0 && 1.0 / rate >= crate::scenario::REALTIME_PERIOD_MIN_S) {
+        return Err(UsageError(format!(
+            "--rate {rate}: must be > 0 and at most {} Hz",
+            1.0 / crate::scenario::REALTIME_PERIOD_MIN_S
+        ))
+        .into());
+    }
+    let ticks = (a.duration * rate).round().max(1.0) as u64;
+    sc.run.mode = RunModeConfig::Realtime;
+    sc.run.time_scale = rate * dt;
+    sc.run.stop_after_days = ticks as f64 * dt / frames::consts::DAY_S;
+    sc.run.checkpoint_at_tau = 0.0;
+    if sc.run.stop_after_days > sc.run.max_duration_days {
+        sc.run.max_duration_days = sc.run.stop_after_days;
+    }
+    let dir = a.out.clone().unwrap_or_else(|| default_run_dir(&a.file));
+    if !a.json {
+        eprintln!(
+            "rig soak: {} at {rate} Hz for {} s ({ticks} ticks, time_scale {}), folder {}",
+            a.file.display(),
+            a.duration,
+            sc.run.time_scale,
+            dir.display()
+        );
+    }
+    let r = run_processes(&sc, cache, &dir, None, &a.procs, t0)?;
+    let timing = r
+        .timing
+        .clone()
+        .context("the real-time run wrote no timing report")?;
+    let plant = timing
+        .roles
+        .get("plant")
+        .context("no plant timing report")?;
+    let settings = &sc.realtime.plant;
+    let mut baseline = None;
+    let mut baseline_command = "no --baseline".to_string();
+    if a.baseline {
+        if timing::cyclictest_available() {
+            let mut o = CyclictestOptions::new(rate.round() as u32, a.duration);
+            o.loops = ticks;
+            o.sched_fifo_priority = settings.sched_fifo_priority;
+            o.mlockall = settings.mlockall;
+            o.cpu = settings
+                .cpu_affinity
+                .as_ref()
+                .and_then(|v| v.first().copied())
+                .or(a.procs.cpu.0);
+            if !a.json {
+                eprintln!(
+                    "rig soak: baseline: cyclictest {} ({} s)",
+                    o.args()?.join(" "),
+                    a.duration
+                );
+            }
+            let c = timing::run_cyclictest(&o)?;
+            baseline_command = c.command.clone();
+            baseline = Some(c);
+        } else {
+            baseline_command = "cyclictest not found: install rt-tests (apt-get install -y rt-tests) for the baseline".into();
+            eprintln!("rig soak: {baseline_command}; the soak ran without it");
+        }
+    }
+    let late = &plant.report.lateness_us;
+    let base_sum = baseline.as_ref().map(|c| c.summary());
+    let ratios = base_sum.as_ref().map(|b| {
+        let q = BaselineRatios::new(late, b);
+        Ratios {
+            p50: q.p50,
+            p90: q.p90,
+            p99: q.p99,
+            p999: q.p999,
+            max: q.max,
+        }
+    });
+    let out = SoakResult {
+        rate_hz: plant.report.rate_hz,
+        ticks: plant.report.ticks,
+        misses: plant.report.misses,
+        lateness_us: late.into(),
+        e2e_us: (&plant.report.e2e_us).into(),
+        baseline_lateness_us: base_sum.as_ref().map(Pcts::from),
+        ratios,
+        baseline_overflows: baseline.as_ref().map(|c| c.overflows),
+        baseline_command,
+        duration_s: a.duration,
+        loop_wall_s: r.result.wall_s,
+        misses_by_role: timing
+            .roles
+            .iter()
+            .map(|(k, t)| (k.clone(), t.report.misses))
+            .collect(),
+        missed_slots: plant.report.missed_slots,
+        rss_kb: timing.rss_kb.clone(),
+        run_dir: r.run_dir.display().to_string(),
+    };
+    std::fs::write(
+        r.run_dir.join("soak.json"),
+        serde_json::to_string_pretty(&out)?,
+    )?;
+    if a.json {
+        println!("{}", serde_json::to_string(&out)?);
+    } else {
+        print!("{}", soak_text(&out, &timing, base_sum.as_ref()));
+    }
+    Ok(())
+}
+
+/// The text report: every role's table, RSS, and the ratio table.
+pub fn soak_text(s: &SoakResult, t: &RunTiming, base: Option<&MetricSummary>) -> String {
+    let mut o = t.text();
+    o.push_str(&format!(
+        "\nsoak: {} ticks at {:.3} Hz in {:.1} s, plant misses (ZOH) {}, missed slots {}\n",
+        s.ticks, s.rate_hz, s.loop_wall_s, s.misses, s.missed_slots
+    ));
+    match base {
+        Some(b) => {
+            o.push_str(&format!("baseline: {}\n", s.baseline_command));
+            if let Some(plant) = t.roles.get("plant") {
+                o.push_str(&BaselineRatios::table(&plant.report.lateness_us, b));
+            }
+        }
+        None => o.push_str(&format!("baseline: {}\n", s.baseline_command)),
+    }
+    o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn durations_parse_with_units_and_bad_ones_are_named() {
+        assert_eq!(parse_duration_s("600"), Ok(600.0));
+        assert_eq!(parse_duration_s("90s"), Ok(90.0));
+        assert_eq!(parse_duration_s("10m"), Ok(600.0));
+        assert_eq!(parse_duration_s("1h"), Ok(3600.0));
+        assert_eq!(parse_duration_s("250ms"), Ok(0.25));
+        let e = parse_duration_s("ten").unwrap_err();
+        assert!(e.contains("`ten`"), "{e}");
+        assert!(parse_duration_s("-1").is_err());
+        assert!(parse_duration_s("0s").is_err());
+    }
+}
