@@ -539,6 +539,34 @@ impl IntervalLog {
         &self.buf
     }
 
+    /// Size every buffer of the log for the largest interval it can hold: serialises a
+    /// histogram with every bucket of `like`'s range occupied, `tags` times (the lines one
+    /// interval adds), then forgets the output. After this, appending and
+    /// [`drain_to`](Self::drain_to) reuse the buffers instead of growing them as the
+    /// histograms fill up, so a long real-time run's memory stays flat. Allocates (once).
+    pub fn prewarm(&mut self, like: &Histogram<u64>, tags: usize) -> Result<(), TimingError> {
+        let mut worst = Histogram::<u64>::new_with_bounds(like.low(), like.high(), like.sigfig())
+            .map_err(|e| TimingError::IntervalLog(e.to_string()))?;
+        let mut v = like.low().max(1);
+        let mut n = 1u64;
+        while v <= like.high() {
+            // Distinct counts per bucket, so the encoding cannot collapse runs.
+            worst.saturating_record_n(v, n);
+            n = n % 1000 + 1;
+            let next = worst.next_non_equivalent(v);
+            if next <= v {
+                break;
+            }
+            v = next;
+        }
+        let len = self.buf.len();
+        for _ in 0..tags {
+            self.append("prewarm", self.base_ns, 0, &worst)?;
+        }
+        self.buf.truncate(len);
+        Ok(())
+    }
+
     /// Write what the log holds so far to `out` and forget it (the buffer keeps its
     /// capacity), so a long run can append its intervals to a file with flat memory. The
     /// lines written by successive calls concatenate to the whole log.

@@ -263,3 +263,44 @@ fn bad_tag_is_refused() {
     let h = Histogram::<u64>::new_with_bounds(1, 1_000, 3).unwrap();
     assert!(log.append("two words", 0, 1, &h).is_err());
 }
+
+#[test]
+fn prewarm_leaves_the_log_unchanged_and_drain_concatenates_to_the_whole_log() {
+    // Truth: the same intervals written without prewarm and without draining.
+    let start_time = UNIX_EPOCH + Duration::from_secs(1_700_000_000);
+    let run = |prewarm: bool, drain: bool| -> Vec<u8> {
+        let mut log = IntervalLog::new(start_time, 0, "run prewarm").unwrap();
+        let mut stats = LoopStats::new(&LoopStatsConfig::default(), P, 0).unwrap();
+        if prewarm {
+            log.prewarm(stats.histogram(Metric::Lateness), 3).unwrap();
+        }
+        let mut out = Vec::new();
+        for i in 0..4_u64 {
+            for v in values(40 + i, 2_000, 1_000, 5_000_000 * (i + 1)) {
+                stats.record_lateness_ns(v);
+                stats.record_e2e_ns(v / 2);
+            }
+            stats
+                .end_interval((i + 1) * 1_000_000_000, &mut log)
+                .unwrap();
+            if drain {
+                log.drain_to(&mut out).unwrap();
+                assert!(log.as_bytes().is_empty());
+            }
+        }
+        if !drain {
+            out.extend_from_slice(log.as_bytes());
+        }
+        out
+    };
+    let plain = run(false, false);
+    assert!(!String::from_utf8_lossy(&plain).contains("prewarm,"));
+    assert_eq!(run(true, false), plain);
+    assert_eq!(run(true, true), plain);
+    assert_eq!(
+        IntervalLogIterator::new(&plain)
+            .filter(|e| matches!(e, Ok(LogEntry::Interval(_))))
+            .count(),
+        12
+    );
+}

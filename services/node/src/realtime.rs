@@ -307,7 +307,9 @@ pub struct RtRecorder {
 
 impl RtRecorder {
     /// Statistics of a loop of period `period_ns` starting at `start_ns` (CLOCK_MONOTONIC),
-    /// the interval log created in `dir` (`timing-<role>.hlog`).
+    /// the interval log created in `dir` (`timing-<role>.hlog`), its buffers sized for the
+    /// fullest interval (`IntervalLog::prewarm`, some ms): create it before the loop's clock
+    /// starts.
     pub fn new(
         role: ipc_types::Role,
         dir: &Path,
@@ -318,7 +320,10 @@ impl RtRecorder {
     ) -> Result<Self, NodeError> {
         let stats =
             LoopStats::new(&LoopStatsConfig::default(), period_ns, start_ns).map_err(timing_err)?;
-        let log = IntervalLog::new(std::time::SystemTime::now(), start_ns, comment)
+        let mut log = IntervalLog::new(std::time::SystemTime::now(), start_ns, comment)
+            .map_err(timing_err)?;
+        // Buffers sized for the fullest interval now, not grown during the run.
+        log.prewarm(stats.histogram(timing::Metric::Lateness), 3)
             .map_err(timing_err)?;
         let log_path = dir.join(hlog_file_name(role));
         let log_file = File::create(&log_path).map_err(|source| NodeError::Io {

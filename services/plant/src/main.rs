@@ -458,9 +458,10 @@ fn realtime_loop(
         rt.config.interval_log_s,
         &format!("plant run {run_id:016x} time_scale {}", rt.time_scale),
     )?;
-    // First slot a little after the Start, so every process is in its loop.
+    // First slot a little after the Start (and after the recorder's set-up), so every
+    // process is in its loop.
     let lead_ns = period_ns.max(20_000_000);
-    let mut pacer = Pacer::new(period_ns, start_ns + lead_ns, OverrunPolicy::KeepGrid)
+    let mut pacer = Pacer::new(period_ns, clock.now_ns() + lead_ns, OverrunPolicy::KeepGrid)
         .map_err(NodeError::Sched)?;
     let mut held = WheelTelemetry::default();
     let mut have_held = false;

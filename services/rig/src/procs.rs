@@ -514,14 +514,31 @@ pub struct RunTiming {
     pub rss_kb: BTreeMap<String, RssKb>,
 }
 
-/// Resident memory of a process at the start and end of a run.
+/// Resident memory of a process over a run (VmRSS sampled every [`RSS_PERIOD`]).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct RssKb {
     /// \[kB\] first sample, [`RSS_FIRST_SAMPLE`] after the Start.
     pub start: u64,
+    /// \[kB\] first sample at least [`RSS_WARM`] after the Start (one-time growth of the
+    /// first interval-log flushes done), or the last one in a shorter run.
+    pub warm: u64,
     /// \[kB\] last sample (≤ 1 s before the plant finished).
     pub end: u64,
+    /// \[kB\] largest sample.
+    pub max: u64,
+    /// Samples taken.
+    pub samples: u64,
 }
+
+/// Rig-side record of a child's memory samples.
+#[derive(Debug, Clone, Copy)]
+struct RssTrack {
+    kb: RssKb,
+    warm_done: bool,
+}
+
+/// When, after the Start, a memory sample counts as "warm" (see [`RssKb::warm`]).
+pub const RSS_WARM: Duration = Duration::from_secs(10);
 
 impl RunTiming {
     /// The text table of every role (`timing.txt`).
@@ -540,7 +557,16 @@ impl RunTiming {
                 let _ = writeln!(s, "warning: {w}");
             }
             if let Some(r) = self.rss_kb.get(role) {
-                let _ = writeln!(s, "rss: {} kB at start, {} kB at end", r.start, r.end);
+                let _ = writeln!(
+                    s,
+                    "rss: {} kB at start, {} kB after {} s, {} kB at end (max {} kB, {} samples)",
+                    r.start,
+                    r.warm,
+                    RSS_WARM.as_secs(),
+                    r.end,
+                    r.max,
+                    r.samples
+                );
             }
         }
         s
@@ -550,7 +576,7 @@ impl RunTiming {
     pub fn collect(
         dir: &Path,
         time_scale: f64,
-        rss: &BTreeMap<String, (u64, u64)>,
+        rss: &BTreeMap<String, RssKb>,
     ) -> anyhow::Result<Self> {
         let mut roles = BTreeMap::new();
         for r in ROLES {
@@ -566,10 +592,7 @@ impl RunTiming {
             time_scale,
             rate_hz,
             roles,
-            rss_kb: rss
-                .iter()
-                .map(|(k, (a, b))| (k.clone(), RssKb { start: *a, end: *b }))
-                .collect(),
+            rss_kb: rss.clone(),
         })
     }
 }
@@ -919,7 +942,8 @@ pub fn run_processes(
             )?;
             let timing = match &roles.realtime {
                 Some(r) => {
-                    let t = RunTiming::collect(&dir, r.time_scale, &rig.rss)?;
+                    let rss = rig.rss.iter().map(|(k, v)| (k.clone(), v.kb)).collect();
+                    let t = RunTiming::collect(&dir, r.time_scale, &rss)?;
                     fs::write(dir.join("timing.json"), serde_json::to_string_pretty(&t)?)?;
                     fs::write(dir.join("timing.txt"), t.text())?;
                     Some(t)
@@ -1053,7 +1077,7 @@ struct Rig {
     seq: u64,
     dir: PathBuf,
     /// Per role: (first sample, latest sample) of VmRSS \[kB\].
-    rss: BTreeMap<String, (u64, u64)>,
+    rss: BTreeMap<String, RssTrack>,
 }
 
 impl Rig {
@@ -1126,7 +1150,7 @@ impl Rig {
                 };
                 if due {
                     last_rss = Some(Instant::now());
-                    self.sample_rss();
+                    self.sample_rss(st.elapsed() >= RSS_WARM);
                 }
             }
             let r = ws
@@ -1285,8 +1309,9 @@ impl Rig {
         let _ = &self.dir;
     }
 
-    /// Reads every running child's VmRSS (kB) into `rss`.
-    fn sample_rss(&mut self) {
+    /// Reads every running child's VmRSS (kB) into `rss`; `warm`: the run is past
+    /// [`RSS_WARM`].
+    fn sample_rss(&mut self, warm: bool) {
         for m in &self.members {
             let (Some(c), None) = (&m.child, m.status) else {
                 continue;
@@ -1295,8 +1320,23 @@ impl Rig {
                 let e = self
                     .rss
                     .entry(m.role.slug().to_string())
-                    .or_insert((kb, kb));
-                e.1 = kb;
+                    .or_insert(RssTrack {
+                        kb: RssKb {
+                            start: kb,
+                            warm: kb,
+                            end: kb,
+                            max: kb,
+                            samples: 0,
+                        },
+                        warm_done: false,
+                    });
+                e.kb.end = kb;
+                e.kb.max = e.kb.max.max(kb);
+                e.kb.samples += 1;
+                if !e.warm_done {
+                    e.kb.warm = kb;
+                    e.warm_done = warm;
+                }
             }
         }
     }
