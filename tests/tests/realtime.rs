@@ -387,3 +387,47 @@ fn a_slow_controller_produces_misses_that_are_counted_and_reported() {
         assert!(u(&v["rss_kb"][role]["start"]) > 0, "{role}: {v}");
     }
 }
+
+#[test]
+fn soak_without_cyclictest_says_so_and_still_soaks() {
+    prepare_tables();
+    let sb = Sandbox::new("rt_soak_no_cyclictest");
+    let dir = sb.path("soak");
+    let soak = workspace().join("scenarios/soak.toml");
+    let out = sb.path("soak.stdout");
+    let err = sb.path("soak.stderr");
+    // No PATH: the rig starts its processes by absolute path, cyclictest cannot be found.
+    let mut child = rig()
+        .env("PATH", "")
+        .args([
+            "soak",
+            s(&soak),
+            "--duration",
+            "0.5s",
+            "--rate",
+            "100",
+            "--baseline",
+            "--json",
+            "--out",
+            s(&dir),
+        ])
+        .stdout(File::create(&out).expect("stdout"))
+        .stderr(File::create(&err).expect("stderr"))
+        .spawn()
+        .expect("rig soak");
+    let st = wait_exit(&mut child, "rig soak without cyclictest");
+    assert!(st.success(), "{st}\n{}", read(&err));
+    let v: serde_json::Value =
+        serde_json::from_str(read(&out).lines().last().expect("JSON line")).expect("JSON");
+    assert!(v["baseline_lateness_us"].is_null(), "{v}");
+    assert!(v["ratios"].is_null(), "{v}");
+    assert!(
+        v["baseline_command"]
+            .as_str()
+            .is_some_and(|c| c.contains("cyclictest not found") && c.contains("rt-tests")),
+        "{v}"
+    );
+    assert!(read(&err).contains("rt-tests"), "{}", read(&err));
+    assert_eq!(u(&v["ticks"]), 50);
+    assert_eq!(json(&dir.join("soak.json"))["ticks"], v["ticks"]);
+}
