@@ -201,7 +201,7 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
             h.tick = s.header.tick;
             h.t_s = s.header.t_s;
             let polled_ns = rt.as_mut().map(|r| r.on_state(&proc, &s));
-            match g.poll(s.header.t_s, &s.nav_polar, &mut cmd) {
+            match g.poll(s.header.t_s, &s.nav_polar, s.mass_kg, &mut cmd) {
                 Ok(Some(info)) => {
                     cmd.header = Header::new(s.header.tick, s.header.t_s, proc.now_ns(), seq);
                     cmd_pub.publish(&cmd)?;

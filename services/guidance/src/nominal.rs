@@ -28,6 +28,10 @@ pub struct ShootingOptions {
     pub max_iter: usize,
     /// Forward-difference step on the costate unknowns.
     pub fd_step: f64,
+    /// Integrator step budget per canonical time unit of t_f (∞: the integrator's own
+    /// limit). An online re-plan sets one: a Newton trial far from the solution can make
+    /// the adaptive steps collapse, and such a trial is a failure, not a reason to wait.
+    pub max_steps_per_tu: f64,
 }
 
 impl Default for ShootingOptions {
@@ -37,6 +41,7 @@ impl Default for ShootingOptions {
             residual_tol: 1e-11,
             max_iter: 30,
             fd_step: 1e-7,
+            max_steps_per_tu: f64::INFINITY,
         }
     }
 }
@@ -74,8 +79,24 @@ pub fn augmented_rhs(model: &Model, t: f64, y: &Augmented, dy: &mut Augmented) {
 
 /// Propagates `[x0, λ0]` from t = 0 to `tf` (canonical), returning the final augmented state.
 pub fn propagate(model: &Model, y0: &Augmented, tf: f64, tol: f64) -> Result<Augmented, OdeError> {
+    propagate_budget(model, y0, tf, tol, f64::INFINITY)
+}
+
+/// [`propagate`] with at most `max_steps_per_tu`·t_f integrator steps (at least 10 000).
+pub fn propagate_budget(
+    model: &Model,
+    y0: &Augmented,
+    tf: f64,
+    tol: f64,
+    max_steps_per_tu: f64,
+) -> Result<Augmented, OdeError> {
     let mut f = |t: f64, y: &Augmented, d: &mut Augmented| augmented_rhs(model, t, y, d);
-    let mut s = Dopri5::new(&mut f, 0.0, *y0, 1e-3, Tolerances::uniform(tol));
+    let mut tols = Tolerances::uniform(tol);
+    if max_steps_per_tu.is_finite() {
+        let budget = (max_steps_per_tu * tf.abs()).max(10_000.0);
+        tols.max_steps = tols.max_steps.min(budget as usize);
+    }
+    let mut s = Dopri5::new(&mut f, 0.0, *y0, 1e-3, tols);
     s.advance_to(&mut f, tf)?;
     Ok(s.y)
 }
@@ -147,7 +168,13 @@ pub fn solve(
         DVector::from_iterator(res_idx.len(), res_idx.iter().map(|&i| r[i]))
     };
 
-    let mut yf = propagate(model, &build(&z), z[nz - 1], opts.ode_tol)?;
+    let mut yf = propagate_budget(
+        model,
+        &build(&z),
+        z[nz - 1],
+        opts.ode_tol,
+        opts.max_steps_per_tu,
+    )?;
     let mut f = residual(&yf);
     let mut iterations = 0;
     while f.amax() > opts.residual_tol {
@@ -163,7 +190,13 @@ pub fn solve(
         for k in 0..nz - 1 {
             let mut zp = z.clone();
             zp[k] += opts.fd_step;
-            let yp = propagate(model, &build(&zp), zp[nz - 1], opts.ode_tol)?;
+            let yp = propagate_budget(
+                model,
+                &build(&zp),
+                zp[nz - 1],
+                opts.ode_tol,
+                opts.max_steps_per_tu,
+            )?;
             let fp = residual(&yp);
             jac.set_column(k, &((fp - &f) / opts.fd_step));
         }
@@ -182,7 +215,13 @@ pub fn solve(
         let f_norm = f.norm();
         loop {
             let zt = &z + &step * lambda;
-            let trial = propagate(model, &build(&zt), zt[nz - 1], opts.ode_tol);
+            let trial = propagate_budget(
+                model,
+                &build(&zt),
+                zt[nz - 1],
+                opts.ode_tol,
+                opts.max_steps_per_tu,
+            );
             if let Ok(yt) = trial {
                 let ft = residual(&yt);
                 if ft.norm() < f_norm || lambda < 1.0 / 64.0 {

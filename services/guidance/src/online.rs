@@ -17,8 +17,9 @@ use serde::{Deserialize, Serialize};
 use crate::dynamics::control_correction;
 use crate::mission::MissionParams;
 use crate::neighboring::linear_rhs;
+use crate::nominal::{self, ShootingOptions};
 use crate::ode::rk4_step;
-use crate::tables::GuidanceTables;
+use crate::tables::{GuidanceTables, ShootLimits, TableOptions};
 
 /// Sampling and mode of the online guidance (paper sec. "VTD-NOG & PD-RM applied").
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -51,13 +52,42 @@ pub struct OnlineConfig {
     /// [m] re-plan when |δr_k| exceeds this (default 50 km: twice the largest J2-driven
     /// displacement of the GP case).
     pub replan_dr_m: f64,
-    /// [m/s] re-plan when |δv_k| exceeds this (default 40 m/s).
+    /// [m/s] re-plan when the in-plane |(δv_r, δv_t)| exceeds this (default 40 m/s).
     pub replan_dv_m_s: f64,
     /// [s] at least this much time between two re-plans (default 1 d).
     pub replan_spacing_s: f64,
     /// [s] no re-plan with less time to go than this (default 6 h: the fine-sampling phase
     /// flies on the current plan).
     pub replan_min_time_to_go_s: f64,
+    /// Thrust estimate: the thrust acceleration of the spacecraft, a = T/m = −c ṁ/m, from
+    /// the mass flow measured between two sampling times (the mass the plant publishes),
+    /// is used as the initial acceleration of every re-plan instead of the nominal
+    /// n0 c/(c − n0 t) (default on). Off: re-plans assume the nominal thrust.
+    pub estimate_thrust: bool,
+    /// [-] re-plan also when the estimated thrust acceleration differs from the plan's by
+    /// more than this fraction (default 0.01; same spacing and time-to-go rules).
+    pub replan_thrust_fraction: f64,
+    /// [s] the thrust trigger acts only with less time to go than this (default 5 d: the
+    /// end game, where the linear law has too little time left to absorb a thrust-level
+    /// error; earlier the displacement thresholds decide).
+    pub replan_thrust_window_s: f64,
+    /// [s] correlation time assumed for the thrust deviation when a re-plan predicts the
+    /// thrust over its time to go (default 2 d).
+    pub thrust_correlation_s: f64,
+    /// [-] Newton iterations allowed to a re-plan (default 15; the offline nominal's
+    /// solver keeps its own limit). A re-plan that does not converge keeps the plan.
+    pub replan_max_iter: u32,
+    /// [-] Newton iterations of the direct re-plan attempt from the plan's costates
+    /// (default 6); when it fails the re-plan continues from the plan's own state.
+    pub replan_direct_iter: u32,
+    /// [-] integrator tolerance of a re-plan's nominal (default 1e-11; the offline
+    /// nominal uses 1e-13). A re-plan's path guides one flight, and 1e-11 leaves a
+    /// terminal residual far below the guidance's other errors.
+    pub replan_tol: f64,
+    /// [-] integrator steps allowed per canonical time unit in a re-plan's shooting
+    /// (default 40, about 6 times what a converging trial uses; a Newton trial that
+    /// needs more is a failure).
+    pub replan_max_steps_per_tu: f64,
 }
 
 impl Default for OnlineConfig {
@@ -76,6 +106,14 @@ impl Default for OnlineConfig {
             replan_dv_m_s: 40.0,
             replan_spacing_s: 86_400.0,
             replan_min_time_to_go_s: 21_600.0,
+            estimate_thrust: true,
+            replan_thrust_fraction: 0.01,
+            replan_thrust_window_s: 432_000.0,
+            thrust_correlation_s: 172_800.0,
+            replan_max_iter: 15,
+            replan_direct_iter: 6,
+            replan_tol: 1e-11,
+            replan_max_steps_per_tu: 40.0,
         }
     }
 }
@@ -120,10 +158,32 @@ impl OnlineConfig {
             ("replan_dv_m_s", self.replan_dv_m_s),
             ("replan_spacing_s", self.replan_spacing_s),
             ("replan_min_time_to_go_s", self.replan_min_time_to_go_s),
+            ("replan_thrust_fraction", self.replan_thrust_fraction),
+            ("replan_thrust_window_s", self.replan_thrust_window_s),
+            ("thrust_correlation_s", self.thrust_correlation_s),
+            ("replan_max_steps_per_tu", self.replan_max_steps_per_tu),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("`{key}` = {v} must be finite and > 0"));
             }
+        }
+        if !(self.replan_tol > 0.0 && self.replan_tol <= 1e-6) {
+            return Err(format!(
+                "`replan_tol` = {} must be in (0, 1e-6]",
+                self.replan_tol
+            ));
+        }
+        if !(1..=100).contains(&self.replan_direct_iter) {
+            return Err(format!(
+                "`replan_direct_iter` = {} must be in 1..=100",
+                self.replan_direct_iter
+            ));
+        }
+        if !(1..=100).contains(&self.replan_max_iter) {
+            return Err(format!(
+                "`replan_max_iter` = {} must be in 1..=100",
+                self.replan_max_iter
+            ));
         }
         Ok(())
     }
@@ -160,6 +220,11 @@ pub struct UpdateInfo {
     pub last: bool,
     /// True when this update re-planned the nominal from the measured state.
     pub replanned: bool,
+    /// [m/s²] thrust acceleration estimated from the mass flow since the previous sampling
+    /// (0 before the second sampling or with `estimate_thrust` off).
+    pub accel_est_m_s2: f64,
+    /// [m/s²] thrust acceleration of the plan in force at t_k (its model n0 c/(c − n0 t)).
+    pub accel_plan_m_s2: f64,
 }
 
 /// Why an update could not be made.
@@ -213,6 +278,12 @@ pub struct OnlineState {
     pub plan_tf_guess: f64,
     /// [s] time of the last re-plan attempt (−1e30: none).
     pub replan_attempt_s: f64,
+    /// [s] time of the previous mass measurement (−1: none yet).
+    pub mass_prev_t_s: f64,
+    /// [kg] mass measured at `mass_prev_t_s`.
+    pub mass_prev_kg: f64,
+    /// [m/s²] latest thrust-acceleration estimate −c ṁ/m (0: none yet).
+    pub accel_est_m_s2: f64,
 }
 
 /// The online guidance: tables plus the sampling state.
@@ -244,6 +315,9 @@ impl OnlineGuidance {
             plan_lam_guess: [0.0; 6],
             plan_tf_guess: 0.0,
             replan_attempt_s: -1e30,
+            mass_prev_t_s: -1.0,
+            mass_prev_kg: 0.0,
+            accel_est_m_s2: 0.0,
         };
         Self {
             base: tables.clone(),
@@ -284,12 +358,120 @@ impl OnlineGuidance {
         lam: &[f64; 6],
         tf: f64,
     ) -> Result<GuidanceTables, OnlineError> {
+        self.solve_plan_limited(n0, x0, lam, tf, self.replan_limits())
+    }
+
+    fn solve_plan_limited(
+        &self,
+        n0: f64,
+        x0: &[f64; 6],
+        lam: &[f64; 6],
+        tf: f64,
+        limits: ShootLimits,
+    ) -> Result<GuidanceTables, OnlineError> {
         let params = MissionParams {
             n0_m_s2: n0,
             ..self.base.params
         };
-        GuidanceTables::compute_from(&params, &self.base.options, x0, lam, tf)
+        let options = TableOptions {
+            nominal_tol: self.cfg.replan_tol,
+            ..self.base.options
+        };
+        GuidanceTables::compute_from_limited(&params, &options, x0, lam, tf, limits)
             .map_err(|e| OnlineError::Replan(e.to_string()))
+    }
+
+    /// Work limits of a re-plan's shooting.
+    fn replan_limits(&self) -> ShootLimits {
+        ShootLimits {
+            max_iter: self.cfg.replan_max_iter as usize,
+            max_steps_per_tu: self.cfg.replan_max_steps_per_tu,
+            // The terminal residual an integration at `replan_tol` can reach: 100 times it
+            // (1e-9 DU = 7 mm, 1e-9 VU = 8 µm/s at the default).
+            residual_tol: 100.0 * self.cfg.replan_tol,
+        }
+    }
+
+    /// Solves the re-plan from `x0`: first directly from the plan's costates (`lam`,
+    /// `tf`) with `replan_direct_iter` Newton iterations; when that fails, by continuation
+    /// from the plan's own state `x_plan` (where the plan's costates solve the problem up
+    /// to the thrust change) along x_plan + s (x0 − x_plan), s = 1/4, 1/2, 3/4, each
+    /// shooting started from the last, and the tables from the s = 3/4 solution. Returns
+    /// the tables and the guess they were computed from (what a checkpoint restores).
+    fn replan_solve(
+        &self,
+        n0: f64,
+        x_plan: &[f64; 6],
+        x0: &[f64; 6],
+        lam: [f64; 6],
+        tf: f64,
+    ) -> Result<(GuidanceTables, [f64; 6], f64), OnlineError> {
+        let direct = ShootLimits {
+            max_iter: self.cfg.replan_direct_iter as usize,
+            ..self.replan_limits()
+        };
+        if let Ok(plan) = self.solve_plan_limited(n0, x0, &lam, tf, direct) {
+            return Ok((plan, lam, tf));
+        }
+        let params = MissionParams {
+            n0_m_s2: n0,
+            ..self.base.params
+        };
+        let units = params.units();
+        let model = params.model();
+        let r_geo = params.r_geo_m / units.du_m;
+        let limits = self.replan_limits();
+        let shoot = ShootingOptions {
+            ode_tol: self.cfg.replan_tol,
+            max_iter: limits.max_iter,
+            max_steps_per_tu: limits.max_steps_per_tu,
+            residual_tol: limits.residual_tol,
+            ..ShootingOptions::default()
+        };
+        let (mut lam, mut tf) = (lam, tf);
+        for s in [0.25, 0.5, 0.75] {
+            let xs: [f64; 6] = std::array::from_fn(|i| x_plan[i] + s * (x0[i] - x_plan[i]));
+            let ext = nominal::solve(&model, &xs, r_geo, &lam, tf, &shoot)
+                .map_err(|e| OnlineError::Replan(format!("continuation at s = {s}: {e}")))?;
+            lam = ext.lam0;
+            (lam[2], lam[5]) = (0.0, 0.0);
+            tf = ext.tf;
+        }
+        let plan = self.solve_plan_limited(n0, x0, &lam, tf, limits)?;
+        Ok((plan, lam, tf))
+    }
+
+    /// [m/s²] thrust acceleration the plan in force assumes at time `t_s`: n c/(c − n t')
+    /// with n its initial acceleration and t' the time since its start.
+    pub fn plan_accel_m_s2(&self, t_s: f64) -> f64 {
+        let c = self.base.params.c_m_s;
+        let (n, t0) = if self.state.replans == 0 {
+            (self.base.params.n0_m_s2, 0.0)
+        } else {
+            (self.state.plan_n0_m_s2, self.state.plan_start_s)
+        };
+        n * c / (c - n * (t_s - t0))
+    }
+
+    /// Takes the mass measured at a sampling time: the thrust acceleration −c ṁ/m, with ṁ
+    /// the mean mass flow since the previous sampling (a two-point difference: the rate at
+    /// the mid-interval, half an interval late, where the thrust fluctuation of eq. 54
+    /// changes by ≲ 3e-4 per hour). A non-positive or non-finite mass is ignored.
+    fn measure_mass(&mut self, t_s: f64, mass_kg: f64) {
+        if !(self.cfg.estimate_thrust && mass_kg.is_finite() && mass_kg > 0.0) {
+            return;
+        }
+        let st = &mut self.state;
+        if st.mass_prev_t_s >= 0.0 {
+            let c = self.base.params.c_m_s;
+            if let Some(a) =
+                thrust_accel_from_mass(c, st.mass_prev_t_s, st.mass_prev_kg, t_s, mass_kg)
+            {
+                st.accel_est_m_s2 = a;
+            }
+        }
+        st.mass_prev_t_s = t_s;
+        st.mass_prev_kg = mass_kg;
     }
 
     /// Current sampling state.
@@ -312,26 +494,30 @@ impl OnlineGuidance {
         self.state.finished
     }
 
-    /// Called at every plant tick with the tick time and the measured polar state: runs
-    /// [`Self::update`] when a sampling time is due (t ≥ t_k), otherwise does nothing.
+    /// Called at every plant tick with the tick time, the measured polar state and mass:
+    /// runs [`Self::update`] when a sampling time is due (t ≥ t_k), otherwise does nothing.
     pub fn poll(
         &mut self,
         t_s: f64,
         x_si: &[f64; 6],
+        mass_kg: f64,
         cmd: &mut GuidanceCommand,
     ) -> Result<Option<UpdateInfo>, OnlineError> {
         if self.state.finished || t_s < self.state.t_next_s {
             return Ok(None);
         }
-        self.update(x_si, cmd).map(Some)
+        self.update(t_s, x_si, mass_kg, cmd).map(Some)
     }
 
-    /// One sampling step at t_k = [`Self::next_sampling_s`] with the measured polar state
-    /// `x_si` = `[r m, ξ rad, φ rad, v_r, v_t, v_n m/s]`; writes the command of the interval
-    /// into `cmd` (header untouched) and returns what it computed.
+    /// One sampling step at t_k = [`Self::next_sampling_s`] with the state measured at
+    /// `t_s` (the tick at or after t_k): polar `x_si` = `[r m, ξ rad, φ rad, v_r, v_t,
+    /// v_n m/s]` and `mass_kg` (for the thrust estimate; NaN: none); writes the command of
+    /// the interval into `cmd` (header untouched) and returns what it computed.
     pub fn update(
         &mut self,
+        t_s: f64,
         x_si: &[f64; 6],
+        mass_kg: f64,
         cmd: &mut GuidanceCommand,
     ) -> Result<UpdateInfo, OnlineError> {
         if self.state.finished {
@@ -340,7 +526,10 @@ impl OnlineGuidance {
         if !x_si.iter().all(|v| v.is_finite()) || x_si[0] <= 0.0 {
             return Err(OnlineError::BadState(format!("{x_si:?}")));
         }
+        self.measure_mass(t_s, mass_kg);
         let replanned = self.cfg.enabled && self.maybe_replan(x_si);
+        let accel_est_m_s2 = self.state.accel_est_m_s2;
+        let accel_plan_m_s2 = self.plan_accel_m_s2(self.state.t_next_s);
         let t = &*self.tables;
         let u = t.units;
         let tf_star = t.tf;
@@ -395,6 +584,8 @@ impl OnlineGuidance {
                 max_dbeta_rad: 0.0,
                 last,
                 replanned: false,
+                accel_est_m_s2,
+                accel_plan_m_s2,
             };
             self.advance(t_end, t_end / tf_s, 0.0, last, tf_s);
             return Ok(info);
@@ -498,6 +689,8 @@ impl OnlineGuidance {
             max_dbeta_rad: max_db,
             last,
             replanned,
+            accel_est_m_s2,
+            accel_plan_m_s2,
         };
         // Step 8 bookkeeping: δμ at the end of the interval feeds the next one.
         self.advance(t_end, tau_next, y[12], last, t_end);
@@ -521,12 +714,15 @@ impl OnlineGuidance {
         let x = u.state_to_canonical(x_si);
         let nom = t.nominal_at(tau_k);
         let dr_m = (x[0] - nom.x[0]).abs() * u.du_m;
-        let dv_m_s =
-            ((x[3] - nom.x[3]).powi(2) + (x[4] - nom.x[4]).powi(2) + (x[5] - nom.x[5]).powi(2))
-                .sqrt()
-                * u.vu_m_s();
+        // In-plane velocity only: the re-plan is planar, so an out-of-plane velocity error
+        // (which the linear law removes with the plane) would trigger it again and again.
+        let dv_m_s = ((x[3] - nom.x[3]).powi(2) + (x[4] - nom.x[4]).powi(2)).sqrt() * u.vu_m_s();
         let time_to_go_s = (1.0 - tau_k) * t.tf_s();
-        let due = (dr_m > self.cfg.replan_dr_m || dv_m_s > self.cfg.replan_dv_m_s)
+        let a_est = self.state.accel_est_m_s2;
+        let thrust_off = a_est > 0.0
+            && time_to_go_s < self.cfg.replan_thrust_window_s
+            && (a_est / self.plan_accel_m_s2(t_k) - 1.0).abs() > self.cfg.replan_thrust_fraction;
+        let due = (dr_m > self.cfg.replan_dr_m || dv_m_s > self.cfg.replan_dv_m_s || thrust_off)
             && time_to_go_s > self.cfg.replan_min_time_to_go_s
             && t_k - self.state.replan_attempt_s >= self.cfg.replan_spacing_s;
         if !due {
@@ -534,15 +730,29 @@ impl OnlineGuidance {
         }
         self.state.replan_attempt_s = t_k;
         let p = &self.base.params;
-        let n0 = p.n0_m_s2 * p.c_m_s / (p.c_m_s - p.n0_m_s2 * t_k);
+        // The plan's initial thrust acceleration: the nominal n0 c/(c − n0 t_k), moved
+        // towards the estimate by the mean over the time to go T of a deviation that decays
+        // with the correlation time τ_c: w = (τ_c/T)(1 − e^(−T/τ_c)). A long plan keeps the
+        // nominal level (the fluctuation averages out), an end-game plan flies the measured
+        // one.
+        let a_nom = p.n0_m_s2 * p.c_m_s / (p.c_m_s - p.n0_m_s2 * t_k);
+        let n0 = if a_est > 0.0 {
+            predicted_thrust_accel(a_nom, a_est, time_to_go_s, self.cfg.thrust_correlation_s)
+        } else {
+            a_nom
+        };
         let x0 = [x[0], 0.0, 0.0, x[3], x[4], 0.0];
         let mut lam = [0.0; 6];
         lam.copy_from_slice(nom.lam.as_slice());
         lam[2] = 0.0;
         lam[5] = 0.0;
-        let tf_guess = (1.0 - tau_k) * t.tf;
-        match self.solve_plan(n0, &x0, &lam, tf_guess) {
-            Ok(plan) => {
+        // Time to go at the new thrust level for the Δv the plan in force has left:
+        // Δv = −c ln(1 − a_plan T/c) at a_plan, T' = c (1 − e^(−Δv/c))/n0 at n0.
+        let a_plan = self.plan_accel_m_s2(t_k);
+        let tf_guess = time_for_same_dv(p.c_m_s, a_plan, time_to_go_s, n0) / u.tu_s;
+        let x_plan = [nom.x[0], 0.0, 0.0, nom.x[3], nom.x[4], 0.0];
+        match self.replan_solve(n0, &x_plan, &x0, lam, tf_guess) {
+            Ok((plan, lam, tf_guess)) => {
                 self.tables = Arc::new(plan);
                 let st = &mut self.state;
                 st.replans += 1;
@@ -571,5 +781,107 @@ impl OnlineGuidance {
             self.state.finished = true;
             self.state.cutoff_t_s = cutoff;
         }
+    }
+}
+
+/// [m/s²] thrust acceleration T/m = −c ṁ/m at the second of two mass measurements
+/// (t0, m0), (t1, m1), ṁ from their difference; `None` unless t1 > t0 and the mass fell.
+pub fn thrust_accel_from_mass(
+    c_m_s: f64,
+    t0_s: f64,
+    m0_kg: f64,
+    t1_s: f64,
+    m1_kg: f64,
+) -> Option<f64> {
+    if !(t1_s > t0_s && m1_kg > 0.0) {
+        return None;
+    }
+    let mdot = (m1_kg - m0_kg) / (t1_s - t0_s);
+    let a = -c_m_s * mdot / m1_kg;
+    (a.is_finite() && a > 0.0).then_some(a)
+}
+
+/// [m/s²] the constant-mass-flow acceleration a re-plan assumes at its start: the nominal
+/// `a_nom` moved towards the estimate `a_est` by w = (τ_c/T)(1 − e^(−T/τ_c)), the mean over
+/// the time to go T of a deviation that decays with correlation time τ_c (w → 1 as T → 0,
+/// w ≈ τ_c/T for T ≫ τ_c).
+pub fn predicted_thrust_accel(a_nom: f64, a_est: f64, time_to_go_s: f64, tc_s: f64) -> f64 {
+    if time_to_go_s <= 0.0 {
+        return a_est;
+    }
+    let w = tc_s / time_to_go_s * (1.0 - (-time_to_go_s / tc_s).exp());
+    a_nom + (a_est - a_nom) * w
+}
+
+/// [s] burn time at initial acceleration `a1` (constant mass flow, exhaust speed c) that
+/// gives the Δv of a burn of `t0_s` at initial acceleration `a0`: Δv = −c ln(1 − a0 t0/c),
+/// t1 = c (1 − e^(−Δv/c))/a1.
+pub fn time_for_same_dv(c_m_s: f64, a0: f64, t0_s: f64, a1: f64) -> f64 {
+    let dv = -c_m_s * (1.0 - a0 * t0_s / c_m_s).ln();
+    c_m_s * (1.0 - (-dv / c_m_s).exp()) / a1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Constant thrust T, exhaust speed c: m(t) = m0 − (T/c) t is linear, so the two-point
+    /// mass flow is exact and the estimate is T/m(t1) (truth: the rocket model of eq. 1).
+    #[test]
+    fn mass_flow_gives_the_thrust_acceleration_of_a_constant_thrust() {
+        let (c, thrust, m0) = (30_000.0, 2.352, 2400.0);
+        let m = |t: f64| m0 - thrust / c * t;
+        for (t0, t1) in [(0.0, 7200.0), (4.0e6, 4.0e6 + 180.0), (1e5, 1e5 + 1.0)] {
+            let a = thrust_accel_from_mass(c, t0, m(t0), t1, m(t1)).unwrap();
+            let truth = thrust / m(t1);
+            // The only error is the rounding of the two masses, amplified by m/Δm.
+            let tol = 1e-13 + 4.0 * f64::EPSILON * m(t1) / (m(t0) - m(t1));
+            assert!((a / truth - 1.0).abs() < tol, "{t0}: {a} vs {truth}");
+        }
+        // No time elapsed, mass not falling, or a non-physical mass: no estimate.
+        assert_eq!(thrust_accel_from_mass(c, 10.0, 2000.0, 10.0, 1999.0), None);
+        assert_eq!(thrust_accel_from_mass(c, 10.0, 2000.0, 20.0, 2000.0), None);
+        assert_eq!(thrust_accel_from_mass(c, 10.0, 2000.0, 20.0, 0.0), None);
+    }
+
+    #[test]
+    fn predicted_thrust_is_the_estimate_at_the_end_and_the_nominal_far_from_it() {
+        let (a_nom, a_est, tc) = (1.0e-3, 0.95e-3, 172_800.0);
+        assert!((predicted_thrust_accel(a_nom, a_est, 0.0, tc) - a_est).abs() < 1e-18);
+        let far = predicted_thrust_accel(a_nom, a_est, 1000.0 * tc, tc);
+        assert!((far - a_nom).abs() < 1e-3 * (a_nom - a_est), "{far}");
+        // The weight is the mean of e^(−s/τ_c) over [0, T] (midpoint rule, 1e5 cells).
+        let big_t = 1.5 * tc;
+        let n = 100_000;
+        let mean: f64 = (0..n)
+            .map(|i| (-(i as f64 + 0.5) / n as f64 * big_t / tc).exp())
+            .sum::<f64>()
+            / n as f64;
+        let w = (predicted_thrust_accel(a_nom, a_est, big_t, tc) - a_nom) / (a_est - a_nom);
+        assert!((w - mean).abs() < 1e-9, "{w} vs {mean}");
+    }
+
+    /// Δv of a constant-mass-flow burn, integrated numerically (midpoint rule), is the same
+    /// for (a0, t0) and (a1, time_for_same_dv(a0, t0, a1)).
+    #[test]
+    fn same_dv_burn_time_conserves_the_velocity_change() {
+        let c = 30_000.0;
+        let dv = |a: f64, t: f64| {
+            let n = 200_000;
+            let h = t / n as f64;
+            (0..n)
+                .map(|i| {
+                    let s = (i as f64 + 0.5) * h;
+                    a * c / (c - a * s) * h
+                })
+                .sum::<f64>()
+        };
+        let (a0, t0) = (1.05e-3, 2.0e6);
+        for a1 in [1.05e-3, 0.98e-3, 1.12e-3] {
+            let t1 = time_for_same_dv(c, a0, t0, a1);
+            let (d0, d1) = (dv(a0, t0), dv(a1, t1));
+            assert!((d1 / d0 - 1.0).abs() < 1e-8, "{a1}: {d0} vs {d1}");
+        }
+        assert!((time_for_same_dv(c, a0, t0, a0) / t0 - 1.0).abs() < 1e-14);
     }
 }

@@ -164,6 +164,17 @@ pub fn cache_key(params: &MissionParams, options: &TableOptions) -> u64 {
     fnv1a(&bytes)
 }
 
+/// Work limits of a shooting solve ([`GuidanceTables::compute_from_limited`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ShootLimits {
+    /// Newton iterations allowed.
+    pub max_iter: usize,
+    /// Integrator steps allowed per canonical time unit of t_f (∞: no limit).
+    pub max_steps_per_tu: f64,
+    /// Converged when the largest scaled terminal residual is below this.
+    pub residual_tol: f64,
+}
+
 impl GuidanceTables {
     /// Solves the nominal and runs the sweep from scratch.
     pub fn compute(params: &MissionParams, options: &TableOptions) -> Result<Self, TableError> {
@@ -186,6 +197,25 @@ impl GuidanceTables {
         lam_guess: &[f64; 6],
         tf_guess: f64,
     ) -> Result<Self, TableError> {
+        let limits = ShootLimits {
+            max_iter: ShootingOptions::default().max_iter,
+            max_steps_per_tu: f64::INFINITY,
+            residual_tol: ShootingOptions::default().residual_tol,
+        };
+        Self::compute_from_limited(params, options, x0, lam_guess, tf_guess, limits)
+    }
+
+    /// [`Self::compute_from`] with limits on the shooting's work (an online re-plan has a
+    /// time budget; the result does not depend on the limits when Newton converges within
+    /// them).
+    pub fn compute_from_limited(
+        params: &MissionParams,
+        options: &TableOptions,
+        x0: &[f64; 6],
+        lam_guess: &[f64; 6],
+        tf_guess: f64,
+        limits: ShootLimits,
+    ) -> Result<Self, TableError> {
         params.validate()?;
         let start = Instant::now();
         let units = params.units();
@@ -194,6 +224,9 @@ impl GuidanceTables {
         let r_geo = params.r_geo_m / units.du_m;
         let shoot = ShootingOptions {
             ode_tol: options.nominal_tol,
+            max_iter: limits.max_iter,
+            max_steps_per_tu: limits.max_steps_per_tu,
+            residual_tol: limits.residual_tol,
             ..ShootingOptions::default()
         };
         let ext = nominal::solve(&model, &x0, r_geo, lam_guess, tf_guess, &shoot)?;

@@ -415,7 +415,7 @@ impl ClosedLoop {
             let nav = self.plant.navigation();
             if let Some(info) = self
                 .guidance
-                .poll(t, &nav.polar, &mut self.cmd)
+                .poll(t, &nav.polar, nav.mass_kg, &mut self.cmd)
                 .with_context(|| format!("guidance at t = {t} s"))?
             {
                 sink.interval(&info)?;

@@ -1418,7 +1418,8 @@ mod tests {
                 .units
                 .state_to_si(&tables.nominal_at((t / tf_s).min(1.0)).x.into());
             let due = node::command_due(current.as_deref(), t);
-            let updated = g.poll(t, &x, &mut cmd).expect("poll").is_some();
+            let mass = sc.plant.thrust.reference_mass_kg;
+            let updated = g.poll(t, &x, mass, &mut cmd).expect("poll").is_some();
             assert_eq!(due, updated, "tick {tick}, t = {t} s");
             if updated {
                 updates += 1;

@@ -361,3 +361,63 @@ fn replanning_rescues_a_case_outside_the_linear_regime() {
         e.map(|r| r.dr_km)
     );
 }
+
+/// A thrust-level error in the end game (the fluctuation coefficients of campaign run 38 of
+/// `runs/mc-v2`: the thrust is 5.5 % below nominal at t_f*, eq. 54) on the GP case. The
+/// linear law cannot absorb it in the last day: with re-plans that assume the nominal thrust
+/// the run ends tens of km short of GEO. With the thrust acceleration estimated from the
+/// mass flow (−c ṁ/m between two samplings) the re-plans fly the measured thrust level and
+/// the run reaches GEO.
+#[test]
+fn thrust_estimate_absorbs_an_end_game_thrust_level_error() {
+    let mut sc = gp();
+    sc.plant.thrust.fluctuation_coeffs = [
+        0.0023857202233862544,
+        -0.0003480750464581558,
+        0.008063088998720495,
+        -0.007681859881541758,
+        0.009601608006594427,
+        -0.015334033267374038,
+        -0.022722635628090324,
+        -0.007325567414355746,
+        0.003930734661713832,
+        -0.013940303140944209,
+    ];
+    // With a checkpoint once the plan in force passes τ = 0.5 (after re-plans: restoring it
+    // must re-solve that plan from the stored guess, bit for bit).
+    sc.run.checkpoint_at_tau = 0.5;
+    let mut sink = CheckpointSink(None);
+    let r = ClosedLoop::new(&sc, tables_for(&sc))
+        .unwrap()
+        .run(&mut sink)
+        .unwrap();
+    println!("with the thrust estimate: {r:?}");
+    assert!(r.reached_tau1);
+    assert!(
+        r.dr_km.abs() < 0.01 && r.dvr_m_s.abs() < 0.01 && r.dvt_m_s.abs() < 0.01,
+        "{r:?}"
+    );
+    let ck = sink.0.expect("checkpoint");
+    assert!(ck.guidance.replans > 0, "{:?}", ck.guidance);
+    assert!(ck.guidance.accel_est_m_s2 > 0.0);
+    let seg = ClosedLoop::from_checkpoint(&sc, tables_for(&sc), &ck)
+        .unwrap()
+        .run(&mut NullSink)
+        .unwrap();
+    for i in 0..6 {
+        assert_eq!(
+            seg.final_polar[i].to_bits(),
+            r.final_polar[i].to_bits(),
+            "segment after {} re-plans, component {i}",
+            ck.guidance.replans
+        );
+    }
+    let mut blind = sc.clone();
+    blind.guidance.estimate_thrust = false;
+    let b = run(&blind);
+    println!("re-plans at the nominal thrust: {b:?}");
+    assert!(
+        b.dr_km.abs() > 10.0,
+        "the nominal-thrust re-plans unexpectedly reached GEO: {b:?}"
+    );
+}
