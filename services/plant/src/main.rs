@@ -466,6 +466,10 @@ fn realtime_loop(
     let mut held = WheelTelemetry::default();
     let mut have_held = false;
     let (mut zoh, mut late_tm, mut future_tm, mut no_cmd) = (0u64, 0u64, 0u64, 0u64);
+    // Ticks the plant itself woke for after its budget had run out, and the ZOH misses
+    // among them (the chain had no time at all: the miss is the plant's wake-up, which a
+    // cyclictest baseline also shows, not a late controller).
+    let (mut late_wakes, mut zoh_late_wake) = (0u64, 0u64);
     let mut buf = String::with_capacity(512);
     let mut seq = 0u64;
     let mut tick = started.control.tick_start;
@@ -483,6 +487,8 @@ fn realtime_loop(
         }
         let tk = pacer.wait(&clock).map_err(NodeError::Sched)?;
         rec.stats.record_tick(&tk);
+        let woke_late = tk.lateness_ns >= budget_ns;
+        late_wakes += u64::from(woke_late);
         let nav = plant.navigation();
         let mut flags = 0;
         if tick.saturating_add(1) >= tick_end {
@@ -523,6 +529,7 @@ fn realtime_loop(
             rec.stats.record_e2e_ns(applied_ns.saturating_sub(stamp));
         } else {
             zoh += 1;
+            zoh_late_wake += u64::from(woke_late);
             rec.stats.record_miss();
         }
         if let Some(e) =
@@ -601,6 +608,8 @@ fn realtime_loop(
     let wall_s = wall.elapsed().as_secs_f64();
     let counters = [
         ("zoh_ticks", zoh),
+        ("wakeups_after_budget", late_wakes),
+        ("zoh_after_late_wakeup", zoh_late_wake),
         ("late_telemetry", late_tm),
         ("future_telemetry", future_tm),
         ("ticks_without_command", no_cmd),

@@ -491,9 +491,14 @@ pub const RSS_FIRST_SAMPLE: Duration = Duration::from_millis(200);
 
 /// VmRSS of process `pid` in kB (`/proc/<pid>/status`), `None` when unreadable.
 pub fn rss_kb(pid: u32) -> Option<u64> {
+    status_kb(pid, "VmRSS:")
+}
+
+/// A `kB` line of `/proc/<pid>/status` (`VmRSS:`, `RssAnon:`, `RssShmem:`).
+pub fn status_kb(pid: u32, key: &str) -> Option<u64> {
     let text = fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
     text.lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .find_map(|l| l.strip_prefix(key))
         .and_then(|v| v.split_whitespace().next())
         .and_then(|v| v.parse().ok())
 }
@@ -528,6 +533,11 @@ pub struct RssKb {
     pub max: u64,
     /// Samples taken.
     pub samples: u64,
+    /// \[kB\] of `start`: anonymous memory (heap, stacks) and shared memory (iceoryx2
+    /// segments, mapped as pages are first touched).
+    pub start_anon_shmem: (u64, u64),
+    /// \[kB\] the same at the end.
+    pub end_anon_shmem: (u64, u64),
 }
 
 /// Rig-side record of a child's memory samples.
@@ -559,13 +569,17 @@ impl RunTiming {
             if let Some(r) = self.rss_kb.get(role) {
                 let _ = writeln!(
                     s,
-                    "rss: {} kB at start, {} kB after {} s, {} kB at end (max {} kB, {} samples)",
+                    "rss: {} kB at start, {} kB after {} s, {} kB at end (max {} kB, {} samples; anon/shmem {}/{} -> {}/{} kB)",
                     r.start,
                     r.warm,
                     RSS_WARM.as_secs(),
                     r.end,
                     r.max,
-                    r.samples
+                    r.samples,
+                    r.start_anon_shmem.0,
+                    r.start_anon_shmem.1,
+                    r.end_anon_shmem.0,
+                    r.end_anon_shmem.1
                 );
             }
         }
@@ -1317,6 +1331,10 @@ impl Rig {
                 continue;
             };
             if let Some(kb) = rss_kb(c.id()) {
+                let parts = (
+                    status_kb(c.id(), "RssAnon:").unwrap_or(0),
+                    status_kb(c.id(), "RssShmem:").unwrap_or(0),
+                );
                 let e = self
                     .rss
                     .entry(m.role.slug().to_string())
@@ -1327,10 +1345,13 @@ impl Rig {
                             end: kb,
                             max: kb,
                             samples: 0,
+                            start_anon_shmem: parts,
+                            end_anon_shmem: parts,
                         },
                         warm_done: false,
                     });
                 e.kb.end = kb;
+                e.kb.end_anon_shmem = parts;
                 e.kb.max = e.kb.max.max(kb);
                 e.kb.samples += 1;
                 if !e.warm_done {

@@ -142,6 +142,15 @@ pub struct SoakResult {
     pub ratios: Option<Ratios>,
     /// cyclictest's samples above its histogram range.
     pub baseline_overflows: Option<u64>,
+    /// \[µs\] the plant's e2e budget (`e2e_budget_fraction` of the period).
+    pub budget_us: f64,
+    /// Plant ticks whose wake-up came after the budget had run out.
+    pub wakeups_after_budget: u64,
+    /// ZOH misses among those (the chain had no time at all).
+    pub misses_after_late_wakeup: u64,
+    /// cyclictest wake-ups at least the budget late: what the same machine would have made
+    /// the plant miss with no chain at all.
+    pub baseline_wakeups_after_budget: Option<u64>,
     /// The cyclictest command line, or why there is no baseline.
     pub baseline_command: String,
     /// \[s\] requested wall time.
@@ -239,7 +248,17 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
             max: q.max,
         }
     });
+    let period_ns = 1e9 / rate;
+    let budget_ns = (sc.realtime.e2e_budget_fraction * period_ns) as u64;
+    let counter = |k: &str| plant.counters.get(k).copied().unwrap_or(0);
     let out = SoakResult {
+        budget_us: budget_ns as f64 / 1e3,
+        wakeups_after_budget: counter("wakeups_after_budget"),
+        misses_after_late_wakeup: counter("zoh_after_late_wakeup"),
+        baseline_wakeups_after_budget: baseline.as_ref().map(|c| {
+            c.histogram
+                .count_between(budget_ns, c.histogram.max().max(budget_ns))
+        }),
         rate_hz: plant.report.rate_hz,
         ticks: plant.report.ticks,
         misses: plant.report.misses,
@@ -278,6 +297,14 @@ pub fn soak_text(s: &SoakResult, t: &RunTiming, base: Option<&MetricSummary>) ->
     o.push_str(&format!(
         "\nsoak: {} ticks at {:.3} Hz in {:.1} s, plant misses (ZOH) {}, missed slots {}\n",
         s.ticks, s.rate_hz, s.loop_wall_s, s.misses, s.missed_slots
+    ));
+    o.push_str(&format!(
+        "budget {:.0} µs: plant woke after it {} times ({} of the misses); cyclictest woke that late {} times\n",
+        s.budget_us,
+        s.wakeups_after_budget,
+        s.misses_after_late_wakeup,
+        s.baseline_wakeups_after_budget
+            .map_or("(no baseline)".to_string(), |n| n.to_string())
     ));
     match base {
         Some(b) => {
