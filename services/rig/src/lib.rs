@@ -12,6 +12,7 @@ pub mod procs;
 pub mod report;
 pub mod run;
 pub mod scenario;
+pub mod serial_rig;
 pub mod soak;
 
 /// An error that is the user's input (exit status 2), as opposed to a failure (1).

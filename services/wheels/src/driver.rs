@@ -700,4 +700,8 @@ impl WheelModel for SerialWheels {
     fn wheel_momentum_nms(&self) -> [f64; N_WHEELS] {
         self.last_momentum_nms
     }
+
+    fn serial_stats(&self) -> Option<SerialStats> {
+        Some(self.stats())
+    }
 }

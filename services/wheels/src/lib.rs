@@ -111,6 +111,9 @@ pub enum WheelsError {
         /// What the value must satisfy.
         reason: &'static str,
     },
+    /// A `[wheels.sim]` fault setting is invalid (the message names the key and value).
+    #[error("wheels config: {0}")]
+    Sim(String),
 }
 
 /// Telemetry of one step (what goes to `wheels/telemetry`).
@@ -150,6 +153,11 @@ pub trait WheelModel {
     fn reset(&mut self);
     /// [N m s] body axes — current wheel momenta.
     fn wheel_momentum_nms(&self) -> [f64; N_WHEELS];
+    /// Bus counters and latencies when the wheels are hardware behind a serial driver
+    /// (`None` for a model stepped in process). Not for the per-tick path (it allocates).
+    fn serial_stats(&self) -> Option<driver::SerialStats> {
+        None
+    }
 }
 
 /// Which model the scenario selects.
@@ -193,6 +201,8 @@ pub struct WheelsConfig {
     /// Settings of the serial backend (the device and baud rate are command-line arguments
     /// of the wheel process).
     pub serial: driver::SerialConfig,
+    /// Faults injected into the `wheel-sim` that `rig run` starts for `backend = "serial"`.
+    pub sim: sim::SimFaults,
 }
 
 impl WheelsConfig {
@@ -200,6 +210,7 @@ impl WheelsConfig {
     pub fn validate(&self) -> Result<(), WheelsError> {
         if self.backend == WheelBackend::Serial {
             self.serial.validate()?;
+            self.sim.validate().map_err(WheelsError::Sim)?;
         }
         match self.model {
             WheelModelKind::Ideal => self.ideal.validate(),

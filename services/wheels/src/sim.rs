@@ -369,3 +369,138 @@ mod tests {
         );
     }
 }
+
+/// Faults a rig run injects into its `wheel-sim` (scenario section `[wheels.sim]`, used when
+/// `rig run` starts the simulator itself for `backend = "serial"`); each maps onto the
+/// `wheel-sim` flag of the same name ([`SimFaults::args`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimFaults {
+    /// Seed of the fault-injection generator (default 1).
+    pub seed: u64,
+    /// [-] probability that a reply is not sent (default 0).
+    pub drop_rate: f64,
+    /// [-] probability that a reply gets one byte corrupted (default 0).
+    pub corrupt_rate: f64,
+    /// [ms] delay of every reply (default 0).
+    pub delay_ms: f64,
+    /// Wheels (x, y, z) whose rotor is seized (default none).
+    pub stuck: [bool; N_WHEELS],
+    /// \[bus ticks\] the wheels of `silent_axes` stop answering after this many ticks
+    /// (default: never).
+    pub silent_after: Option<u64>,
+    /// Wheels that go silent (default: all three).
+    pub silent_axes: [bool; N_WHEELS],
+    /// \[bus ticks\] the pty is closed when tick N + 1 begins (default: never).
+    pub unplug_after: Option<u64>,
+    /// [ms] a new pty is opened this long after the unplug (default 500).
+    pub replug_after_ms: f64,
+}
+
+impl Default for SimFaults {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            drop_rate: 0.0,
+            corrupt_rate: 0.0,
+            delay_ms: 0.0,
+            stuck: [false; N_WHEELS],
+            silent_after: None,
+            silent_axes: [true; N_WHEELS],
+            unplug_after: None,
+            replug_after_ms: 500.0,
+        }
+    }
+}
+
+impl SimFaults {
+    /// Checks every value; the error names the key and the value.
+    pub fn validate(&self) -> Result<(), String> {
+        for (key, p) in [("drop_rate", self.drop_rate), ("corrupt_rate", self.corrupt_rate)] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!("`wheels.sim.{key}` = {p} must be in [0, 1]"));
+            }
+        }
+        for (key, v) in [
+            ("delay_ms", self.delay_ms),
+            ("replug_after_ms", self.replug_after_ms),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("`wheels.sim.{key}` = {v} must be finite and >= 0"));
+            }
+        }
+        if self.silent_after.is_some() && !self.silent_axes.iter().any(|&b| b) {
+            return Err("`wheels.sim.silent_axes` names no wheel for `silent_after`".into());
+        }
+        Ok(())
+    }
+
+    /// The `wheel-sim` command-line flags of these faults.
+    pub fn args(&self) -> Vec<String> {
+        let mut a = vec!["--seed".to_string(), self.seed.to_string()];
+        let mut push = |k: &str, v: String| {
+            a.push(k.to_string());
+            a.push(v);
+        };
+        if self.drop_rate > 0.0 {
+            push("--drop-rate", self.drop_rate.to_string());
+        }
+        if self.corrupt_rate > 0.0 {
+            push("--corrupt-rate", self.corrupt_rate.to_string());
+        }
+        if self.delay_ms > 0.0 {
+            push("--delay-ms", self.delay_ms.to_string());
+        }
+        for (i, &s) in self.stuck.iter().enumerate() {
+            if s {
+                push("--stuck", i.to_string());
+            }
+        }
+        if let Some(n) = self.silent_after {
+            push("--silent-after", n.to_string());
+            if !self.silent_axes.iter().all(|&b| b) {
+                for (i, &s) in self.silent_axes.iter().enumerate() {
+                    if s {
+                        push("--silent-axis", i.to_string());
+                    }
+                }
+            }
+        }
+        if let Some(n) = self.unplug_after {
+            push("--unplug-after", n.to_string());
+            push("--replug-after", self.replug_after_ms.to_string());
+        }
+        a
+    }
+}
+
+#[cfg(test)]
+mod fault_args_tests {
+    use super::*;
+
+    #[test]
+    fn default_faults_give_only_the_seed_and_every_fault_maps_onto_its_flag() {
+        assert_eq!(SimFaults::default().args(), ["--seed", "1"]);
+        let f = SimFaults {
+            seed: 7,
+            corrupt_rate: 0.02,
+            stuck: [false, true, false],
+            silent_after: Some(40),
+            silent_axes: [false, false, true],
+            unplug_after: Some(10),
+            replug_after_ms: 250.0,
+            ..SimFaults::default()
+        };
+        assert_eq!(
+            f.args().join(" "),
+            "--seed 7 --corrupt-rate 0.02 --stuck 1 --silent-after 40 --silent-axis 2 \
+             --unplug-after 10 --replug-after 250"
+        );
+        assert!(f.validate().is_ok());
+        let bad = SimFaults {
+            drop_rate: 1.5,
+            ..SimFaults::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("wheels.sim.drop_rate"));
+    }
+}
