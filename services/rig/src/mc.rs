@@ -350,6 +350,13 @@ pub struct Failure {
     pub error: String,
 }
 
+/// [s] lockstep input deadline of a `--processes` run: covers the longest re-plan the
+/// guidance may do on a sampling tick (direct attempt, three continuation steps and the final
+/// solve, each with a bounded Newton count and integrator step budget), which the attitude,
+/// wheels and plant processes wait for in turn. Measured: 1–5 s per re-plan on this machine;
+/// with the default 1 s, 2 of 4 `--processes` runs faulted on a re-plan tick.
+pub const REPLAN_DEADLINE_S: f64 = 60.0;
+
 /// The JSON of `rig mc --json` (and `summary.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CampaignSummary {
@@ -699,7 +706,8 @@ impl Ctx<'_> {
         }
     }
 
-    /// `rig run <scenarios/NNNN.toml> --json --out <runs/NNNN>` as a child process.
+    /// `rig run <scenarios/NNNN.toml> --json --out <runs/NNNN> --deadline-s 60` as a child
+    /// process.
     fn execute_process(
         &self,
         job: Job,
@@ -731,6 +739,10 @@ impl Ctx<'_> {
             .arg("--json")
             .arg("--out")
             .arg(dir)
+            // A re-plan solves a new minimum-time transfer inside the guidance's tick (1–5 s
+            // typically, bounded work ≤ ~1 min): the lockstep chain waits for it.
+            .arg("--deadline-s")
+            .arg(REPLAN_DEADLINE_S.to_string())
             .stdin(std::process::Stdio::null())
             .output()
             .map_err(|e| JobError::Fatal(format!("spawning {}: {e}", exe.display())))?;

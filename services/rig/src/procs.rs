@@ -53,6 +53,7 @@ use timing::{Clock, MonotonicClock};
 use crate::closed_loop::{initial_state, plant_config, RunResult};
 use crate::run::{default_run_dir, tables_for, FolderSink};
 use crate::scenario::{RunModeConfig, Scenario};
+use crate::serial_rig::{self, WheelSimProcess};
 use crate::UsageError;
 
 /// The four lockstep roles, in start order.
@@ -675,6 +676,7 @@ pub fn run(
                     o.insert("wall_total_s".into(), r.wall_total_s.into());
                     o.insert("wall_supervised_s".into(), r.wall_supervised_s.into());
                     o.insert("health".into(), serde_json::to_value(&r.health)?);
+                    wheel_json(&sc, &r.run_dir, o)?;
                 }
                 println!("{}", serde_json::to_string(&v)?);
             } else {
@@ -695,19 +697,25 @@ pub fn run(
                 if let Some(t) = &r.timing {
                     print!("{}", t.text());
                 }
+                if let Some(l) = wheel_line(&sc, &r.run_dir) {
+                    println!("{l}");
+                }
             }
             Ok(())
         }
         Err(e) => {
             if json {
                 if let Some(f) = e.downcast_ref::<RunFault>() {
-                    println!(
-                        "{}",
-                        serde_json::to_string(&serde_json::json!({
-                            "run_dir": f.run_dir.display().to_string(), "mode": mode,
-                            "prefix": f.prefix, "fault": f.fault, "health": f.health,
-                        }))?
-                    );
+                    let mut v = serde_json::json!({
+                        "run_dir": f.run_dir.display().to_string(), "mode": mode,
+                        "prefix": f.prefix, "fault": f.fault, "health": f.health,
+                    });
+                    if let Some(o) = v.as_object_mut() {
+                        wheel_json(&sc, &f.run_dir, o)?;
+                    }
+                    println!("{}", serde_json::to_string(&v)?);
+                } else if let Some(l) = wheel_line(&sc, &dir) {
+                    eprintln!("{l}");
                 }
             }
             Err(e)
@@ -816,6 +824,21 @@ pub fn run_processes(
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as u64);
     let cache_abs = absolute(cache)?;
+    // Serial wheels: the wheel side is a `wheel-sim` on a pty this rig starts, unless the
+    // wheels process is external (a real bus: its device is given by hand).
+    let mut wheel_sim = if sc.wheels.backend == wheels::WheelBackend::Serial
+        && !args.external.contains(&Role::Wheels)
+    {
+        let ws = WheelSimProcess::start(&bin_dir, &dir, &sc.wheels)?;
+        eprintln!(
+            "rig: wheel-sim on {} (link {}) for the serial wheel driver",
+            ws.pty.display(),
+            ws.device.display()
+        );
+        Some(ws)
+    } else {
+        None
+    };
     let mut members = Vec::new();
     for role in ROLES {
         let heartbeat = open_heartbeat(&rig_node, role)?.subscriber()?;
@@ -838,6 +861,10 @@ pub fn run_processes(
             argv.push(args.inject_delay_every.to_string());
         }
         if role == Role::Wheels {
+            if let Some(ws) = &wheel_sim {
+                argv.push("--device".into());
+                argv.push(ws.device.display().to_string());
+            }
             if let Some(k) = args.inject_nan_at_tick {
                 argv.push("--inject-nan-at-tick".into());
                 argv.push(k.to_string());
@@ -949,6 +976,7 @@ pub fn run_processes(
             let result: RunResult =
                 serde_json::from_str(&text).with_context(|| p.display().to_string())?;
             rig.stop_all(RunCommand::Stop);
+            stop_wheel_sim(&mut wheel_sim);
             let health = rig.health();
             fs::write(
                 dir.join("health.json"),
@@ -980,6 +1008,7 @@ pub fn run_processes(
         }
         Outcome::Fault(f) => {
             rig.stop_all(RunCommand::Abort);
+            stop_wheel_sim(&mut wheel_sim);
             let health = rig.health();
             fs::write(
                 dir.join("health.json"),
@@ -1005,6 +1034,60 @@ pub fn run_processes(
             bail!("stopped by a signal; records kept in {}", dir.display())
         }
     }
+}
+
+/// Stops the rig's `wheel-sim` (after the wheels process is gone) and keeps its statistics
+/// in the run folder; a simulator that cannot report is named, the run's results stand.
+fn stop_wheel_sim(ws: &mut Option<WheelSimProcess>) {
+    if let Some(ws) = ws.take() {
+        if let Err(e) = ws.stop() {
+            eprintln!("rig: wheel-sim statistics lost: {e:#}");
+        }
+    }
+}
+
+/// The wheel fields of `rig run --json`: `wheel_backend`, and for serial wheels
+/// `serial_latency_us`, `crc_errors`, `timeouts`, the driver's counters and the simulator's.
+fn wheel_json(
+    sc: &Scenario,
+    run_dir: &Path,
+    o: &mut serde_json::Map<String, serde_json::Value>,
+) -> anyhow::Result<()> {
+    if sc.wheels.backend != wheels::WheelBackend::Serial {
+        o.insert("wheel_backend".into(), "emulator".into());
+        return Ok(());
+    }
+    match serial_rig::read_serial_stats(run_dir)? {
+        Some(st) => o.extend(serial_rig::json_fields(&st)),
+        None => {
+            o.insert("wheel_backend".into(), "serial".into());
+        }
+    }
+    let p = run_dir.join(serial_rig::SIM_STATS_FILE);
+    if let Ok(text) = fs::read_to_string(&p) {
+        o.insert("wheel_sim".into(), serde_json::from_str(&text)?);
+    }
+    Ok(())
+}
+
+/// One line on the serial wheel path for the text output (none for the emulator).
+fn wheel_line(sc: &Scenario, run_dir: &Path) -> Option<String> {
+    if sc.wheels.backend != wheels::WheelBackend::Serial {
+        return None;
+    }
+    let st = serial_rig::read_serial_stats(run_dir).ok().flatten()?;
+    Some(format!(
+        "serial wheels: exchange p50 {:.0} us, p99 {:.0} us; {} exchanges, {} timeouts, {} retries, {} CRC errors, {} disconnects, {} reconnects, {} faulted ticks",
+        st.round_trip_us.p50,
+        st.round_trip_us.p99,
+        st.exchanges,
+        st.timeouts,
+        st.retries,
+        st.crc_errors,
+        st.disconnects,
+        st.reconnects,
+        st.faulted_ticks
+    ))
 }
 
 /// Default prefixes of rigs (`rig<pid>_`) and of `bench-ipc` rings (`ring<pid>_`) found in

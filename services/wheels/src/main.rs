@@ -95,6 +95,51 @@ fn wire_fault(bits: u32) -> u32 {
     out
 }
 
+/// File of the serial backend's counters and latencies in the run folder (read by `rig run`,
+/// `rig::serial_rig`).
+const SERIAL_STATS_FILE: &str = "wheels-serial.json";
+
+/// The wheels of the run. When it is dropped — on every way out of [`run`] — the serial
+/// backend's counters and latencies ([`wheels::driver::SerialStats`]) are written to
+/// `RUN_DIR/wheels-serial.json`, so a faulted or stopped run reports them too.
+struct WithStats {
+    inner: Box<dyn WheelModel>,
+    path: std::path::PathBuf,
+}
+
+impl WheelModel for WithStats {
+    fn step(&mut self, dt_s: f64, torque_request_b_nm: [f64; 3]) -> wheels::WheelOutput {
+        self.inner.step(dt_s, torque_request_b_nm)
+    }
+    fn clear_faults(&mut self) {
+        self.inner.clear_faults();
+    }
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+    fn wheel_momentum_nms(&self) -> [f64; 3] {
+        self.inner.wheel_momentum_nms()
+    }
+    fn serial_stats(&self) -> Option<wheels::driver::SerialStats> {
+        self.inner.serial_stats()
+    }
+}
+
+impl Drop for WithStats {
+    fn drop(&mut self) {
+        let Some(stats) = self.inner.serial_stats() else {
+            return;
+        };
+        let text = match serde_json::to_string_pretty(&stats) {
+            Ok(t) => t,
+            Err(e) => return eprintln!("wheels: serial statistics: {e}"),
+        };
+        if let Err(e) = std::fs::write(&self.path, text) {
+            eprintln!("wheels: {}: {e}", self.path.display());
+        }
+    }
+}
+
 /// The wheels of the configuration: the model (emulator) or the serial driver.
 fn wheels_of(cfg: &WheelsConfig, cli: &Cli) -> Result<Box<dyn WheelModel>, NodeError> {
     cfg.validate()
@@ -123,7 +168,7 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
     let run = file.run()?;
     let cfg: WheelsConfig = file.section("wheels")?;
     let segment = node::segment::start(&file)?;
-    let mut model = match node::segment::part::<wheels::WheelsSnapshot>(&file, "wheels")? {
+    let model = match node::segment::part::<wheels::WheelsSnapshot>(&file, "wheels")? {
         Some(snap) if cfg.backend == WheelBackend::Emulator => {
             cfg.validate()
                 .map_err(|e| NodeError::Model(e.to_string()))?;
@@ -139,6 +184,10 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
         }
         None => wheels_of(&cfg, cli)?,
     };
+    let mut model: Box<dyn WheelModel> = Box::new(WithStats {
+        inner: model,
+        path: run.run_dir.join(SERIAL_STATS_FILE),
+    });
 
     let proc = Process::open(Role::Wheels, &cli.node)?;
     let torque_sub = open_torque_command(proc.node())?.subscriber()?;
