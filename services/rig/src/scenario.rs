@@ -309,7 +309,10 @@ mod tests {
         assert_eq!(Scenario::default().run.mode, RunModeConfig::Lockstep);
         for (text, words) in [
             ("[run]\nmode = \"fast\"\n", &["rt.toml", "mode", "fast"][..]),
-            ("[run]\ntime_scale = -2.0\n", &["rt.toml", "time_scale", "-2"]),
+            (
+                "[run]\ntime_scale = -2.0\n",
+                &["rt.toml", "time_scale", "-2"],
+            ),
             (
                 "[run]\nmode = \"realtime\"\ntime_scale = 1e5\n",
                 &["rt.toml", "time_scale", "100000", "wall period"],

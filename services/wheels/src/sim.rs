@@ -416,7 +416,10 @@ impl Default for SimFaults {
 impl SimFaults {
     /// Checks every value; the error names the key and the value.
     pub fn validate(&self) -> Result<(), String> {
-        for (key, p) in [("drop_rate", self.drop_rate), ("corrupt_rate", self.corrupt_rate)] {
+        for (key, p) in [
+            ("drop_rate", self.drop_rate),
+            ("corrupt_rate", self.corrupt_rate),
+        ] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(format!("`wheels.sim.{key}` = {p} must be in [0, 1]"));
             }
