@@ -111,6 +111,13 @@ fn a_silent_wheel_is_flagged_on_every_tick_it_misses() {
     assert_eq!(u(&v, &["serial", "faulted_ticks"]), TICKS - 10, "{v}");
     assert!(u(&v, &["timeouts"]) >= TICKS - 10);
     assert!(u(&v, &["wheel_sim", "silent_ignored"]) > 0);
+    // The wheels name the wheel: wheel y flagged `no_reply` at tick 10, nothing else.
+    let faults = v["wheel_faults"].as_array().expect("wheel_faults");
+    assert_eq!(faults.len(), 1, "{v}");
+    assert_eq!(faults[0]["wheel"], "y");
+    assert_eq!(faults[0]["fault"], "no_reply");
+    assert_eq!(faults[0]["on"], true);
+    assert_eq!(faults[0]["step"], 10);
 }
 
 /// In real time (the replug and the driver's reconnect attempts take wall time, which a

@@ -1063,6 +1063,10 @@ fn wheel_json(
             o.insert("wheel_backend".into(), "serial".into());
         }
     }
+    o.insert(
+        "wheel_faults".into(),
+        serial_rig::read_fault_events(run_dir)?.into(),
+    );
     let p = run_dir.join(serial_rig::SIM_STATS_FILE);
     if let Ok(text) = fs::read_to_string(&p) {
         o.insert("wheel_sim".into(), serde_json::from_str(&text)?);
@@ -1076,6 +1080,29 @@ fn wheel_line(sc: &Scenario, run_dir: &Path) -> Option<String> {
         return None;
     }
     let st = serial_rig::read_serial_stats(run_dir).ok().flatten()?;
+    let faults = serial_rig::read_fault_events(run_dir).unwrap_or_default();
+    let named: Vec<String> = faults
+        .iter()
+        .take(6)
+        .map(|e| {
+            format!(
+                "wheel {} {} {} at tick {}",
+                e["wheel"].as_str().unwrap_or("?"),
+                e["fault"].as_str().unwrap_or("?"),
+                if e["on"].as_bool() == Some(true) {
+                    "flagged"
+                } else {
+                    "cleared"
+                },
+                e["step"]
+            )
+        })
+        .collect();
+    let faults_text = if named.is_empty() {
+        String::new()
+    } else {
+        format!("; faults: {}", named.join(", "))
+    };
     Some(format!(
         "serial wheels: exchange p50 {:.0} us, p99 {:.0} us; {} exchanges, {} timeouts, {} retries, {} CRC errors, {} disconnects, {} reconnects, {} faulted ticks",
         st.round_trip_us.p50,
@@ -1087,7 +1114,7 @@ fn wheel_line(sc: &Scenario, run_dir: &Path) -> Option<String> {
         st.disconnects,
         st.reconnects,
         st.faulted_ticks
-    ))
+    ) + &faults_text)
 }
 
 /// Default prefixes of rigs (`rig<pid>_`) and of `bench-ipc` rings (`ring<pid>_`) found in

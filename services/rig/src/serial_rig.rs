@@ -170,6 +170,20 @@ pub fn read_serial_stats(run_dir: &Path) -> anyhow::Result<Option<SerialStats>> 
     }
 }
 
+/// The per-wheel fault transitions the `wheels` process recorded (`fault_events` of
+/// `wheels-serial.json`: step, wheel, fault, on); empty when none or no file.
+pub fn read_fault_events(run_dir: &Path) -> anyhow::Result<Vec<serde_json::Value>> {
+    let p = run_dir.join(SERIAL_STATS_FILE);
+    let text = match std::fs::read_to_string(&p) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e).with_context(|| p.display().to_string()),
+    };
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| p.display().to_string())?;
+    Ok(v["fault_events"].as_array().cloned().unwrap_or_default())
+}
+
 /// The fields `rig run --json` adds for a serial-wheel run (issue 7): `wheel_backend`,
 /// `serial_latency_us` {p50, p99} of one exchange, `crc_errors`, `timeouts`, and the rest of
 /// the driver's counters under `serial`.

@@ -105,11 +105,93 @@ const SERIAL_STATS_FILE: &str = "wheels-serial.json";
 struct WithStats {
     inner: Box<dyn WheelModel>,
     path: std::path::PathBuf,
+    /// Steps taken (the wheels' tick count since the start of the run or segment).
+    steps: u64,
+    /// Fault bits of the previous step.
+    prev_bits: u32,
+    /// Fault transitions, per wheel and kind, in order (capacity reserved at start).
+    events: Vec<FaultEvent>,
+}
+
+/// Most fault transitions kept for the report (later ones are counted only).
+const MAX_FAULT_EVENTS: usize = 256;
+
+/// A per-wheel fault bit that came or went (reported in `wheels-serial.json` and on stderr).
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+struct FaultEvent {
+    /// Step (tick of this run) at which the bit changed.
+    step: u64,
+    /// Wheel: `x`, `y`, `z`, or `all` for the driver's offline bit.
+    wheel: &'static str,
+    /// `over_speed`, `no_reply`, `crc`, `stuck` or `driver_offline`.
+    fault: &'static str,
+    /// True when the fault appeared, false when it cleared.
+    on: bool,
+}
+
+impl WithStats {
+    fn new(inner: Box<dyn WheelModel>, path: std::path::PathBuf) -> Self {
+        Self {
+            inner,
+            path,
+            steps: 0,
+            prev_bits: 0,
+            events: Vec::with_capacity(MAX_FAULT_EVENTS),
+        }
+    }
+
+    /// Records (and names on stderr) every per-wheel fault bit that changed. Runs only on a
+    /// change of the fault word; allocation-free (the event list has its capacity).
+    fn note_faults(&mut self, bits: u32) {
+        const AXES: [&str; 3] = ["x", "y", "z"];
+        let kinds: [(&str, [u32; 3]); 4] = [
+            ("over_speed", FAULT_OVERSPEED),
+            ("no_reply", FAULT_NO_REPLY),
+            ("crc", FAULT_CRC),
+            ("stuck", FAULT_STUCK),
+        ];
+        let changed = bits ^ self.prev_bits;
+        let mut push = |wheel: &'static str, fault: &'static str, on: bool, step: u64| {
+            eprintln!(
+                "wheels: wheel {wheel}: {fault} {} at tick {step}",
+                if on { "flagged" } else { "cleared" }
+            );
+            if self.events.len() < MAX_FAULT_EVENTS {
+                self.events.push(FaultEvent {
+                    step,
+                    wheel,
+                    fault,
+                    on,
+                });
+            }
+        };
+        for (name, per_wheel) in kinds {
+            for (i, b) in per_wheel.iter().enumerate() {
+                if changed & b != 0 {
+                    push(AXES[i], name, bits & b != 0, self.steps);
+                }
+            }
+        }
+        if changed & FAULT_DRIVER_OFFLINE != 0 {
+            push(
+                "all",
+                "driver_offline",
+                bits & FAULT_DRIVER_OFFLINE != 0,
+                self.steps,
+            );
+        }
+        self.prev_bits = bits;
+    }
 }
 
 impl WheelModel for WithStats {
     fn step(&mut self, dt_s: f64, torque_request_b_nm: [f64; 3]) -> wheels::WheelOutput {
-        self.inner.step(dt_s, torque_request_b_nm)
+        let out = self.inner.step(dt_s, torque_request_b_nm);
+        if out.fault_bits != self.prev_bits {
+            self.note_faults(out.fault_bits);
+        }
+        self.steps += 1;
+        out
     }
     fn clear_faults(&mut self) {
         self.inner.clear_faults();
@@ -130,7 +212,17 @@ impl Drop for WithStats {
         let Some(stats) = self.inner.serial_stats() else {
             return;
         };
-        let text = match serde_json::to_string_pretty(&stats) {
+        let mut v = match serde_json::to_value(&stats) {
+            Ok(v) => v,
+            Err(e) => return eprintln!("wheels: serial statistics: {e}"),
+        };
+        if let Some(o) = v.as_object_mut() {
+            o.insert(
+                "fault_events".into(),
+                serde_json::to_value(&self.events).unwrap_or_default(),
+            );
+        }
+        let text = match serde_json::to_string_pretty(&v) {
             Ok(t) => t,
             Err(e) => return eprintln!("wheels: serial statistics: {e}"),
         };
@@ -184,10 +276,8 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
         }
         None => wheels_of(&cfg, cli)?,
     };
-    let mut model: Box<dyn WheelModel> = Box::new(WithStats {
-        inner: model,
-        path: run.run_dir.join(SERIAL_STATS_FILE),
-    });
+    let mut model: Box<dyn WheelModel> =
+        Box::new(WithStats::new(model, run.run_dir.join(SERIAL_STATS_FILE)));
 
     let proc = Process::open(Role::Wheels, &cli.node)?;
     let torque_sub = open_torque_command(proc.node())?.subscriber()?;
