@@ -358,7 +358,7 @@ impl RtGuidance {
         let warnings =
             node::realtime::prepare_thread(Role::Guidance, sec.config.settings(Role::Guidance));
         let period_ns = sec.period_ns(run.control_period_s);
-        let deadline_ns = ((sec.config.input_deadline_periods * period_ns as f64) as u64).max(1);
+        let deadline_ns = sec.input_deadline_ns(period_ns);
         Ok(Self {
             rec: node::realtime::RtRecorder::new(
                 Role::Guidance,

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::dynamics::control_correction;
 use crate::mission::MissionParams;
 use crate::neighboring::linear_rhs;
-use crate::nominal::{self, ShootingOptions};
+use crate::nominal;
 use crate::ode::rk4_step;
 use crate::tables::{GuidanceTables, ShootLimits, TableOptions};
 
@@ -421,13 +421,7 @@ impl OnlineGuidance {
         let model = params.model();
         let r_geo = params.r_geo_m / units.du_m;
         let limits = self.replan_limits();
-        let shoot = ShootingOptions {
-            ode_tol: self.cfg.replan_tol,
-            max_iter: limits.max_iter,
-            max_steps_per_tu: limits.max_steps_per_tu,
-            residual_tol: limits.residual_tol,
-            ..ShootingOptions::default()
-        };
+        let shoot = limits.shooting_options(self.cfg.replan_tol);
         let (mut lam, mut tf) = (lam, tf);
         for s in [0.25, 0.5, 0.75] {
             let xs: [f64; 6] = std::array::from_fn(|i| x_plan[i] + s * (x0[i] - x_plan[i]));

@@ -175,6 +175,19 @@ pub struct ShootLimits {
     pub residual_tol: f64,
 }
 
+impl ShootLimits {
+    /// The shooting options of these limits at integrator tolerance `ode_tol`.
+    pub fn shooting_options(&self, ode_tol: f64) -> ShootingOptions {
+        ShootingOptions {
+            ode_tol,
+            max_iter: self.max_iter,
+            max_steps_per_tu: self.max_steps_per_tu,
+            residual_tol: self.residual_tol,
+            ..ShootingOptions::default()
+        }
+    }
+}
+
 impl GuidanceTables {
     /// Solves the nominal and runs the sweep from scratch.
     pub fn compute(params: &MissionParams, options: &TableOptions) -> Result<Self, TableError> {
@@ -222,13 +235,7 @@ impl GuidanceTables {
         let model = params.model();
         let x0 = *x0;
         let r_geo = params.r_geo_m / units.du_m;
-        let shoot = ShootingOptions {
-            ode_tol: options.nominal_tol,
-            max_iter: limits.max_iter,
-            max_steps_per_tu: limits.max_steps_per_tu,
-            residual_tol: limits.residual_tol,
-            ..ShootingOptions::default()
-        };
+        let shoot = limits.shooting_options(options.nominal_tol);
         let ext = nominal::solve(&model, &x0, r_geo, lam_guess, tf_guess, &shoot)?;
         let table = nominal::tabulate(&model, &ext, options.nodes_per_rev, options.nominal_tol)?;
         let tol = Tolerances {

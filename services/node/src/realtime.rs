@@ -156,6 +156,12 @@ impl RealtimeSection {
             .round()
             .max(1.0) as u64
     }
+
+    /// \[ns\] input deadline of a role: `input_deadline_periods` wall periods of
+    /// `period_ns` (at least 1).
+    pub fn input_deadline_ns(&self, period_ns: u64) -> u64 {
+        ((self.config.input_deadline_periods * period_ns as f64) as u64).max(1)
+    }
 }
 
 /// The `[realtime]` section for the run `started` (`None` in lockstep); refuses a Start

@@ -444,7 +444,7 @@ fn realtime_loop(
     let dt = run.control_period_s;
     let period_ns = rt.period_ns(dt);
     let budget_ns = (rt.config.e2e_budget_fraction * period_ns as f64) as u64;
-    let deadline_ns = ((rt.config.input_deadline_periods * period_ns as f64) as u64).max(1);
+    let deadline_ns = rt.input_deadline_ns(period_ns);
     let ctl_ws = waitset()?;
     let ctl = Waiter::new(&ctl_ws, &[proc.control()])?;
     let mut tm_in = Input::new(tm_sub, 0, Role::Wheels);

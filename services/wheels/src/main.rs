@@ -406,7 +406,7 @@ fn realtime_loop(
     let clock = MonotonicClock::new().map_err(NodeError::Sched)?;
     let dt_sim = run.control_period_s;
     let period_ns = rt.period_ns(dt_sim);
-    let deadline_ns = ((rt.config.input_deadline_periods * period_ns as f64) as u64).max(1);
+    let deadline_ns = rt.input_deadline_ns(period_ns);
     let hb_ns = node::lockstep::HEARTBEAT_PERIOD.as_nanos() as u64;
     let ctl_ws = waitset()?;
     let ctl = Waiter::new(&ctl_ws, &[proc.control()])?;
