@@ -10,6 +10,8 @@
 //! | [`wait`] | a WaitSet over a process's inputs: per-input wake-ups, notifications consumed, signals (SIGTERM/SIGINT) reported |
 //! | [`lockstep`] | the lockstep rules every role applies identically (when a guidance command is due), time grid, deadlines |
 //! | [`realtime`] | the real-time mode: `[realtime]` settings, precise input waits (`ppoll`), loop statistics and `timing-<role>.json` |
+//! | [`role`] | the [`Role`] trait: the model-facing contract of a process (inputs, one step per tick, outputs, snapshot, counters) |
+//! | [`runtime`] | [`runtime::serve`]: start-up, the lockstep loop, the real-time loop, guidance's when-due loop; heartbeats, run control, faults, the end-of-run rule and the segment check, once |
 //! | [`segment`] | segments: the `[segment]` table of the role file (a checkpoint's parts) |
 //! | [`sched`] | CPU placement of a process |
 //! | [`stale`] | dead iceoryx2 nodes of crashed runs: listing and cleanup |
@@ -34,9 +36,12 @@
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod hooks;
 pub mod lockstep;
 pub mod process;
 pub mod realtime;
+pub mod role;
+pub mod runtime;
 pub mod sched;
 pub mod segment;
 pub mod stale;
@@ -47,6 +52,7 @@ pub use config::{RoleFile, RunSection, ROLE_FILE_NAME};
 pub use error::{exit, NodeError};
 pub use lockstep::{command_due, tick_time_s};
 pub use process::{Health, Process, Started, StopReason};
+pub use role::{CommandUse, InputUse, Role, RunEnd, Tick};
 /// The `timing` crate, re-exported for the role binaries (pacer, monitors, statistics).
 pub use timing;
 pub use wait::{WaitOutcome, Waiter, Wakeable};

@@ -33,6 +33,20 @@ pub fn tick_time_s(tick: u64, control_period_s: f64) -> f64 {
     tick as f64 * control_period_s
 }
 
+/// \[tick\] the first tick that does not run: the smallest `k` with `k·Δt ≥ stop_t_s`
+/// (`tick_time_s(k) ≥ stop_t`, evaluated exactly). The rig sends it in the Start
+/// (`RunControl::tick_end`); the in-process driver uses it too.
+pub fn tick_end(stop_t_s: f64, dt_s: f64) -> u64 {
+    let mut k = (stop_t_s / dt_s).ceil().max(0.0) as u64;
+    while k > 0 && tick_time_s(k - 1, dt_s) >= stop_t_s {
+        k -= 1;
+    }
+    while tick_time_s(k, dt_s) < stop_t_s {
+        k += 1;
+    }
+    k
+}
+
 /// Wall-clock period of the heartbeats every process publishes (the rig's health monitor
 /// reads them; ~10 Hz per `ipc_types::Heartbeat`).
 pub const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);

@@ -5,7 +5,7 @@
 //! | key | content | read by |
 //! |---|---|---|
 //! | `segment.tick` | the first tick of the segment | every role (also `RunControl::tick_start`) |
-//! | `segment.cmd` | the guidance command in force at that tick ([`SegmentCommand`]) | plant, attitude, wheels |
+//! | `segment.cmd` | the guidance command in force at that tick ([`CommandSnapshot`]) | plant, attitude, wheels |
 //! | `segment.plant` | `plant::PlantCheckpoint` | plant |
 //! | `segment.guidance` | `guidance::online::OnlineState` | guidance |
 //! | `segment.attitude` | `attitude::ControllerState` | attitude |
@@ -24,7 +24,7 @@ use crate::error::NodeError;
 /// exactly both ways.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct SegmentCommand {
+pub struct CommandSnapshot {
     /// Header: tick, t_s, stamp_ns, seq.
     pub header: (u64, f64, u64, u64),
     /// Interval index j.
@@ -51,7 +51,7 @@ pub struct SegmentCommand {
     pub beta_rad: Vec<f64>,
 }
 
-impl SegmentCommand {
+impl CommandSnapshot {
     /// Copies a command.
     pub fn of(c: &GuidanceCommand) -> Self {
         Self {
@@ -110,7 +110,7 @@ pub fn start(file: &RoleFile) -> Result<Option<SegmentStart>, NodeError> {
     #[derive(Deserialize)]
     struct Head {
         tick: u64,
-        cmd: SegmentCommand,
+        cmd: CommandSnapshot,
     }
     let Some(v) = file.table().get("segment") else {
         return Ok(None);
@@ -180,9 +180,9 @@ mod tests {
             (t.sin() * 1e-3, (t * 0.37).cos())
         })
         .expect("valid");
-        let s = SegmentCommand::of(&c);
+        let s = CommandSnapshot::of(&c);
         let text = toml::to_string(&s).expect("toml");
-        let back: SegmentCommand = toml::from_str(&text).expect("parse");
+        let back: CommandSnapshot = toml::from_str(&text).expect("parse");
         let c2 = back.to_command().expect("command");
         let bytes = |c: &GuidanceCommand| {
             let mut v = vec![

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use plant::{Plant, ThrustPointing};
-use rig::closed_loop::{initial_state, plant_config, ClosedLoop, NullSink};
+use rig::closed_loop::{self, initial_state, plant_config, NullSink};
 use rig::scenario::Scenario;
 
 fn median(v: &mut [f64]) -> (f64, f64) {
@@ -31,7 +31,7 @@ fn main() {
     let mut loop_s = Vec::new();
     let mut ticks = 0;
     for _ in 0..repeats {
-        let mut lp = ClosedLoop::new(&sc, t.clone()).expect("loop");
+        let mut lp = closed_loop::closed_loop(&sc, t.clone()).expect("loop");
         let t0 = Instant::now();
         let r = lp.run(&mut NullSink).expect("run");
         loop_s.push(t0.elapsed().as_secs_f64());

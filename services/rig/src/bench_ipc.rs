@@ -34,7 +34,7 @@ use ipc_types::{
 use node::cli::Cpu;
 use serde::Serialize;
 
-use crate::closed_loop::{ClosedLoop, NullSink};
+use crate::closed_loop::{self, NullSink};
 use crate::procs::{run_lockstep, LockstepArgs};
 use crate::run::tables_for;
 use crate::scenario::Scenario;
@@ -145,7 +145,7 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
     let mut ticks = 0;
     let mut polar_ip = [0.0; 6];
     for _ in 0..a.runs {
-        let mut lp = ClosedLoop::new(&sc, tables.clone())?;
+        let mut lp = closed_loop::closed_loop(&sc, tables.clone())?;
         let t0 = Instant::now();
         let r = lp.run(&mut NullSink)?;
         ip.push(r.ticks as f64 / t0.elapsed().as_secs_f64());

@@ -44,7 +44,7 @@ use rand_chacha::ChaCha20Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use crate::closed_loop::{ClosedLoop, RunResult, Sink, TickRecord};
+use crate::closed_loop::{self, RunResult, Sink, TickRecord};
 use crate::run::{tables_for, FolderSink};
 use crate::scenario::{DispersionConfig, Scenario};
 use crate::UsageError;
@@ -687,7 +687,7 @@ impl Ctx<'_> {
                     0.0
                 },
             };
-            let mut lp = ClosedLoop::new(&sc, tables)?;
+            let mut lp = closed_loop::closed_loop(&sc, tables)?;
             let result = lp.run(&mut sink)?;
             sink.inner.finish(&result)?;
             Ok(result)

@@ -151,7 +151,7 @@ pub struct SegmentOut {
     /// First tick of the segment.
     pub tick: u64,
     /// The command in force at that tick.
-    pub cmd: node::segment::SegmentCommand,
+    pub cmd: node::segment::CommandSnapshot,
     /// Truth plant.
     pub plant: plant::PlantCheckpoint,
     /// Online guidance.
@@ -178,7 +178,7 @@ impl SegmentOut {
         }
         Ok(Self {
             tick: c.tick,
-            cmd: node::segment::SegmentCommand::of(&c.cmd.to_command()?),
+            cmd: c.cmd.clone(),
             plant: c.plant,
             guidance: c.guidance,
             attitude: c.controller,

@@ -17,7 +17,7 @@ use anyhow::Context;
 use guidance::online::UpdateInfo;
 use guidance::tables::{self, GuidanceTables};
 
-use crate::closed_loop::{ClosedLoop, LoopCheckpoint, RunResult, Sink, TickRecord};
+use crate::closed_loop::{self, LoopCheckpoint, RunResult, Sink, TickRecord};
 use crate::scenario::Scenario;
 
 /// Writes a run folder as the run goes.
@@ -163,8 +163,8 @@ pub fn run(
         .unwrap_or_else(|| default_run_dir(file));
     let mut sink = FolderSink::create(&dir, &sc)?;
     let mut lp = match from {
-        Some(p) => ClosedLoop::from_checkpoint(&sc, tables, &LoopCheckpoint::read(p)?)?,
-        None => ClosedLoop::new(&sc, tables)?,
+        Some(p) => closed_loop::closed_loop_from(&sc, tables, &LoopCheckpoint::read(p)?)?,
+        None => closed_loop::closed_loop(&sc, tables)?,
     };
     let result = lp.run(&mut sink)?;
     sink.finish(&result)?;

@@ -9,7 +9,7 @@ use std::sync::{Arc, OnceLock};
 use guidance::online::UpdateInfo;
 use guidance::tables::{self, GuidanceTables};
 use plant::{Plant, PlantConfig, PlantState, ThrustPointing};
-use rig::closed_loop::{ClosedLoop, LoopCheckpoint, NullSink, RunResult, Sink, TickRecord};
+use rig::closed_loop::{self, LoopCheckpoint, NullSink, RunResult, Sink, TickRecord};
 use rig::scenario::Scenario;
 
 fn scenarios() -> PathBuf {
@@ -38,7 +38,7 @@ fn tables_for(sc: &Scenario) -> Arc<GuidanceTables> {
 }
 
 fn run(sc: &Scenario) -> RunResult {
-    ClosedLoop::new(sc, tables_for(sc))
+    closed_loop::closed_loop(sc, tables_for(sc))
         .unwrap()
         .run(&mut NullSink)
         .unwrap()
@@ -66,7 +66,7 @@ fn gp_full() -> &'static (RunResult, LoopCheckpoint) {
         let mut sc = gp();
         sc.run.checkpoint_at_tau = 0.995;
         let mut sink = CheckpointSink(None);
-        let r = ClosedLoop::new(&sc, tables_for(&sc))
+        let r = closed_loop::closed_loop(&sc, tables_for(&sc))
             .unwrap()
             .run(&mut sink)
             .unwrap();
@@ -91,7 +91,7 @@ fn segment_from_checkpoint_is_bit_identical() {
     // The first sampling time at or beyond 0.995: within one 2-hour interval (Δτ ≈ 0.00166).
     assert!(back.guidance.tau_next >= 0.995 && back.guidance.tau_next < 0.995 + 7200.0 / 4.3e6);
     let sc = gp();
-    let seg = ClosedLoop::from_checkpoint(&sc, tables_for(&sc), &back)
+    let seg = closed_loop::closed_loop_from(&sc, tables_for(&sc), &back)
         .unwrap()
         .run(&mut NullSink)
         .unwrap();
@@ -285,7 +285,7 @@ fn attitude_run(feedforward: bool) -> Vec<(f64, f64, [f64; 3])> {
     let mut sink = PointingSink {
         samples: Vec::new(),
     };
-    ClosedLoop::new(&sc, tables_for(&sc))
+    closed_loop::closed_loop(&sc, tables_for(&sc))
         .unwrap()
         .run(&mut sink)
         .unwrap();
@@ -348,7 +348,7 @@ fn replanning_rescues_a_case_outside_the_linear_regime() {
     let mut pure = sc.clone();
     pure.guidance.replan = false;
     pure.guidance.max_du_deg = 360.0;
-    let e = ClosedLoop::new(&pure, tables_for(&pure))
+    let e = closed_loop::closed_loop(&pure, tables_for(&pure))
         .unwrap()
         .run(&mut NullSink);
     let diverged = match &e {
@@ -387,7 +387,7 @@ fn thrust_estimate_absorbs_an_end_game_thrust_level_error() {
     // must re-solve that plan from the stored guess, bit for bit).
     sc.run.checkpoint_at_tau = 0.5;
     let mut sink = CheckpointSink(None);
-    let r = ClosedLoop::new(&sc, tables_for(&sc))
+    let r = closed_loop::closed_loop(&sc, tables_for(&sc))
         .unwrap()
         .run(&mut sink)
         .unwrap();
@@ -400,7 +400,7 @@ fn thrust_estimate_absorbs_an_end_game_thrust_level_error() {
     let ck = sink.0.expect("checkpoint");
     assert!(ck.guidance.replans > 0, "{:?}", ck.guidance);
     assert!(ck.guidance.accel_est_m_s2 > 0.0);
-    let seg = ClosedLoop::from_checkpoint(&sc, tables_for(&sc), &ck)
+    let seg = closed_loop::closed_loop_from(&sc, tables_for(&sc), &ck)
         .unwrap()
         .run(&mut NullSink)
         .unwrap();

@@ -6,7 +6,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
-use rig::closed_loop::{ClosedLoop, NullSink};
+use rig::closed_loop::{self, NullSink};
 use rig::scenario::Scenario;
 
 struct Counting;
@@ -35,7 +35,7 @@ fn closed_loop_run_allocates_nothing() {
     sc.run.stop_after_days = 0.5; // 43 200 ticks, 6 guidance updates
     let (t, _, _) =
         guidance::tables::load_or_compute(&root.join("cache"), &sc.mission, &sc.tables).unwrap();
-    let mut lp = ClosedLoop::new(&sc, Arc::new(t)).unwrap();
+    let mut lp = closed_loop::closed_loop(&sc, Arc::new(t)).unwrap();
     // Guard: the counter does count.
     COUNTING.store(true, Ordering::SeqCst);
     drop(std::hint::black_box(vec![1u8; 16]));

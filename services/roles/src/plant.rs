@@ -1,0 +1,236 @@
+//! The plant role: the truth model ([`plant::Plant`]) behind the wire. The tick source: it
+//! owns simulation time, publishes state(k) in [`Role::lead`], integrates tick k with
+//! telemetry(k) in [`Role::step`], records, and writes the final errors.
+//!
+//! | direction | topic / file | use |
+//! |---|---|---|
+//! | out | `hil/plant/state` | state of tick k from `navigation()` (`header.t_s = k·Δt`) |
+//! | in | `hil/wheels/telemetry` | applied torque and wheel momentum of tick k |
+//! | in | `hil/guidance/command` | the command in force: step length, commanded angles for the record |
+//! | out | `records.csv`, `result.json` | in a process; in process the driver's sink gets them |
+//!
+//! The record's pointing error is the principal angle between the truth attitude and the
+//! commanded attitude `R_c(α_c, β_c, ξ, φ)` (eqs. 35–37), computed with the attitude
+//! library's formula on the inputs the controller had.
+
+use ipc_types::{plant_flags, GuidanceCommand, PlantState as WireState, Topic, WheelTelemetry};
+use nalgebra::Matrix3;
+use node::role::{CommandUse, Role, RunEnd, Tick};
+use node::{NodeError, RoleFile, RunSection};
+use plant::{Navigation, Plant, PlantCheckpoint};
+
+use crate::record::{record_row, RowFile, TickRecord};
+use crate::result::{RunFigures, RunResult};
+use crate::sections::PlantSection;
+
+/// \[s\] the pointing error is tracked from this time on (the first hour is the attitude
+/// transient of the initial errors).
+pub const POINTING_TRACKED_AFTER_S: f64 = 3600.0;
+
+/// Row-major 3×3 array as a matrix.
+pub fn mat(d: &[[f64; 3]; 3]) -> Matrix3<f64> {
+    Matrix3::new(
+        d[0][0], d[0][1], d[0][2], d[1][0], d[1][1], d[1][2], d[2][0], d[2][1], d[2][2],
+    )
+}
+
+/// The plant role.
+pub struct PlantRole {
+    plant: Plant,
+    nav: Navigation,
+    record_every: u64,
+    mu_m3_s2: f64,
+    r_geo_m: f64,
+    max_torque: [f64; 3],
+    max_err_1h: f64,
+    intervals: u64,
+    record: Option<TickRecord>,
+    records: Option<RowFile>,
+    result_path: Option<std::path::PathBuf>,
+    result: Option<RunResult>,
+}
+
+impl PlantRole {
+    /// The role at the start of a run (or of a segment, from `snapshot`).
+    pub fn new(
+        sec: &PlantSection,
+        run: &RunSection,
+        snapshot: Option<&PlantCheckpoint>,
+    ) -> Result<Self, NodeError> {
+        let plant = match snapshot {
+            Some(s) => Plant::from_checkpoint(&sec.config, s),
+            None => Plant::new(&sec.config, sec.initial),
+        }
+        .map_err(crate::model_err)?;
+        Ok(Self {
+            nav: plant.navigation(),
+            plant,
+            record_every: run.record_every_ticks.max(1),
+            mu_m3_s2: run.mu_m3_s2,
+            r_geo_m: run.r_geo_m,
+            max_torque: [0.0; 3],
+            max_err_1h: 0.0,
+            intervals: 0,
+            record: None,
+            records: None,
+            result_path: None,
+            result: None,
+        })
+    }
+
+    /// The role of the `plant` process: from the role file (segment part included), its
+    /// records appended to the run folder's `records.csv`, its result to `result.json`.
+    pub fn from_role_file(file: &RoleFile, run: &RunSection) -> Result<Self, NodeError> {
+        let sec: PlantSection = file.section("plant")?;
+        let snap = node::segment::part::<PlantCheckpoint>(file, "plant")?;
+        let mut r = Self::new(&sec, run, snap.as_ref())?;
+        r.records = Some(RowFile::append(&run.run_dir.join("records.csv"))?);
+        r.result_path = Some(run.run_dir.join("result.json"));
+        Ok(r)
+    }
+
+    /// The truth model.
+    pub fn model(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// The record of the last tick, if it was a recorded one (taken).
+    pub fn take_record(&mut self) -> Option<TickRecord> {
+        self.record.take()
+    }
+
+    /// The result, once [`Role::finish`] ran.
+    pub fn result(&self) -> Option<&RunResult> {
+        self.result.as_ref()
+    }
+
+    /// Saves the model (for a checkpoint).
+    pub fn save(&self) -> PlantCheckpoint {
+        self.plant.checkpoint()
+    }
+}
+
+/// The wire state of tick `t` from the plant's navigation output (plain copies; R flattened
+/// row-major).
+fn wire_state(nav: &Navigation, out: &mut WireState) {
+    let r = &nav.dcm_body_eci;
+    out.nav_polar = nav.polar;
+    out.r_eci_m = nav.r_eci_m;
+    out.v_eci_m_s = nav.v_eci_m_s;
+    out.mass_kg = nav.mass_kg;
+    out.dcm_body_eci = [
+        r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
+    ];
+    out.omega_b_rad_s = nav.omega_b_rad_s;
+    out.inertia_kg_m2 = nav.inertia_kg_m2;
+    out.thrust_on = u8::from(nav.thrust_on);
+    out.reserved = [0; 3];
+}
+
+impl Role for PlantRole {
+    const ID: ipc_types::Role = ipc_types::Role::Plant;
+    const INPUT_TOPIC: Topic = Topic::WheelTelemetry;
+    const OUTPUT_TOPIC: Topic = Topic::PlantState;
+    const COMMAND: CommandUse = CommandUse::InForce;
+    const SOURCE: bool = true;
+    type Input = WheelTelemetry;
+    type Output = WireState;
+
+    fn lead(&mut self, t: &Tick, out: &mut WireState) -> Result<(), NodeError> {
+        self.nav = self.plant.navigation();
+        wire_state(&self.nav, out);
+        let mut flags = 0;
+        if t.last {
+            flags |= plant_flags::FINAL_TICK;
+        }
+        if t.rejected_inputs {
+            flags |= plant_flags::INPUT_REJECTED;
+        }
+        out.flags = flags;
+        Ok(())
+    }
+
+    fn step(
+        &mut self,
+        t: &Tick,
+        w: &WheelTelemetry,
+        cmd: Option<&GuidanceCommand>,
+        _out: &mut WireState,
+    ) -> Result<bool, NodeError> {
+        let ts = t.t_s;
+        let (alpha_c, beta_c) = cmd.map_or((0.0, 0.0), |c| c.angles_at(ts));
+        if let Some(c) = cmd {
+            self.intervals = c.interval_j + 1;
+        }
+        for (m, tq) in self.max_torque.iter_mut().zip(w.torque_b_nm) {
+            *m = m.max(tq.abs());
+        }
+        let nav = &self.nav;
+        let recorded = t.tick.is_multiple_of(self.record_every);
+        if ts >= POINTING_TRACKED_AFTER_S || recorded {
+            let r = mat(&nav.dcm_body_eci);
+            let (xi, phi) = (nav.polar[1], nav.polar[2]);
+            let err = frames::principal_angle(
+                &r,
+                &attitude::commanded_attitude(alpha_c, beta_c, xi, phi),
+            );
+            if ts >= POINTING_TRACKED_AFTER_S {
+                self.max_err_1h = self.max_err_1h.max(err);
+            }
+            if recorded {
+                let (alpha_a, beta_a) = attitude::actual_thrust_angles(&r, xi, phi);
+                let rec = TickRecord {
+                    t_s: ts,
+                    nav: *nav,
+                    alpha_c,
+                    beta_c,
+                    alpha_a,
+                    beta_a,
+                    pointing_err_rad: err,
+                    torque_b_nm: w.torque_b_nm,
+                    n0p_m_s2: self.plant.n0p_m_s2(ts),
+                };
+                match self.records.as_mut() {
+                    Some(f) => f.write(record_row, &rec)?,
+                    None => self.record = Some(rec),
+                }
+            }
+        }
+        if t.step_s > 0.0 {
+            self.plant
+                .step(t.step_s, w.torque_b_nm, w.wheel_momentum_nms)
+                .map_err(|e| NodeError::Model(format!("plant at t = {ts} s: {e}")))?;
+        }
+        Ok(false)
+    }
+
+    /// Thrust off after the cut-off, final errors from `navigation()`, `result.json` in a
+    /// process. A non-finite final state is a fault.
+    fn finish(&mut self, end: &RunEnd) -> Result<(), NodeError> {
+        if end.reached_cutoff {
+            self.plant.set_thrust(false);
+        }
+        let nav = self.plant.navigation();
+        let figures = RunFigures {
+            wall_s: end.wall_s,
+            ticks: end.ticks,
+            guidance_intervals: self.intervals,
+            reached_tau1: end.reached_cutoff,
+            max_torque_nm: self.max_torque,
+            max_pointing_err_rad_after_1h: self.max_err_1h,
+        };
+        let result = RunResult::of(&nav, self.mu_m3_s2, self.r_geo_m, &figures).ok_or_else(|| {
+            NodeError::Model(format!("non-finite final state {:?}", nav.polar))
+        })?;
+        if let Some(p) = &self.result_path {
+            let text = serde_json::to_string_pretty(&result)
+                .map_err(|e| NodeError::Model(format!("result.json: {e}")))?;
+            std::fs::write(p, text).map_err(|source| NodeError::Io {
+                path: p.clone(),
+                source,
+            })?;
+        }
+        self.result = Some(result);
+        Ok(())
+    }
+}

@@ -1,0 +1,209 @@
+//! The wheels role: a wheel assembly ([`wheels::WheelModel`]: the emulator, or the serial
+//! driver of real wheels) behind the wire. Per tick: torque(k), the command in force (step
+//! length), `step(max(dt_k, 1e-9), torque)`, telemetry(k).
+//!
+//! [`FaultLog`] wraps the model of the `wheels` process: it names each per-wheel fault
+//! transition and, when the role ends, writes the serial backend's counters and latencies
+//! with those transitions to `RUN_DIR/wheels-serial.json` (a faulted or stopped run too).
+
+use ipc_types::{wheel_fault, GuidanceCommand, Topic, TorqueCommand, WheelTelemetry};
+use node::role::{CommandUse, Role, Tick};
+use node::NodeError;
+use wheels::{
+    WheelModel, WheelOutput, FAULT_CRC, FAULT_DRIVER_OFFLINE, FAULT_NO_REPLY, FAULT_OVERSPEED,
+    FAULT_STUCK,
+};
+
+/// Maps the model's (or driver's) per-wheel fault bits onto the wire's per-assembly bits.
+pub fn wire_fault(bits: u32) -> u32 {
+    let any = |per_wheel: &[u32; 3]| per_wheel.iter().any(|b| bits & b != 0);
+    let mut out = 0;
+    if any(&FAULT_OVERSPEED) {
+        out |= wheel_fault::OVER_SPEED;
+    }
+    if any(&FAULT_NO_REPLY) {
+        out |= wheel_fault::NO_REPLY;
+    }
+    if any(&FAULT_CRC) {
+        out |= wheel_fault::CRC;
+    }
+    if any(&FAULT_STUCK) {
+        out |= wheel_fault::STUCK;
+    }
+    if bits & FAULT_DRIVER_OFFLINE != 0 {
+        out |= wheel_fault::DRIVER_OFFLINE;
+    }
+    out
+}
+
+/// The wheels role over a model `M`.
+pub struct WheelsRole<M: WheelModel> {
+    model: M,
+}
+
+impl<M: WheelModel> WheelsRole<M> {
+    /// The role over `model`.
+    pub fn new(model: M) -> Self {
+        Self { model }
+    }
+    /// The model.
+    pub fn model(&self) -> &M {
+        &self.model
+    }
+}
+
+impl<M: WheelModel> Role for WheelsRole<M> {
+    const ID: ipc_types::Role = ipc_types::Role::Wheels;
+    const INPUT_TOPIC: Topic = Topic::TorqueCommand;
+    const OUTPUT_TOPIC: Topic = Topic::WheelTelemetry;
+    const COMMAND: CommandUse = CommandUse::InForce;
+    type Input = TorqueCommand;
+    type Output = WheelTelemetry;
+
+    fn step(
+        &mut self,
+        t: &Tick,
+        q: &TorqueCommand,
+        _cmd: Option<&GuidanceCommand>,
+        tm: &mut WheelTelemetry,
+    ) -> Result<bool, NodeError> {
+        let w: WheelOutput = self.model.step(t.step_s.max(1e-9), q.torque_b_nm);
+        tm.torque_b_nm = w.torque_b_nm;
+        tm.wheel_speed_rad_s = w.wheel_speed_rad_s;
+        tm.wheel_momentum_nms = w.wheel_momentum_nms;
+        tm.friction_nm = w.friction_nm;
+        tm.cmd_tick = t.tick;
+        tm.fault = wire_fault(w.fault_bits);
+        tm.saturated = w.saturated_mask & ipc_types::SATURATED_AXES_MASK;
+        Ok(true)
+    }
+}
+
+/// File of the serial backend's counters and latencies in the run folder (read by `rig run`).
+pub const SERIAL_STATS_FILE: &str = "wheels-serial.json";
+
+/// Most fault transitions kept for the report (later ones are counted only).
+pub const MAX_FAULT_EVENTS: usize = 256;
+
+/// A per-wheel fault bit that came or went.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct FaultEvent {
+    /// Step (tick of this run) at which the bit changed.
+    pub step: u64,
+    /// Wheel: `x`, `y`, `z`, or `all` for the driver's offline bit.
+    pub wheel: &'static str,
+    /// `over_speed`, `no_reply`, `crc`, `stuck` or `driver_offline`.
+    pub fault: &'static str,
+    /// True when the fault appeared, false when it cleared.
+    pub on: bool,
+}
+
+/// A wheel model that logs its fault transitions and, when dropped, writes the serial
+/// statistics (see the [module docs](self)).
+pub struct FaultLog {
+    inner: Box<dyn WheelModel>,
+    path: std::path::PathBuf,
+    steps: u64,
+    prev_bits: u32,
+    events: Vec<FaultEvent>,
+}
+
+impl FaultLog {
+    /// Wraps `inner`; the statistics go to `path` when dropped.
+    pub fn new(inner: Box<dyn WheelModel>, path: std::path::PathBuf) -> Self {
+        Self {
+            inner,
+            path,
+            steps: 0,
+            prev_bits: 0,
+            events: Vec::with_capacity(MAX_FAULT_EVENTS),
+        }
+    }
+
+    /// Records (and names on stderr) every per-wheel fault bit that changed. Runs only on a
+    /// change of the fault word; allocation-free (the event list has its capacity).
+    fn note_faults(&mut self, bits: u32) {
+        const AXES: [&str; 3] = ["x", "y", "z"];
+        let kinds: [(&str, [u32; 3]); 4] = [
+            ("over_speed", FAULT_OVERSPEED),
+            ("no_reply", FAULT_NO_REPLY),
+            ("crc", FAULT_CRC),
+            ("stuck", FAULT_STUCK),
+        ];
+        let changed = bits ^ self.prev_bits;
+        let mut push = |wheel: &'static str, fault: &'static str, on: bool, step: u64| {
+            tracing::warn!(
+                "wheels: wheel {wheel}: {fault} {} at tick {step}",
+                if on { "flagged" } else { "cleared" }
+            );
+            if self.events.len() < MAX_FAULT_EVENTS {
+                self.events.push(FaultEvent {
+                    step,
+                    wheel,
+                    fault,
+                    on,
+                });
+            }
+        };
+        for (name, per_wheel) in kinds {
+            for (i, b) in per_wheel.iter().enumerate() {
+                if changed & b != 0 {
+                    push(AXES[i], name, bits & b != 0, self.steps);
+                }
+            }
+        }
+        if changed & FAULT_DRIVER_OFFLINE != 0 {
+            let on = bits & FAULT_DRIVER_OFFLINE != 0;
+            push("all", "driver_offline", on, self.steps);
+        }
+        self.prev_bits = bits;
+    }
+}
+
+impl WheelModel for FaultLog {
+    fn step(&mut self, dt_s: f64, torque_request_b_nm: [f64; 3]) -> WheelOutput {
+        let out = self.inner.step(dt_s, torque_request_b_nm);
+        if out.fault_bits != self.prev_bits {
+            self.note_faults(out.fault_bits);
+        }
+        self.steps += 1;
+        out
+    }
+    fn clear_faults(&mut self) {
+        self.inner.clear_faults();
+    }
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+    fn wheel_momentum_nms(&self) -> [f64; 3] {
+        self.inner.wheel_momentum_nms()
+    }
+    fn serial_stats(&self) -> Option<wheels::driver::SerialStats> {
+        self.inner.serial_stats()
+    }
+}
+
+impl Drop for FaultLog {
+    fn drop(&mut self) {
+        let Some(stats) = self.inner.serial_stats() else {
+            return;
+        };
+        let mut v = match serde_json::to_value(&stats) {
+            Ok(v) => v,
+            Err(e) => return tracing::error!("wheels: serial statistics: {e}"),
+        };
+        if let Some(o) = v.as_object_mut() {
+            o.insert(
+                "fault_events".into(),
+                serde_json::to_value(&self.events).unwrap_or_default(),
+            );
+        }
+        let text = match serde_json::to_string_pretty(&v) {
+            Ok(t) => t,
+            Err(e) => return tracing::error!("wheels: serial statistics: {e}"),
+        };
+        if let Err(e) = std::fs::write(&self.path, text) {
+            tracing::error!("wheels: {}: {e}", self.path.display());
+        }
+    }
+}
