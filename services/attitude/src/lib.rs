@@ -356,7 +356,7 @@ pub struct Output {
 
 /// Evolving state of a [`Controller`] (serde), see [`Controller::snapshot`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct ControllerState {
+pub struct ControllerSnapshot {
     /// Previous commanded attitude (rows = commanded body axes in ECI), rate feedforward.
     pub prev_dcm_cmd: Option<[[f64; 3]; 3]>,
     /// Steps taken.
@@ -429,8 +429,8 @@ impl Controller {
 
     /// The controller's evolving state (previous `R_c` for the rate feedforward, counters),
     /// for a checkpoint.
-    pub fn snapshot(&self) -> ControllerState {
-        ControllerState {
+    pub fn save(&self) -> ControllerSnapshot {
+        ControllerSnapshot {
             prev_dcm_cmd: self.prev_dcm_cmd.map(|m| {
                 [
                     [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
@@ -445,7 +445,7 @@ impl Controller {
     }
 
     /// Continues from a [`Self::snapshot`].
-    pub fn restore(&mut self, st: &ControllerState) {
+    pub fn restore(&mut self, st: &ControllerSnapshot) {
         self.prev_dcm_cmd = st.prev_dcm_cmd.map(|r| {
             Matrix3::new(
                 r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],

@@ -249,7 +249,7 @@ pub enum OnlineError {
 
 /// Serializable state of the online guidance (for checkpoints).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct OnlineState {
+pub struct GuidanceSnapshot {
     /// Next interval index.
     pub k: u64,
     /// τ at the next sampling time.
@@ -294,13 +294,13 @@ pub struct OnlineGuidance {
     /// The offline tables (nominal t_f* of the mission, fine-phase rule).
     base: Arc<GuidanceTables>,
     cfg: OnlineConfig,
-    state: OnlineState,
+    state: GuidanceSnapshot,
 }
 
 impl OnlineGuidance {
     /// A guidance at t = 0, τ = 0, δμ₀ = 0.
     pub fn new(tables: Arc<GuidanceTables>, cfg: OnlineConfig) -> Self {
-        let state = OnlineState {
+        let state = GuidanceSnapshot {
             k: 0,
             tau_next: 0.0,
             t_next_s: 0.0,
@@ -329,10 +329,10 @@ impl OnlineGuidance {
 
     /// Restores a checkpointed state (re-computing the plan in force, deterministically,
     /// when the state was taken after a re-plan).
-    pub fn with_state(
+    pub fn restore(
         tables: Arc<GuidanceTables>,
         cfg: OnlineConfig,
-        state: OnlineState,
+        state: GuidanceSnapshot,
     ) -> Result<Self, OnlineError> {
         let mut g = Self {
             base: tables.clone(),
@@ -468,8 +468,13 @@ impl OnlineGuidance {
         st.mass_prev_kg = mass_kg;
     }
 
+    /// Saves the guidance state, for [`Self::restore`] (the whole state: it is small).
+    pub fn save(&self) -> GuidanceSnapshot {
+        self.state
+    }
+
     /// Current sampling state.
-    pub fn state(&self) -> &OnlineState {
+    pub fn state(&self) -> &GuidanceSnapshot {
         &self.state
     }
 

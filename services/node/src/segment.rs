@@ -6,9 +6,9 @@
 //! |---|---|---|
 //! | `segment.tick` | the first tick of the segment | every role (also `RunControl::tick_start`) |
 //! | `segment.cmd` | the guidance command in force at that tick ([`CommandSnapshot`]) | plant, attitude, wheels |
-//! | `segment.plant` | `plant::PlantCheckpoint` | plant |
-//! | `segment.guidance` | `guidance::online::OnlineState` | guidance |
-//! | `segment.attitude` | `attitude::ControllerState` | attitude |
+//! | `segment.plant` | `plant::PlantSnapshot` | plant |
+//! | `segment.guidance` | `guidance::online::GuidanceSnapshot` | guidance |
+//! | `segment.attitude` | `attitude::ControllerSnapshot` | attitude |
 //! | `segment.wheels` | `wheels::WheelsSnapshot` | wheels |
 //!
 //! TOML carries every `f64` exactly (the rig checks the role file reads back equal), so a

@@ -32,7 +32,7 @@
 //!   the guidance's final time with a partial last step.
 //! - The mass equation depends on time only and is evaluated in closed form rather than
 //!   integrated (no accumulated rounding bias; see [`Plant::step`]).
-//! - [`PlantCheckpoint`] carries what a plant needs to continue bit for bit.
+//! - [`PlantSnapshot`] carries what a plant needs to continue bit for bit.
 //! - The inertia follows eq. 49 in time with the paper's printed rates; these make `I_x`
 //!   vanish at t ≈ 35.4 d (see [`InertiaConfig`]): the step then fails with
 //!   [`PlantError::InertiaNotPositive`] rather than integrate nonsense.
@@ -219,7 +219,7 @@ pub struct Plant {
 /// continues too, but its mass re-anchors (see [`Plant::step`]) and its ξ restarts on the
 /// principal branch.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct PlantCheckpoint {
+pub struct PlantSnapshot {
     /// The state.
     pub state: PlantState,
     /// Thrust on.
@@ -264,8 +264,8 @@ impl Plant {
         })
     }
 
-    /// Rebuilds a plant that continues bit for bit from `ckpt` (see [`Plant::checkpoint`]).
-    pub fn from_checkpoint(cfg: &PlantConfig, ckpt: &PlantCheckpoint) -> Result<Plant, PlantError> {
+    /// Rebuilds a plant that continues bit for bit from `ckpt` (see [`Plant::save`]).
+    pub fn restore(cfg: &PlantConfig, ckpt: &PlantSnapshot) -> Result<Plant, PlantError> {
         let mut p = Plant::new(cfg, ckpt.state)?;
         if !(ckpt.mass_anchor_t_s.is_finite() && ckpt.mass_anchor_t_s <= ckpt.state.t_s) {
             return Err(PlantError::InvalidState {
@@ -289,9 +289,9 @@ impl Plant {
         Ok(p)
     }
 
-    /// Everything needed to continue bit for bit ([`Plant::from_checkpoint`]).
-    pub fn checkpoint(&self) -> PlantCheckpoint {
-        PlantCheckpoint {
+    /// Everything needed to continue bit for bit ([`Plant::restore`]).
+    pub fn save(&self) -> PlantSnapshot {
+        PlantSnapshot {
             state: self.state,
             thrust_on: self.thrust_on,
             pointing: self.pointing,

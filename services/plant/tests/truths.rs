@@ -459,8 +459,8 @@ fn deterministic_and_cache_transparent() {
         let tq = [1e-3 * (k as f64 * 0.1).sin(), 0.0, 2e-4];
         a.step(1.0, tq, [0.0; 3]).unwrap();
         b.step(1.0, tq, [0.0; 3]).unwrap();
-        let ck = c.checkpoint();
-        c = Plant::from_checkpoint(&cfg, &ck).unwrap();
+        let ck = c.save();
+        c = Plant::restore(&cfg, &ck).unwrap();
         c.step(1.0, tq, [0.0; 3]).unwrap();
         let s = *d.state();
         d = Plant::new(&cfg, s).unwrap();
@@ -843,7 +843,7 @@ fn coasting_keeps_mass_and_thrust_resumes_from_it() {
     let want = m_cut - q * (p.state().t_s - t_on);
     assert!((p.state().mass_kg / want - 1.0).abs() < MASS_REL_TOL);
     // The checkpoint round-trips through serde and carries the anchor.
-    let ck = p.checkpoint();
+    let ck = p.save();
     assert_eq!(ck.mass_anchor_t_s, t_on);
     assert_eq!(ck.mass_anchor_kg, m_cut);
 }

@@ -111,11 +111,11 @@ pub fn closed_loop(sc: &Scenario, tables: Arc<GuidanceTables>) -> anyhow::Result
 }
 
 /// The in-process run of a scenario continued from a checkpoint of an earlier run of it.
-pub fn closed_loop_from(
+pub fn closed_loop_restored(
     sc: &Scenario,
     tables: Arc<GuidanceTables>,
     c: &LoopCheckpoint,
 ) -> anyhow::Result<ClosedLoop> {
     let s = sections(sc, &tables, Path::new(""));
-    ClosedLoop::from_checkpoint(&s, tables, c)
+    ClosedLoop::restore(&s, tables, c)
 }

@@ -153,11 +153,11 @@ pub struct SegmentOut {
     /// The command in force at that tick.
     pub cmd: node::segment::CommandSnapshot,
     /// Truth plant.
-    pub plant: plant::PlantCheckpoint,
+    pub plant: plant::PlantSnapshot,
     /// Online guidance.
-    pub guidance: guidance::online::OnlineState,
+    pub guidance: guidance::online::GuidanceSnapshot,
     /// Attitude controller.
-    pub attitude: attitude::ControllerState,
+    pub attitude: attitude::ControllerSnapshot,
     /// Wheels.
     pub wheels: wheels::WheelsSnapshot,
 }

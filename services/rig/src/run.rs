@@ -163,7 +163,7 @@ pub fn run(
         .unwrap_or_else(|| default_run_dir(file));
     let mut sink = FolderSink::create(&dir, &sc)?;
     let mut lp = match from {
-        Some(p) => closed_loop::closed_loop_from(&sc, tables, &LoopCheckpoint::read(p)?)?,
+        Some(p) => closed_loop::closed_loop_restored(&sc, tables, &LoopCheckpoint::read(p)?)?,
         None => closed_loop::closed_loop(&sc, tables)?,
     };
     let result = lp.run(&mut sink)?;

@@ -91,7 +91,7 @@ fn segment_from_checkpoint_is_bit_identical() {
     // The first sampling time at or beyond 0.995: within one 2-hour interval (Δτ ≈ 0.00166).
     assert!(back.guidance.tau_next >= 0.995 && back.guidance.tau_next < 0.995 + 7200.0 / 4.3e6);
     let sc = gp();
-    let seg = closed_loop::closed_loop_from(&sc, tables_for(&sc), &back)
+    let seg = closed_loop::closed_loop_restored(&sc, tables_for(&sc), &back)
         .unwrap()
         .run(&mut NullSink)
         .unwrap();
@@ -400,7 +400,7 @@ fn thrust_estimate_absorbs_an_end_game_thrust_level_error() {
     let ck = sink.0.expect("checkpoint");
     assert!(ck.guidance.replans > 0, "{:?}", ck.guidance);
     assert!(ck.guidance.accel_est_m_s2 > 0.0);
-    let seg = closed_loop::closed_loop_from(&sc, tables_for(&sc), &ck)
+    let seg = closed_loop::closed_loop_restored(&sc, tables_for(&sc), &ck)
         .unwrap()
         .run(&mut NullSink)
         .unwrap();

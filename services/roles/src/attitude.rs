@@ -2,7 +2,7 @@
 //! 35–37, 41–42) behind the wire. Per tick: state(k), the command in force (awaited when
 //! due), `(α, β) = cmd.angles_at(t_k)`, one controller step, torque(k).
 
-use attitude::{AttitudeConfig, AttitudeInput, Controller, ControllerState};
+use attitude::{AttitudeConfig, AttitudeInput, Controller, ControllerSnapshot};
 use ipc_types::{GuidanceCommand, PlantState, Topic, TorqueCommand};
 use nalgebra::{Matrix3, Vector3};
 use node::role::{CommandUse, Role, Tick};
@@ -27,7 +27,7 @@ pub struct AttitudeRole {
 
 impl AttitudeRole {
     /// The role at the start, or restored from `snapshot`.
-    pub fn new(cfg: AttitudeConfig, snapshot: Option<&ControllerState>) -> Result<Self, NodeError> {
+    pub fn new(cfg: AttitudeConfig, snapshot: Option<&ControllerSnapshot>) -> Result<Self, NodeError> {
         let mut controller = Controller::new(cfg).map_err(crate::model_err)?;
         if let Some(s) = snapshot {
             controller.restore(s);
@@ -37,13 +37,13 @@ impl AttitudeRole {
 
     /// The role of the `attitude` process.
     pub fn from_role_file(file: &RoleFile) -> Result<Self, NodeError> {
-        let snap = node::segment::part::<ControllerState>(file, "attitude")?;
+        let snap = node::segment::part::<ControllerSnapshot>(file, "attitude")?;
         Self::new(file.section("attitude")?, snap.as_ref())
     }
 
     /// Saves the controller (for a checkpoint).
-    pub fn save(&self) -> ControllerState {
-        self.controller.snapshot()
+    pub fn save(&self) -> ControllerSnapshot {
+        self.controller.save()
     }
 }
 

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use guidance::online::{OnlineGuidance, OnlineState, UpdateInfo};
+use guidance::online::{OnlineGuidance, GuidanceSnapshot, UpdateInfo};
 use guidance::tables::{self, CacheOutcome, GuidanceTables};
 use ipc_types::{GuidanceCommand, PlantState, Topic};
 use node::role::{CommandUse, InputUse, Role, Tick};
@@ -34,10 +34,10 @@ impl GuidanceRole {
     pub fn new(
         tables: Arc<GuidanceTables>,
         sec: &GuidanceSection,
-        snapshot: Option<OnlineState>,
+        snapshot: Option<GuidanceSnapshot>,
     ) -> Result<Self, NodeError> {
         let g = match snapshot {
-            Some(st) => OnlineGuidance::with_state(tables, sec.online, st)
+            Some(st) => OnlineGuidance::restore(tables, sec.online, st)
                 .map_err(|e| NodeError::Model(format!("guidance segment state: {e}")))?,
             None => OnlineGuidance::new(tables, sec.online),
         };
@@ -65,7 +65,7 @@ impl GuidanceRole {
                 reason.map(|r| format!(" ({r})")).unwrap_or_default()
             );
         }
-        let snap = node::segment::part::<OnlineState>(file, "guidance")?;
+        let snap = node::segment::part::<GuidanceSnapshot>(file, "guidance")?;
         let mut r = Self::new(Arc::new(t), &sec, snap)?;
         r.log = Some(RowFile::append(&run.run_dir.join("guidance.csv"))?);
         Ok(r)
@@ -82,8 +82,8 @@ impl GuidanceRole {
     }
 
     /// Saves the guidance state (for a checkpoint).
-    pub fn save(&self) -> OnlineState {
-        *self.g.state()
+    pub fn save(&self) -> GuidanceSnapshot {
+        self.g.save()
     }
 }
 

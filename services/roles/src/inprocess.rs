@@ -18,13 +18,13 @@
 use std::sync::Arc;
 
 use anyhow::{bail, Context};
-use attitude::ControllerState;
-use guidance::online::OnlineState;
+use attitude::ControllerSnapshot;
+use guidance::online::GuidanceSnapshot;
 use guidance::tables::GuidanceTables;
 use ipc_types::{GuidanceCommand, Header, PlantState, TorqueCommand, WheelTelemetry};
 use node::role::{Role, RunEnd, Tick};
 use node::segment::CommandSnapshot;
-use plant::PlantCheckpoint;
+use plant::PlantSnapshot;
 use serde::{Deserialize, Serialize};
 use wheels::{Wheels, WheelsSnapshot};
 
@@ -50,13 +50,13 @@ pub struct LoopCheckpoint {
     /// Next tick index.
     pub tick: u64,
     /// Truth plant.
-    pub plant: PlantCheckpoint,
+    pub plant: PlantSnapshot,
     /// Online guidance.
-    pub guidance: OnlineState,
+    pub guidance: GuidanceSnapshot,
     /// The command in force.
     pub cmd: CommandSnapshot,
     /// Attitude controller.
-    pub controller: ControllerState,
+    pub controller: ControllerSnapshot,
     /// Wheels.
     pub wheels: WheelsSnapshot,
 }
@@ -130,7 +130,7 @@ impl InProcess {
     }
 
     /// The run of `sections` continued from `c` (a segment of a longer run).
-    pub fn from_checkpoint(
+    pub fn restore(
         s: &Sections,
         tables: Arc<GuidanceTables>,
         c: &LoopCheckpoint,
@@ -172,7 +172,7 @@ impl InProcess {
     }
 
     /// The run at the start of its next tick.
-    pub fn checkpoint(&self) -> LoopCheckpoint {
+    pub fn save(&self) -> LoopCheckpoint {
         LoopCheckpoint {
             version: CHECKPOINT_VERSION,
             tables_key: self.tables_key,
@@ -181,7 +181,7 @@ impl InProcess {
             guidance: self.guidance.save(),
             cmd: CommandSnapshot::of(&self.cmd),
             controller: self.attitude.save(),
-            wheels: self.wheels.model().snapshot(),
+            wheels: self.wheels.model().save(),
         }
     }
 
@@ -203,7 +203,7 @@ impl InProcess {
                 && self.guidance.model().state().tau_next >= self.checkpoint_tau
             {
                 self.checkpoint_done = true;
-                sink.checkpoint(&self.checkpoint())?;
+                sink.checkpoint(&self.save())?;
             }
             let stamp = |h: &mut Header, seq: &mut u64| {
                 *h = Header::new(k, t, 0, *seq);

@@ -17,7 +17,7 @@ use ipc_types::{plant_flags, GuidanceCommand, PlantState as WireState, Topic, Wh
 use nalgebra::Matrix3;
 use node::role::{CommandUse, Role, RunEnd, Tick};
 use node::{NodeError, RoleFile, RunSection};
-use plant::{Navigation, Plant, PlantCheckpoint};
+use plant::{Navigation, Plant, PlantSnapshot};
 
 use crate::record::{record_row, RowFile, TickRecord};
 use crate::result::{RunFigures, RunResult};
@@ -55,10 +55,10 @@ impl PlantRole {
     pub fn new(
         sec: &PlantSection,
         run: &RunSection,
-        snapshot: Option<&PlantCheckpoint>,
+        snapshot: Option<&PlantSnapshot>,
     ) -> Result<Self, NodeError> {
         let plant = match snapshot {
-            Some(s) => Plant::from_checkpoint(&sec.config, s),
+            Some(s) => Plant::restore(&sec.config, s),
             None => Plant::new(&sec.config, sec.initial),
         }
         .map_err(crate::model_err)?;
@@ -82,7 +82,7 @@ impl PlantRole {
     /// records appended to the run folder's `records.csv`, its result to `result.json`.
     pub fn from_role_file(file: &RoleFile, run: &RunSection) -> Result<Self, NodeError> {
         let sec: PlantSection = file.section("plant")?;
-        let snap = node::segment::part::<PlantCheckpoint>(file, "plant")?;
+        let snap = node::segment::part::<PlantSnapshot>(file, "plant")?;
         let mut r = Self::new(&sec, run, snap.as_ref())?;
         r.records = Some(RowFile::append(&run.run_dir.join("records.csv"))?);
         r.result_path = Some(run.run_dir.join("result.json"));
@@ -105,8 +105,8 @@ impl PlantRole {
     }
 
     /// Saves the model (for a checkpoint).
-    pub fn save(&self) -> PlantCheckpoint {
-        self.plant.checkpoint()
+    pub fn save(&self) -> PlantSnapshot {
+        self.plant.save()
     }
 }
 

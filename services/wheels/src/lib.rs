@@ -55,7 +55,7 @@ pub mod serial;
 pub mod sim;
 
 pub use ideal::{IdealConfig, IdealWheels};
-pub use realistic::{RealisticConfig, RealisticState, RealisticWheels, DELAY_CAPACITY};
+pub use realistic::{RealisticConfig, RealisticSnapshot, RealisticWheels, DELAY_CAPACITY};
 
 use serde::{Deserialize, Serialize};
 
@@ -247,15 +247,15 @@ pub enum WheelsSnapshot {
     /// The ideal model has no state.
     Ideal,
     /// The realistic model's state.
-    Realistic(RealisticState),
+    Realistic(RealisticSnapshot),
 }
 
 impl Wheels {
     /// The model's evolving state.
-    pub fn snapshot(&self) -> WheelsSnapshot {
+    pub fn save(&self) -> WheelsSnapshot {
         match self {
             Wheels::Ideal(_) => WheelsSnapshot::Ideal,
-            Wheels::Realistic(w) => WheelsSnapshot::Realistic(w.snapshot()),
+            Wheels::Realistic(w) => WheelsSnapshot::Realistic(w.save()),
         }
     }
 

@@ -161,7 +161,7 @@ impl RealisticConfig {
 
 /// The evolving state of [`RealisticWheels`] (serde), see [`RealisticWheels::snapshot`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RealisticState {
+pub struct RealisticSnapshot {
     /// [rad/s] wheel speeds.
     pub omega_rad_s: [f64; N_WHEELS],
     /// [N m] first-order lag states.
@@ -235,8 +235,8 @@ impl RealisticWheels {
 
     /// Everything that evolves (speeds, lag, command in flight, latched faults), for a
     /// checkpoint; [`Self::restore`] continues bit for bit.
-    pub fn snapshot(&self) -> RealisticState {
-        RealisticState {
+    pub fn save(&self) -> RealisticSnapshot {
+        RealisticSnapshot {
             omega_rad_s: self.omega_rad_s,
             lag_nm: self.lag_nm,
             active_cmd_nm: self.active_cmd_nm,
@@ -249,7 +249,7 @@ impl RealisticWheels {
     }
 
     /// Rebuilds a model from its configuration and a [`Self::snapshot`].
-    pub fn restore(config: RealisticConfig, st: &RealisticState) -> Result<Self, WheelsError> {
+    pub fn restore(config: RealisticConfig, st: &RealisticSnapshot) -> Result<Self, WheelsError> {
         let mut w = Self::new(config)?;
         if st.pending_s.len() != DELAY_CAPACITY || st.pending_cmd.len() != DELAY_CAPACITY {
             return Err(WheelsError::InvalidConfig {
