@@ -217,34 +217,21 @@ impl<const N: usize> Dopri5<N> {
 }
 
 /// One classical fixed RK4 step of size `h` (used for the linear neighboring system, whose
-/// step grid is fixed by the command samples).
+/// step grid is fixed by the command samples): the shared [`numerics::rk4_step`] with the
+/// sum order `k1 + 2 k2 + 2 k3 + k4` this integrator has always used.
 pub fn rk4_step<const N: usize, F: FnMut(f64, &[f64; N], &mut [f64; N])>(
     f: &mut F,
     t: f64,
     y: &mut [f64; N],
     h: f64,
 ) {
-    let mut k1 = [0.0; N];
-    let mut k2 = [0.0; N];
-    let mut k3 = [0.0; N];
-    let mut k4 = [0.0; N];
-    let mut tmp = [0.0; N];
-    f(t, y, &mut k1);
-    for i in 0..N {
-        tmp[i] = y[i] + 0.5 * h * k1[i];
-    }
-    f(t + 0.5 * h, &tmp, &mut k2);
-    for i in 0..N {
-        tmp[i] = y[i] + 0.5 * h * k2[i];
-    }
-    f(t + 0.5 * h, &tmp, &mut k3);
-    for i in 0..N {
-        tmp[i] = y[i] + h * k3[i];
-    }
-    f(t + h, &tmp, &mut k4);
-    for i in 0..N {
-        y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-    }
+    numerics::rk4_step(
+        &mut |_stage, ts, ys: &[f64; N], dy: &mut [f64; N]| f(ts, ys, dy),
+        t,
+        y,
+        h,
+        numerics::Rk4Sum::Sequential,
+    );
 }
 
 #[cfg(test)]

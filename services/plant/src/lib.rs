@@ -819,9 +819,40 @@ impl Model {
     }
 
     /// One classical RK4 step of length `h` from `x` with the environment at the start,
-    /// middle and end of the step.
+    /// middle and end of the step (the shared step, picking the sample by stage index; the
+    /// sum order `k1 + 2 (k2 + k3) + k4` is the one this model has always used).
     #[inline]
     fn rk4(&self, x: &Packed, h: f64, e0: &Env, em: &Env, e1: &Env, u: &Inputs) -> Packed {
+        let env = [e0, em, em, e1];
+        let mut y = *x;
+        numerics::rk4_step(
+            &mut |stage, _t, xs: &Packed, d: &mut Packed| *d = self.derivative(env[stage], xs, u),
+            0.0,
+            &mut y,
+            h,
+            numerics::Rk4Sum::Paired,
+        );
+        y
+    }
+}
+
+#[cfg(test)]
+mod rk4_tests {
+    //! Truth: a frozen copy of this model's RK4 step as it was before it moved onto the
+    //! shared `numerics::rk4_step`, compared bit for bit on random states.
+
+    use super::*;
+
+    /// The former `Model::rk4`, verbatim.
+    fn frozen_rk4(
+        m: &Model,
+        x: &Packed,
+        h: f64,
+        e0: &Env,
+        em: &Env,
+        e1: &Env,
+        u: &Inputs,
+    ) -> Packed {
         let axpy = |k: &Packed, s: f64| {
             let mut y = [0.0; N];
             for i in 0..N {
@@ -829,15 +860,78 @@ impl Model {
             }
             y
         };
-        let k1 = self.derivative(e0, x, u);
-        let k2 = self.derivative(em, &axpy(&k1, 0.5 * h), u);
-        let k3 = self.derivative(em, &axpy(&k2, 0.5 * h), u);
-        let k4 = self.derivative(e1, &axpy(&k3, h), u);
+        let k1 = m.derivative(e0, x, u);
+        let k2 = m.derivative(em, &axpy(&k1, 0.5 * h), u);
+        let k3 = m.derivative(em, &axpy(&k2, 0.5 * h), u);
+        let k4 = m.derivative(e1, &axpy(&k3, h), u);
         let h6 = h / 6.0;
         let mut y = [0.0; N];
         for i in 0..N {
             y[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
         }
         y
+    }
+
+    /// Uniform in [lo, hi) from a splitmix64 sequence.
+    fn uniform(s: &mut u64, lo: f64, hi: f64) -> f64 {
+        *s = s.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = *s;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        lo + (hi - lo) * ((z >> 11) as f64 / (1u64 << 53) as f64)
+    }
+
+    #[test]
+    fn rk4_is_the_former_step_bit_for_bit() {
+        let cfg = PlantConfig {
+            gravity_gradient: true,
+            ..PlantConfig::default()
+        };
+        let model = Model::new(&cfg);
+        let mut s = 0x0bad_5eed_u64;
+        for k in 0..5_000 {
+            let mut x = [0.0; N];
+            for i in 0..3 {
+                x[IR + i] = uniform(&mut s, -4.2e7, 4.2e7);
+                x[IV + i] = uniform(&mut s, -8e3, 8e3);
+                x[IW + i] = uniform(&mut s, -1e-2, 1e-2);
+            }
+            x[IR + 2] += 7.0e6; // keep clear of the origin
+            x[IM] = uniform(&mut s, 500.0, 1_500.0);
+            for v in &mut x[IQ..IQ + 9] {
+                *v = uniform(&mut s, -1.0, 1.0);
+            }
+            orthonormalize_packed(&mut x);
+            let t0 = uniform(&mut s, 0.0, 4.4e6);
+            let h = uniform(&mut s, 0.01, 120.0);
+            let (e0, em, e1) = (model.env(t0), model.env(t0 + 0.5 * h), model.env(t0 + h));
+            let u = Inputs {
+                torque_b_nm: [
+                    uniform(&mut s, -0.1, 0.1),
+                    uniform(&mut s, -0.1, 0.1),
+                    uniform(&mut s, -0.1, 0.1),
+                ],
+                h_wheel_b_nms: [
+                    uniform(&mut s, -5.0, 5.0),
+                    uniform(&mut s, -5.0, 5.0),
+                    uniform(&mut s, -5.0, 5.0),
+                ],
+                thrust_on: k % 4 != 0,
+                pointing_local: (k % 2 == 0).then(|| {
+                    let (a, b) = (uniform(&mut s, -3.0, 3.0), uniform(&mut s, -1.5, 1.5));
+                    [b.cos() * a.sin(), b.cos() * a.cos(), b.sin()]
+                }),
+                mass_on_kg: x[IM],
+                p_on_m_s: e0.p_m_s,
+            };
+            let want = frozen_rk4(&model, &x, h, &e0, &em, &e1, &u);
+            let got = model.rk4(&x, h, &e0, &em, &e1, &u);
+            assert_eq!(
+                got.map(f64::to_bits),
+                want.map(f64::to_bits),
+                "case {k}: x {x:?} h {h}"
+            );
+        }
     }
 }
