@@ -116,6 +116,10 @@ pub const SCHEMA_SALT: &str = "alt-schema";
 pub const SCHEMA_SALT: &str = "";
 
 /// FNV-1a over `bytes`, continuing from `hash` (start with [`FNV_OFFSET_BASIS`]).
+///
+/// The workspace's one FNV-1a implementation: the schema hash, the role-file hash, the
+/// guidance table key, checksum and mission hash all call it (their values are persisted
+/// or compared across processes, so the function must never change).
 pub const fn fnv1a64(mut hash: u64, bytes: &[u8]) -> u64 {
     let mut i = 0;
     while i < bytes.len() {
@@ -239,7 +243,8 @@ const _: () = {
 #[cfg(test)]
 mod tests {
     //! Truth: the published FNV-1a 64-bit test vectors (Fowler/Noll/Vo reference
-    //! `test_fnv.c`: "" → cbf29ce484222325, "a" → af63dc4c8601ec8c, "foobar" → 85944171f73967e8),
+    //! `test_fnv.c`: "" → cbf29ce484222325, "a" → af63dc4c8601ec8c, "b" → af63df4c8601f1a5,
+    //! "foo" → dcb27518fed9d577, "fooba" → cac165afa2fef40a, "foobar" → 85944171f73967e8),
     //! and the hash's definition (any change of an input must change it).
 
     use super::*;
@@ -248,6 +253,9 @@ mod tests {
     fn fnv1a64_matches_reference_vectors() {
         assert_eq!(fnv1a64(FNV_OFFSET_BASIS, b""), 0xcbf2_9ce4_8422_2325);
         assert_eq!(fnv1a64(FNV_OFFSET_BASIS, b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(fnv1a64(FNV_OFFSET_BASIS, b"b"), 0xaf63_df4c_8601_f1a5);
+        assert_eq!(fnv1a64(FNV_OFFSET_BASIS, b"foo"), 0xdcb2_7518_fed9_d577);
+        assert_eq!(fnv1a64(FNV_OFFSET_BASIS, b"fooba"), 0xcac1_65af_a2fe_f40a);
         assert_eq!(fnv1a64(FNV_OFFSET_BASIS, b"foobar"), 0x8594_4171_f739_67e8);
         // Streaming equals one shot.
         assert_eq!(

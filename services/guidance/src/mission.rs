@@ -2,6 +2,7 @@
 //! works in (DU = R_LEO, TU = √(DU³/μ), so μ = 1).
 
 use frames::consts;
+use ipc_types::schema::{fnv1a64_u64, FNV_OFFSET_BASIS};
 use serde::{Deserialize, Serialize};
 
 use crate::dynamics::Model;
@@ -112,7 +113,7 @@ impl MissionParams {
     /// Stable 64-bit hash of every parameter (FNV-1a over the IEEE bit patterns), the key
     /// of the gain-table cache.
     pub fn hash(&self) -> u64 {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut h = FNV_OFFSET_BASIS;
         for v in [
             self.mu_m3_s2,
             self.n0_m_s2,
@@ -121,10 +122,7 @@ impl MissionParams {
             self.leo_altitude_m,
             self.r_geo_m,
         ] {
-            for b in v.to_bits().to_le_bytes() {
-                h ^= b as u64;
-                h = h.wrapping_mul(0x0000_0100_0000_01b3);
-            }
+            h = fnv1a64_u64(h, v.to_bits());
         }
         h
     }

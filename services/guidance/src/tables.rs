@@ -12,6 +12,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use ipc_types::schema::{fnv1a64, FNV_OFFSET_BASIS};
 use nalgebra::{SymmetricEigen, Vector6};
 use serde::{Deserialize, Serialize};
 
@@ -143,15 +144,6 @@ pub struct NominalPoint {
     pub u: [f64; 2],
 }
 
-fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
-}
-
 /// Cache key of a mission + solver settings + format version.
 pub fn cache_key(params: &MissionParams, options: &TableOptions) -> u64 {
     let mut bytes = Vec::with_capacity(64);
@@ -161,7 +153,7 @@ pub fn cache_key(params: &MissionParams, options: &TableOptions) -> u64 {
         bytes.extend_from_slice(&v.to_bits().to_le_bytes());
     }
     bytes.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-    fnv1a(&bytes)
+    fnv1a64(FNV_OFFSET_BASIS, &bytes)
 }
 
 /// Work limits of a shooting solve ([`GuidanceTables::compute_from_limited`]).
@@ -418,7 +410,7 @@ impl GuidanceTables {
         out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
         out.extend_from_slice(&cache_key(&self.params, &self.options).to_le_bytes());
         out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        out.extend_from_slice(&fnv1a(&payload).to_le_bytes());
+        out.extend_from_slice(&fnv1a64(FNV_OFFSET_BASIS, &payload).to_le_bytes());
         out.extend_from_slice(&payload);
         out
     }
@@ -457,7 +449,7 @@ impl GuidanceTables {
                 payload.len()
             )));
         }
-        if fnv1a(payload) != sum {
+        if fnv1a64(FNV_OFFSET_BASIS, payload) != sum {
             return Err(invalid("corrupt table: checksum mismatch".into()));
         }
         let t: Self =
@@ -536,4 +528,80 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TableError> {
     f.sync_all().map_err(io)?;
     fs::rename(&tmp, path).map_err(io)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod key_tests {
+    //! Truth: the former local FNV-1a copies of this crate (frozen here) and the key of the
+    //! default mission with the default settings, `4cc999d2ae829252`, the name of the GP
+    //! scenario's table file before the copies were replaced; it was also reproduced from
+    //! the FNV-1a definition outside Rust.
+
+    use super::*;
+
+    /// The former `tables::fnv1a`, verbatim.
+    fn frozen_fnv1a(bytes: &[u8]) -> u64 {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for &b in bytes {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        h
+    }
+
+    /// The former `MissionParams::hash`, verbatim.
+    fn frozen_mission_hash(p: &MissionParams) -> u64 {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for v in [
+            p.mu_m3_s2,
+            p.n0_m_s2,
+            p.c_m_s,
+            p.r_earth_m,
+            p.leo_altitude_m,
+            p.r_geo_m,
+        ] {
+            for b in v.to_bits().to_le_bytes() {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+        h
+    }
+
+    #[test]
+    fn default_keys_are_unchanged() {
+        let p = MissionParams::default();
+        assert_eq!(p.hash(), 0x6859_ebd0_d7bd_3066);
+        assert_eq!(
+            cache_key(&p, &TableOptions::default()),
+            0x4cc9_99d2_ae82_9252
+        );
+    }
+
+    #[test]
+    fn canonical_hash_equals_the_former_copies() {
+        let mut s: u64 = 1;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            s
+        };
+        for len in 0..300 {
+            let bytes: Vec<u8> = (0..len).map(|_| (next() >> 56) as u8).collect();
+            assert_eq!(fnv1a64(FNV_OFFSET_BASIS, &bytes), frozen_fnv1a(&bytes));
+        }
+        for _ in 0..300 {
+            let mut v = || f64::from_bits(next());
+            let p = MissionParams {
+                mu_m3_s2: v(),
+                n0_m_s2: v(),
+                c_m_s: v(),
+                r_earth_m: v(),
+                leo_altitude_m: v(),
+                r_geo_m: v(),
+            };
+            assert_eq!(p.hash(), frozen_mission_hash(&p));
+        }
+    }
 }
