@@ -61,13 +61,26 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    init_tracing();
     match parse_args().and_then(run) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("ring: {e}");
+            tracing::error!("ring: {e}");
             ExitCode::FAILURE
         }
     }
+}
+
+/// Diagnostics go to stderr through `tracing`, filtered by `RUST_LOG` (default `info`).
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .without_time()
+        .init();
 }
 
 fn run(args: Args) -> Result<(), BoxError> {
@@ -146,7 +159,7 @@ fn driver(args: &Args) -> Result<(), BoxError> {
     }
     for t in threads {
         if let Ok(Err(e)) = t.join() {
-            eprintln!("ring: role thread: {e}");
+            tracing::error!("ring: role thread: {e}");
         }
     }
     cleanup_shm(&prefix);

@@ -15,6 +15,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 fn main() -> ExitCode {
+    init_tracing();
     let mut args = std::env::args().skip(1);
     let prefix = args.next().unwrap_or_else(|| "probe_".to_string());
     let hold_s: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(0);
@@ -34,8 +35,20 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("refused: {e}");
+            tracing::error!("refused: {e}");
             ExitCode::from(2)
         }
     }
+}
+
+/// Diagnostics go to stderr through `tracing`, filtered by `RUST_LOG` (default `info`).
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .without_time()
+        .init();
 }

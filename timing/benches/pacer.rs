@@ -30,17 +30,30 @@ struct Args {
 }
 
 fn main() {
+    init_tracing();
     let args = match parse_args() {
         Ok(a) => a,
         Err(e) => {
-            eprintln!("pacer bench: {e}");
+            tracing::error!("pacer bench: {e}");
             std::process::exit(2);
         }
     };
     if let Err(e) = run(&args) {
-        eprintln!("pacer bench: {e}");
+        tracing::error!("pacer bench: {e}");
         std::process::exit(1);
     }
+}
+
+/// Diagnostics go to stderr through `tracing`, filtered by `RUST_LOG` (default `info`).
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .without_time()
+        .init();
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -57,7 +70,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let hlog = args.hlog.clone();
     let report = std::thread::spawn(move || -> Result<TimingReport, String> {
         for w in rt::apply(&rt_settings) {
-            eprintln!("warning: {w}");
+            tracing::warn!("{w}");
         }
         if !default_slack {
             set_timer_slack_ns(1).map_err(|e| e.to_string())?;
@@ -89,7 +102,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             .map_err(|e| e.to_string())?;
         if let Some(path) = hlog {
             std::fs::write(&path, log.as_bytes()).map_err(|e| format!("{path}: {e}"))?;
-            eprintln!("interval log written to {path}");
+            tracing::info!("interval log written to {path}");
         }
         Ok(TimingReport::from_stats(&stats, &[]))
     })

@@ -370,7 +370,8 @@ mod tests {
             worst = worst.max(s.atan2(c).to_degrees());
             k += 1;
         }
-        eprintln!("moon linear model: worst angle over 60 d = {worst:.6}°");
+        let _ = tracing_subscriber::fmt().with_test_writer().try_init();
+        tracing::info!("moon linear model: worst angle over 60 d = {worst:.6}°");
         assert!(worst < LINEAR_MOON_TOL_DEG, "worst {worst}°");
     }
 

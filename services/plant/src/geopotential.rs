@@ -481,7 +481,8 @@ mod tests {
                 );
             }
         }
-        eprintln!("geopotential gradient vs FD of eq. 17: worst relative error {worst:e}");
+        let _ = tracing_subscriber::fmt().with_test_writer().try_init();
+        tracing::info!("geopotential gradient vs FD of eq. 17: worst relative error {worst:e}");
     }
 
     #[test]

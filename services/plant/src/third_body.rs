@@ -91,7 +91,10 @@ mod tests {
                 assert!(e < MISSION_REL_TOL, "{r:?}: {e:e}");
             }
         }
-        eprintln!("Battin–Giorgi vs direct difference, mission geometries: worst rel {worst:e}");
+        let _ = tracing_subscriber::fmt().with_test_writer().try_init();
+        tracing::info!(
+            "Battin–Giorgi vs direct difference, mission geometries: worst rel {worst:e}"
+        );
     }
 
     #[test]

@@ -16,6 +16,8 @@
 //! - `STATS {json}` — last line, at exit (SIGINT, SIGTERM, or stdin closed with
 //!   `--exit-on-stdin-close`): bus counters and injected faults.
 //!
+//! Standard error: diagnostics through `tracing` (filter `RUST_LOG`, default `info`).
+//!
 //! Time: each wheel's model advances by the hold time of each new set-point it takes (the
 //! driver's simulation time), never by wall time ([`wheels::sim`]).
 //!
@@ -32,7 +34,7 @@
 //!   new pty is opened (a new `/dev/pts/M`, the link re-pointed, a new `PTY` line). The
 //!   wheels keep their state. The set-point that triggered the unplug is lost.
 
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -56,14 +58,29 @@ extern "C" fn on_signal(_sig: libc::c_int) {
 }
 
 fn main() -> std::process::ExitCode {
+    init_tracing();
     let args = Args::parse();
     match run(&args) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("wheel-sim: error: {e:#}");
+            tracing::error!("wheel-sim: {e:#}");
             std::process::ExitCode::from(2)
         }
     }
+}
+
+/// Diagnostics go to stderr through `tracing`, filtered by `RUST_LOG` (default `info`:
+/// errors and warnings stay visible as before). Standard output keeps the event lines.
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_target(false)
+        .without_time()
+        .init();
 }
 
 /// Injected faults and bus errors seen, reported in the `STATS` line.
