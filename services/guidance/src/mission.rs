@@ -2,6 +2,7 @@
 //! works in (DU = R_LEO, TU = √(DU³/μ), so μ = 1).
 
 use frames::consts;
+use ipc_types::range::{InvalidValue, Range};
 use serde::{Deserialize, Serialize};
 
 use crate::dynamics::Model;
@@ -11,18 +12,23 @@ use crate::dynamics::Model;
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MissionParams {
-    /// [m³/s²] gravitational parameter of the guidance model; default 398600.4 km³/s² (paper).
+    /// [m³/s²] gravitational parameter of the guidance model, in (0, 1e16]; default
+    /// 398600.4 km³/s² (paper).
     pub mu_m3_s2: f64,
-    /// [m/s²] initial thrust acceleration n0; default 1e-4·g0 with g0 = 9.8 m/s² (paper).
+    /// [m/s²] initial thrust acceleration n0, in (0, 0.1] (low thrust); default 1e-4·g0 with
+    /// g0 = 9.8 m/s² (paper). The truth plant's `[plant.thrust] n0_m_s2` follows it unless
+    /// set.
     pub n0_m_s2: f64,
-    /// [m/s] effective exhaust velocity c; default 30 km/s (paper).
+    /// [m/s] effective exhaust velocity c, in (0, 1e6]; default 30 km/s (paper). The truth
+    /// plant's `[plant.thrust] exhaust_velocity_m_s` follows it unless set.
     pub c_m_s: f64,
-    /// [m] Earth equatorial radius; default 6378.1363 km (EGM2008 reference radius; the
-    /// paper does not state one).
+    /// [m] Earth equatorial radius, in (0, 1e8]; default 6378.1363 km (EGM2008 reference
+    /// radius; the paper does not state one).
     pub r_earth_m: f64,
-    /// [m] initial circular orbit altitude; default 400 km (paper).
+    /// [m] initial circular orbit altitude, in (0, 1e8]; default 400 km (paper).
     pub leo_altitude_m: f64,
-    /// [m] final circular orbit radius; default 42164.1696 km (not stated in the paper).
+    /// [m] final circular orbit radius, in (1.05 · (r_earth_m + leo_altitude_m), 1e9];
+    /// default 42164.1696 km (not stated in the paper).
     pub r_geo_m: f64,
 }
 
@@ -39,45 +45,27 @@ impl Default for MissionParams {
     }
 }
 
-/// A mission parameter that cannot describe a LEO→GEO raise.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("mission parameter `{key}` = {value} is invalid: {why}")]
-pub struct MissionError {
-    /// Key name as in the scenario file.
-    pub key: &'static str,
-    /// Offending value.
-    pub value: f64,
-    /// What is wrong.
-    pub why: &'static str,
-}
+/// Allowed range of `mu_m3_s2`.
+pub const MU_RANGE: Range = Range::open_closed(0.0, 1e16).unit("m³/s²");
+/// Allowed range of `n0_m_s2`.
+pub const N0_RANGE: Range = Range::open_closed(0.0, 0.1).unit("m/s²");
+/// Allowed range of `c_m_s`.
+pub const C_RANGE: Range = Range::open_closed(0.0, 1e6).unit("m/s");
 
 impl MissionParams {
-    /// Checks that the parameters describe a transfer the solver can attack.
-    pub fn validate(&self) -> Result<(), MissionError> {
-        let pos = |key, value: f64| {
-            if value.is_finite() && value > 0.0 {
-                Ok(())
-            } else {
-                Err(MissionError {
-                    key,
-                    value,
-                    why: "must be finite and > 0",
-                })
-            }
-        };
-        pos("mu_m3_s2", self.mu_m3_s2)?;
-        pos("n0_m_s2", self.n0_m_s2)?;
-        pos("c_m_s", self.c_m_s)?;
-        pos("r_earth_m", self.r_earth_m)?;
-        pos("leo_altitude_m", self.leo_altitude_m)?;
-        if !(self.r_geo_m.is_finite() && self.r_geo_m > 1.05 * self.r_leo_m()) {
-            return Err(MissionError {
-                key: "r_geo_m",
-                value: self.r_geo_m,
-                why: "must exceed the LEO radius by at least 5 %",
-            });
-        }
-        Ok(())
+    /// Checks that the parameters describe a transfer the solver can attack (the ranges of
+    /// the field docs); the error names the key (as in the scenario file) and the value.
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        MU_RANGE.check("mu_m3_s2", self.mu_m3_s2)?;
+        N0_RANGE.check("n0_m_s2", self.n0_m_s2)?;
+        C_RANGE.check("c_m_s", self.c_m_s)?;
+        let length = Range::open_closed(0.0, 1e8).unit("m");
+        length.check("r_earth_m", self.r_earth_m)?;
+        length.check("leo_altitude_m", self.leo_altitude_m)?;
+        Range::open_closed(1.05 * self.r_leo_m(), ipc_types::limits::R_MAX_M)
+            .lo_from("1.05 (r_earth_m + leo_altitude_m)")
+            .unit("m")
+            .check("r_geo_m", self.r_geo_m)
     }
 
     /// [m] LEO radius R_E + altitude.

@@ -10,6 +10,7 @@
 
 use std::sync::Arc;
 
+use ipc_types::range::{InvalidValue, Range};
 use ipc_types::{CommandWindow, GuidanceCommand, InvalidField, COMMAND_SAMPLES};
 use nalgebra::Vector6;
 use serde::{Deserialize, Serialize};
@@ -28,36 +29,40 @@ pub struct OnlineConfig {
     /// VTD-NOG on (default). Off: open loop, the nominal angles u*(t/t_f*) and cut-off at
     /// t_f*, for comparison.
     pub enabled: bool,
-    /// [s] sampling interval while τ_k ≤ `fine_after_tau` (paper: 2 h).
+    /// [s] sampling interval while τ_k ≤ `fine_after_tau`, in [1, 864000] (10 d) and at
+    /// least `[run] control_period_s` (paper: 2 h).
     pub coarse_interval_s: f64,
-    /// [s] sampling interval after (paper: 3 min).
+    /// [s] sampling interval after, in [1, 86400] and at least `[run] control_period_s`
+    /// (paper: 3 min).
     pub fine_interval_s: f64,
-    /// [-] τ beyond which the fine interval is used (paper: 0.995).
+    /// [-] τ beyond which the fine interval is used, in (0, 1) (paper: 0.995).
     pub fine_after_tau: f64,
-    /// [-] angle samples per command window, 2..=512 (default 512).
+    /// [-] angle samples per command window, in [2, 512] (default 512).
     pub command_samples: u32,
-    /// [-] RK4 steps of the linear neighboring system between two command samples
-    /// (default 1).
+    /// [-] RK4 steps of the linear neighboring system between two command samples, in
+    /// [1, 64] (default 1).
     pub substeps_per_sample: u32,
-    /// [deg] bound on each control correction |δα|, |δβ| (default 60°: well beyond the
-    /// GP case's 2.3°, far below a reversal).
+    /// [deg] bound on each control correction |δα|, |δβ|, in (0, 180] (default 60°: well
+    /// beyond the GP case's 2.3°, far below a reversal).
     pub max_du_deg: f64,
-    /// [-] bound on |dt_f^(k)| as a fraction of the plan's t_f* (default 0.5).
+    /// [-] bound on |dt_f^(k)| as a fraction of the plan's t_f*, in (0, 1] (default 0.5).
     pub max_dtf_fraction: f64,
     /// Re-plan: when the displacement from the nominal leaves the linear regime, solve a
     /// new minimum-time path from the measured state and continue VTD-NOG around it
     /// (default on; never triggered in the GP case, whose displacements stay below the
     /// thresholds). Off: the paper's VTD-NOG alone.
     pub replan: bool,
-    /// [m] re-plan when |δr_k| exceeds this (default 50 km: twice the largest J2-driven
-    /// displacement of the GP case).
+    /// [m] re-plan when |δr_k| exceeds this, in (0, 1e8] (default 50 km: twice the largest
+    /// J2-driven displacement of the GP case).
     pub replan_dr_m: f64,
-    /// [m/s] re-plan when the in-plane |(δv_r, δv_t)| exceeds this (default 40 m/s).
+    /// [m/s] re-plan when the in-plane |(δv_r, δv_t)| exceeds this, in (0, 1e4] (default
+    /// 40 m/s).
     pub replan_dv_m_s: f64,
-    /// [s] at least this much time between two re-plans (default 1 d).
+    /// [s] at least this much time between two re-plans, in (0, 3.1536e8] (3650 d)
+    /// (default 1 d).
     pub replan_spacing_s: f64,
-    /// [s] no re-plan with less time to go than this (default 6 h: the fine-sampling phase
-    /// flies on the current plan).
+    /// [s] no re-plan with less time to go than this, in (0, 3.1536e8] (default 6 h: the
+    /// fine-sampling phase flies on the current plan).
     pub replan_min_time_to_go_s: f64,
     /// Thrust estimate: the thrust acceleration of the spacecraft, a = T/m = −c ṁ/m, from
     /// the mass flow measured between two sampling times (the mass the plant publishes),
@@ -65,28 +70,29 @@ pub struct OnlineConfig {
     /// n0 c/(c − n0 t) (default on). Off: re-plans assume the nominal thrust.
     pub estimate_thrust: bool,
     /// [-] re-plan also when the estimated thrust acceleration differs from the plan's by
-    /// more than this fraction (default 0.01; same spacing and time-to-go rules).
+    /// more than this fraction, in (0, 1] (default 0.01; same spacing and time-to-go rules).
     pub replan_thrust_fraction: f64,
-    /// [s] the thrust trigger acts only with less time to go than this (default 5 d: the
-    /// end game, where the linear law has too little time left to absorb a thrust-level
-    /// error; earlier the displacement thresholds decide).
+    /// [s] the thrust trigger acts only with less time to go than this, in (0, 3.1536e8]
+    /// (default 5 d: the end game, where the linear law has too little time left to absorb
+    /// a thrust-level error; earlier the displacement thresholds decide).
     pub replan_thrust_window_s: f64,
     /// [s] correlation time assumed for the thrust deviation when a re-plan predicts the
-    /// thrust over its time to go (default 2 d).
+    /// thrust over its time to go, in (0, 3.1536e8] (default 2 d).
     pub thrust_correlation_s: f64,
-    /// [-] Newton iterations allowed to a re-plan (default 15; the offline nominal's
-    /// solver keeps its own limit). A re-plan that does not converge keeps the plan.
+    /// [-] Newton iterations allowed to a re-plan, in [1, 100] (default 15; the offline
+    /// nominal's solver keeps its own limit). A re-plan that does not converge keeps the
+    /// plan.
     pub replan_max_iter: u32,
-    /// [-] Newton iterations of the direct re-plan attempt from the plan's costates
-    /// (default 6); when it fails the re-plan continues from the plan's own state.
+    /// [-] Newton iterations of the direct re-plan attempt from the plan's costates, in
+    /// [1, 100] (default 6); when it fails the re-plan continues from the plan's own state.
     pub replan_direct_iter: u32,
-    /// [-] integrator tolerance of a re-plan's nominal (default 1e-11; the offline
-    /// nominal uses 1e-13). A re-plan's path guides one flight, and 1e-11 leaves a
-    /// terminal residual far below the guidance's other errors.
+    /// [-] integrator tolerance of a re-plan's nominal, in [1e-15, 1e-6] (default 1e-11;
+    /// the offline nominal uses 1e-13). A re-plan's path guides one flight, and 1e-11
+    /// leaves a terminal residual far below the guidance's other errors.
     pub replan_tol: f64,
-    /// [-] integrator steps allowed per canonical time unit in a re-plan's shooting
-    /// (default 40, about 6 times what a converging trial uses; a Newton trial that
-    /// needs more is a failure).
+    /// [-] integrator steps allowed per canonical time unit in a re-plan's shooting, in
+    /// [1, 1e4] (default 40, about 6 times what a converging trial uses; a Newton trial
+    /// that needs more is a failure).
     pub replan_max_steps_per_tu: f64,
 }
 
@@ -119,73 +125,43 @@ impl Default for OnlineConfig {
 }
 
 impl OnlineConfig {
-    /// Checks the values; the error names the key and the value.
-    pub fn validate(&self) -> Result<(), String> {
-        if !(self.coarse_interval_s.is_finite() && self.coarse_interval_s > 0.0) {
-            return Err(format!(
-                "`coarse_interval_s` = {} must be > 0",
-                self.coarse_interval_s
-            ));
-        }
-        if !(self.fine_interval_s.is_finite() && self.fine_interval_s > 0.0) {
-            return Err(format!(
-                "`fine_interval_s` = {} must be > 0",
-                self.fine_interval_s
-            ));
-        }
-        if !(self.fine_after_tau > 0.0 && self.fine_after_tau < 1.0) {
-            return Err(format!(
-                "`fine_after_tau` = {} must be in (0, 1)",
-                self.fine_after_tau
-            ));
-        }
-        if !(2..=COMMAND_SAMPLES as u32).contains(&self.command_samples) {
-            return Err(format!(
-                "`command_samples` = {} must be in 2..={COMMAND_SAMPLES}",
-                self.command_samples
-            ));
-        }
-        if !(1..=64).contains(&self.substeps_per_sample) {
-            return Err(format!(
-                "`substeps_per_sample` = {} must be in 1..=64",
-                self.substeps_per_sample
-            ));
-        }
-        for (key, v) in [
-            ("max_du_deg", self.max_du_deg),
-            ("max_dtf_fraction", self.max_dtf_fraction),
-            ("replan_dr_m", self.replan_dr_m),
-            ("replan_dv_m_s", self.replan_dv_m_s),
-            ("replan_spacing_s", self.replan_spacing_s),
-            ("replan_min_time_to_go_s", self.replan_min_time_to_go_s),
-            ("replan_thrust_fraction", self.replan_thrust_fraction),
-            ("replan_thrust_window_s", self.replan_thrust_window_s),
-            ("thrust_correlation_s", self.thrust_correlation_s),
-            ("replan_max_steps_per_tu", self.replan_max_steps_per_tu),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("`{key}` = {v} must be finite and > 0"));
-            }
-        }
-        if !(self.replan_tol > 0.0 && self.replan_tol <= 1e-6) {
-            return Err(format!(
-                "`replan_tol` = {} must be in (0, 1e-6]",
-                self.replan_tol
-            ));
-        }
-        if !(1..=100).contains(&self.replan_direct_iter) {
-            return Err(format!(
-                "`replan_direct_iter` = {} must be in 1..=100",
-                self.replan_direct_iter
-            ));
-        }
-        if !(1..=100).contains(&self.replan_max_iter) {
-            return Err(format!(
-                "`replan_max_iter` = {} must be in 1..=100",
-                self.replan_max_iter
-            ));
-        }
-        Ok(())
+    /// Checks every value against the range of its field doc (the relation of the sampling
+    /// intervals to the control period is the scenario's); the error names the key.
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        /// [s] 3650 d, the longest run a scenario may ask for.
+        const LONG_S: f64 = 3650.0 * 86_400.0;
+        Range::closed(1.0, 864_000.0)
+            .unit("s")
+            .check("coarse_interval_s", self.coarse_interval_s)?;
+        Range::closed(1.0, 86_400.0)
+            .unit("s")
+            .check("fine_interval_s", self.fine_interval_s)?;
+        Range::open(0.0, 1.0).check("fine_after_tau", self.fine_after_tau)?;
+        Range::closed(2.0, COMMAND_SAMPLES as f64)
+            .check_int("command_samples", self.command_samples)?;
+        Range::closed(1.0, 64.0).check_int("substeps_per_sample", self.substeps_per_sample)?;
+        Range::open_closed(0.0, 180.0)
+            .unit("deg")
+            .check("max_du_deg", self.max_du_deg)?;
+        let fraction = Range::open_closed(0.0, 1.0);
+        fraction.check("max_dtf_fraction", self.max_dtf_fraction)?;
+        Range::open_closed(0.0, 1e8)
+            .unit("m")
+            .check("replan_dr_m", self.replan_dr_m)?;
+        Range::open_closed(0.0, 1e4)
+            .unit("m/s")
+            .check("replan_dv_m_s", self.replan_dv_m_s)?;
+        let long = Range::open_closed(0.0, LONG_S).unit("s");
+        long.check("replan_spacing_s", self.replan_spacing_s)?;
+        long.check("replan_min_time_to_go_s", self.replan_min_time_to_go_s)?;
+        fraction.check("replan_thrust_fraction", self.replan_thrust_fraction)?;
+        long.check("replan_thrust_window_s", self.replan_thrust_window_s)?;
+        long.check("thrust_correlation_s", self.thrust_correlation_s)?;
+        let iterations = Range::closed(1.0, 100.0);
+        iterations.check_int("replan_max_iter", self.replan_max_iter)?;
+        iterations.check_int("replan_direct_iter", self.replan_direct_iter)?;
+        Range::closed(1e-15, 1e-6).check("replan_tol", self.replan_tol)?;
+        Range::closed(1.0, 1e4).check("replan_max_steps_per_tu", self.replan_max_steps_per_tu)
     }
 }
 

@@ -17,7 +17,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::dynamics::{Model, SweepMatrices};
 use crate::hermite::HermiteTable;
-use crate::mission::{MissionError, MissionParams, Units};
+use crate::mission::{MissionParams, Units};
+use ipc_types::range::{InvalidValue, Range};
 use crate::nominal::{self, default_guess, Extremal, ShootingError, ShootingOptions};
 use crate::ode::{OdeError, Tolerances};
 use crate::sweep::{self, Classical, Gains};
@@ -31,13 +32,13 @@ const HEADER_LEN: usize = 8 + 4 + 8 + 8 + 8;
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TableOptions {
-    /// Table nodes per orbital revolution (cubic Hermite); default 128.
+    /// [-] table nodes per orbital revolution (cubic Hermite), in [16, 4096]; default 128.
     pub nodes_per_rev: usize,
-    /// Switch between classical and modified sweep; default 0.99 (paper).
+    /// [-] switch between classical and modified sweep, τ in (0.5, 1); default 0.99 (paper).
     pub tau_sw: f64,
-    /// Integrator tolerance of the nominal; default 1e-13.
+    /// [-] integrator tolerance of the nominal, in (1e-15, 1e-6); default 1e-13.
     pub nominal_tol: f64,
-    /// Integrator tolerance of the sweep (relative); default 1e-10.
+    /// [-] integrator tolerance of the sweep (relative), in (1e-15, 1e-6); default 1e-10.
     pub sweep_rtol: f64,
 }
 
@@ -49,6 +50,17 @@ impl Default for TableOptions {
             nominal_tol: 1e-13,
             sweep_rtol: 1e-10,
         }
+    }
+}
+
+impl TableOptions {
+    /// Checks every value against the range of its field doc; the error names the key.
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        Range::closed(16.0, 4096.0).check_int("nodes_per_rev", self.nodes_per_rev as u64)?;
+        Range::open(0.5, 1.0).check("tau_sw", self.tau_sw)?;
+        let tol = Range::open(1e-15, 1e-6);
+        tol.check("nominal_tol", self.nominal_tol)?;
+        tol.check("sweep_rtol", self.sweep_rtol)
     }
 }
 
@@ -105,9 +117,9 @@ pub struct GuidanceTables {
 /// Why tables could not be computed or loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum TableError {
-    /// Invalid mission parameters.
-    #[error(transparent)]
-    Mission(#[from] MissionError),
+    /// Invalid mission parameters or table options.
+    #[error("mission: {0}")]
+    Mission(#[from] InvalidValue),
     /// The nominal did not converge.
     #[error("nominal: {0}")]
     Shooting(#[from] ShootingError),
