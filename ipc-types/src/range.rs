@@ -174,6 +174,18 @@ impl Range {
             Err(format!("must be {self}"))
         }
     }
+
+    /// [`Range::parse`] of an integer option (`T` any integer type the range fits in).
+    pub fn parse_int<T: TryFrom<i128>>(&self, text: &str) -> Result<T, String> {
+        let v: i128 = text
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{text}` is not an integer"))?;
+        if !self.contains(v as f64) {
+            return Err(format!("must be {self}"));
+        }
+        T::try_from(v).map_err(|_| format!("must be {self}"))
+    }
 }
 
 impl fmt::Display for Range {
@@ -225,6 +237,8 @@ pub enum Value {
     F64(f64),
     /// An integer.
     Int(i128),
+    /// A value spelt out (e.g. `[]`).
+    Text(&'static str),
 }
 
 impl fmt::Display for Value {
@@ -232,6 +246,7 @@ impl fmt::Display for Value {
         match self {
             Value::F64(v) => f.write_str(&fmt_f64(*v)),
             Value::Int(v) => write!(f, "{v}"),
+            Value::Text(t) => f.write_str(t),
         }
     }
 }
@@ -319,6 +334,26 @@ impl InvalidValue {
         self.path[MAX_DEPTH - 1]
     }
 
+    /// The error as a scenario file locates it: the tables of the key as a TOML table header,
+    /// then the key's own name, `[plant.thrust] n0_m_s2 = -1: must be in [0, 0.1] m/s²`
+    /// (place the key in its top table with [`InvalidValue::within`] first).
+    pub fn in_table(&self) -> String {
+        let start = MAX_DEPTH - usize::from(self.depth);
+        let tables = self.path[start..MAX_DEPTH - 1].join(".");
+        let head = if tables.is_empty() {
+            String::new()
+        } else {
+            format!("[{tables}] ")
+        };
+        format!(
+            "{head}{}{} = {}: must be {}",
+            self.leaf(),
+            self.index_text(),
+            self.value,
+            self.must
+        )
+    }
+
     fn index_text(&self) -> String {
         self.index.map(|i| format!("[{i}]")).unwrap_or_default()
     }
@@ -334,7 +369,9 @@ mod tests {
         assert_eq!(r.to_string(), "in (0, 60] s");
         let r = Range::closed(0.0, 3650.0).unit("d").or_zero("fly to τ = 1");
         assert_eq!(r.to_string(), "0 (fly to τ = 1) or in [0, 3650] d");
-        let r = Range::closed(1.0, 3.0e8).lo_from("control_period_s").unit("s");
+        let r = Range::closed(1.0, 3.0e8)
+            .lo_from("control_period_s")
+            .unit("s");
         assert_eq!(r.to_string(), "in [control_period_s = 1, 300000000] s");
         assert_eq!(Range::open(1e-15, 1e-6).to_string(), "in (1e-15, 1e-6)");
     }
@@ -342,10 +379,17 @@ mod tests {
     #[test]
     fn nan_and_infinities_are_outside_every_range_and_spelt_as_in_toml() {
         let r = Range::closed(-1e300, 1e300).or_zero("off");
-        for (v, s) in [(f64::NAN, "nan"), (f64::INFINITY, "inf"), (-f64::INFINITY, "-inf")] {
+        for (v, s) in [
+            (f64::NAN, "nan"),
+            (f64::INFINITY, "inf"),
+            (-f64::INFINITY, "-inf"),
+        ] {
             let e = r.check("k", v).unwrap_err();
             assert_eq!(e.value.to_string(), s);
-            assert!(e.to_string().starts_with(&format!("k = {s}: must be ")), "{e}");
+            assert!(
+                e.to_string().starts_with(&format!("k = {s}: must be ")),
+                "{e}"
+            );
         }
         assert_eq!(fmt_f64(1e308), "1e308");
         assert_eq!(fmt_f64(-1.0), "-1");
@@ -370,6 +414,8 @@ mod tests {
         assert_eq!(e.within("a").within("b").key(), "b.a.v");
         let e = InvalidValue::relation("x", Value::Int(3), "odd").within("t");
         assert_eq!(e.to_string(), "t.x = 3: must be odd");
+        assert_eq!(e.within("s").in_table(), "[s.t] x = 3: must be odd");
+        assert_eq!(e.at(2).in_table(), "[t] x[2] = 3: must be odd");
     }
 
     #[test]
@@ -379,5 +425,12 @@ mod tests {
         assert_eq!(r.parse("-5").unwrap_err(), "must be in (0, 10] s");
         assert_eq!(r.parse("nan").unwrap_err(), "must be in (0, 10] s");
         assert!(r.parse("x").unwrap_err().contains("`x`"));
+        let n = Range::closed(1.0, 8.0);
+        assert_eq!(n.parse_int::<u32>("8"), Ok(8));
+        assert_eq!(n.parse_int::<u32>("0").unwrap_err(), "must be in [1, 8]");
+        assert!(n
+            .parse_int::<u32>("1.5")
+            .unwrap_err()
+            .contains("not an integer"));
     }
 }

@@ -81,16 +81,9 @@ pub const PAPER_KD_NM_S: [f64; 3] = [151.2, 100.8, 100.8];
 /// Errors of this crate (configuration only; the per-tick path is infallible).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum AttitudeError {
-    /// A configuration value is outside its domain.
-    #[error("attitude config: `{name}` = {value} is invalid ({reason})")]
-    InvalidConfig {
-        /// Key name in [`AttitudeConfig`].
-        name: &'static str,
-        /// Offending value.
-        value: f64,
-        /// What the value must satisfy.
-        reason: &'static str,
-    },
+    /// A configuration value is outside its range.
+    #[error("attitude config: {0}")]
+    InvalidConfig(ipc_types::range::InvalidValue),
 }
 
 /// Configuration of the attitude controller (scenario section `[attitude]`).
@@ -99,18 +92,20 @@ pub enum AttitudeError {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AttitudeConfig {
-    /// [rad/s] natural-frequency bound `ω_n` of eq. 46 at the maximum inertia. Default 0.03
-    /// (the paper's text; 0.14 with `zeta` = 0.45 reproduces its printed gains).
+    /// [rad/s] natural-frequency bound `ω_n` of eq. 46 at the maximum inertia, in (0, 1].
+    /// Default 0.03 (the paper's text; 0.14 with `zeta` = 0.45 reproduces its printed
+    /// gains).
     pub omega_n_rad_s: f64,
-    /// [-] damping-ratio bound `ζ` of eq. 46. Default 0.7 (the paper's text).
+    /// [-] damping-ratio bound `ζ` of eq. 46, in (0, 10]. Default 0.7 (the paper's text).
     pub zeta: f64,
     /// [kg m²] maximum principal inertias `Ī = (I_x0, I_y0, I_z0)` (eq. 50, the inertias
-    /// at t = 0). Default `[1200, 800, 800]`.
+    /// at t = 0), each in (0, 1e6]. Default `[1200, 800, 800]`.
     pub inertia_max_kg_m2: [f64; 3],
-    /// [N m] per-axis torque bound `M̄_c` of eq. 41. Default 0.5 (the paper's wheels).
+    /// [N m] per-axis torque bound `M̄_c` of eq. 41, in (0, 100]. Default 0.5 (the paper's
+    /// wheels).
     pub max_torque_nm: f64,
-    /// [s] control period (one [`Controller::step`] per period, torque held in between).
-    /// Default 1.0 (the rig's tick).
+    /// [s] control period (one [`Controller::step`] per period, torque held in between), in
+    /// [0.001, 60] (as `[run] control_period_s`). Default 1.0 (the rig's tick).
     pub control_period_s: f64,
     /// Damp the rate error `ω − ω_c` instead of `ω` (see the crate doc). Default false
     /// (eq. 42 as printed).
@@ -135,26 +130,26 @@ impl Default for AttitudeConfig {
 }
 
 impl AttitudeConfig {
-    /// Checks every value (finite and strictly positive).
+    /// Checks every value against the range of its field doc.
     pub fn validate(&self) -> Result<(), AttitudeError> {
-        let pos = |name: &'static str, value: f64| {
-            if value.is_finite() && value > 0.0 {
-                Ok(())
-            } else {
-                Err(AttitudeError::InvalidConfig {
-                    name,
-                    value,
-                    reason: "must be finite and > 0",
-                })
-            }
-        };
-        pos("omega_n_rad_s", self.omega_n_rad_s)?;
-        pos("zeta", self.zeta)?;
-        for &i in &self.inertia_max_kg_m2 {
-            pos("inertia_max_kg_m2", i)?;
-        }
-        pos("max_torque_nm", self.max_torque_nm)?;
-        pos("control_period_s", self.control_period_s)
+        self.check_ranges().map_err(AttitudeError::InvalidConfig)
+    }
+
+    fn check_ranges(&self) -> Result<(), ipc_types::range::InvalidValue> {
+        use ipc_types::range::Range;
+        Range::open_closed(0.0, 1.0)
+            .unit("rad/s")
+            .check("omega_n_rad_s", self.omega_n_rad_s)?;
+        Range::open_closed(0.0, 10.0).check("zeta", self.zeta)?;
+        Range::open_closed(0.0, 1e6)
+            .unit("kg m²")
+            .check_each("inertia_max_kg_m2", &self.inertia_max_kg_m2)?;
+        Range::open_closed(0.0, 100.0)
+            .unit("N m")
+            .check("max_torque_nm", self.max_torque_nm)?;
+        Range::closed(1e-3, 60.0)
+            .unit("s")
+            .check("control_period_s", self.control_period_s)
     }
 }
 

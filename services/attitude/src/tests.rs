@@ -332,7 +332,7 @@ fn config_rejects_unknown_keys_and_bad_values_and_defaults_fill_in() {
     };
     assert!(matches!(
         Controller::new(bad),
-        Err(AttitudeError::InvalidConfig { name: "zeta", .. })
+        Err(AttitudeError::InvalidConfig(e)) if e.key() == "zeta"
     ));
     let bad = AttitudeConfig {
         control_period_s: f64::NAN,

@@ -18,10 +18,10 @@ use serde::{Deserialize, Serialize};
 use crate::dynamics::{Model, SweepMatrices};
 use crate::hermite::HermiteTable;
 use crate::mission::{MissionParams, Units};
-use ipc_types::range::{InvalidValue, Range};
 use crate::nominal::{self, default_guess, Extremal, ShootingError, ShootingOptions};
 use crate::ode::{OdeError, Tolerances};
 use crate::sweep::{self, Classical, Gains};
+use ipc_types::range::{InvalidValue, Range};
 
 /// Version of the file layout and of the table contents; bump on any change.
 pub const FORMAT_VERSION: u32 = 1;

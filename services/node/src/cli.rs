@@ -1,6 +1,20 @@
 //! The command line every lockstep process shares (flattened into each binary's clap parser).
+//!
+//! Every numeric option is checked by its value parser, so a bad value is refused by clap (one
+//! line naming the flag, the value and the allowed range; exit status 2) before the process
+//! opens anything: `--start-timeout-s` in [`START_TIMEOUT_RANGE`], `--cpu` an online CPU.
 
 use std::path::PathBuf;
+
+use ipc_types::range::Range;
+
+/// \[s\] allowed `--start-timeout-s`: finite, > 0, at most a day.
+pub const START_TIMEOUT_RANGE: Range = Range::open_closed(0.0, 86_400.0).unit("s");
+
+/// Parses a `--start-timeout-s` value (seconds in [`START_TIMEOUT_RANGE`]).
+pub fn parse_start_timeout_s(s: &str) -> Result<f64, String> {
+    START_TIMEOUT_RANGE.parse(s)
+}
 
 /// Common arguments of `plant`, `guidance`, `attitude` and `wheels`. `rig run` passes all of
 /// them; for a role left to `--external`, it prints the exact command line.
@@ -18,12 +32,13 @@ pub struct NodeArgs {
     /// is refused. Any run when omitted.
     #[arg(long)]
     pub run_id: Option<u64>,
-    /// CPU to pin this process to, or `none` to leave its affinity alone. `rig run` pins every
-    /// lockstep process to one CPU (only one is runnable at a time; iceoryx2-notes.md 2(ii)).
+    /// CPU to pin this process to (an index below the number of online CPUs), or `none` to
+    /// leave its affinity alone. `rig run` pins every lockstep process to one CPU (only one is
+    /// runnable at a time; iceoryx2-notes.md 2(ii)).
     #[arg(long, default_value = "none")]
     pub cpu: Cpu,
-    /// Seconds to wait for the rig's Start before giving up.
-    #[arg(long, default_value_t = 120.0)]
+    /// Seconds to wait for the rig's Start before giving up, in (0, 86400].
+    #[arg(long, default_value_t = 120.0, value_parser = parse_start_timeout_s)]
     pub start_timeout_s: f64,
 }
 
@@ -47,14 +62,29 @@ impl core::fmt::Display for Cpu {
     }
 }
 
-/// Parses `--cpu`: a CPU index or `none`.
+/// Number of online CPUs (`sysconf(_SC_NPROCESSORS_ONLN)`, at least 1).
+pub fn online_cpus() -> usize {
+    // SAFETY: sysconf reads a system constant; no memory is passed.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    usize::try_from(n).ok().filter(|&n| n > 0).unwrap_or(1)
+}
+
+/// Parses `--cpu`: `none`, or a CPU index below the number of online CPUs (a CPU that does not
+/// exist is refused here, naming the range, instead of failing `sched_setaffinity` later in
+/// every process).
 pub fn parse_cpu(s: &str) -> Result<Option<usize>, String> {
     if s.eq_ignore_ascii_case("none") {
         return Ok(None);
     }
-    s.parse::<usize>()
-        .map(Some)
-        .map_err(|_| format!("`{s}` is neither a CPU index nor `none`"))
+    let n = online_cpus();
+    let range = format!("`none` or a CPU index in [0, {}] ({n} online CPUs)", n - 1);
+    match s.trim().parse::<usize>() {
+        Ok(c) if c < n => Ok(Some(c)),
+        Ok(_) => Err(format!("must be {range}")),
+        Err(_) => Err(format!(
+            "`{s}` is neither a CPU index nor `none`: must be {range}"
+        )),
+    }
 }
 
 impl NodeArgs {
@@ -92,7 +122,7 @@ mod tests {
 
     #[test]
     fn to_args_is_the_inverse_of_the_parser() {
-        for cpu in [Cpu(None), Cpu(Some(0)), Cpu(Some(3))] {
+        for cpu in [Cpu(None), Cpu(Some(0)), Cpu(Some(online_cpus() - 1))] {
             for run_id in [None, Some(u64::MAX)] {
                 let a = NodeArgs {
                     prefix: "rig42_".into(),
@@ -110,11 +140,49 @@ mod tests {
     }
 
     #[test]
-    fn cpu_accepts_an_index_or_none_and_names_a_bad_value() {
+    fn cpu_accepts_an_online_index_or_none_and_names_a_bad_value() {
         assert_eq!(parse_cpu("none"), Ok(None));
         assert_eq!(parse_cpu("NONE"), Ok(None));
-        assert_eq!(parse_cpu("1"), Ok(Some(1)));
+        assert_eq!(parse_cpu("0"), Ok(Some(0)));
+        let last = online_cpus() - 1;
+        assert_eq!(parse_cpu(&last.to_string()), Ok(Some(last)));
         let e = parse_cpu("x1").unwrap_err();
         assert!(e.contains("x1"), "{e}");
+        let e = parse_cpu(&online_cpus().to_string()).unwrap_err();
+        assert!(e.contains(&format!("[0, {last}]")), "{e}");
+        assert!(parse_cpu("99999").is_err());
+    }
+
+    #[test]
+    fn a_bad_start_timeout_is_refused_by_the_parser_naming_value_and_range() {
+        for bad in ["-5", "nan", "0", "inf", "1e308"] {
+            let e = Wrap::try_parse_from([
+                "x",
+                "--prefix",
+                "p_",
+                "--config",
+                "r.toml",
+                &format!("--start-timeout-s={bad}"),
+            ])
+            .err()
+            .unwrap_or_else(|| panic!("{bad} accepted"));
+            let text = e.to_string();
+            assert_eq!(e.kind(), clap::error::ErrorKind::ValueValidation, "{text}");
+            assert!(
+                text.contains(bad) && text.contains("(0, 86400] s"),
+                "{text}"
+            );
+        }
+        let ok = Wrap::try_parse_from([
+            "x",
+            "--prefix",
+            "p_",
+            "--config",
+            "r.toml",
+            "--start-timeout-s",
+            "0.5",
+        ])
+        .unwrap();
+        assert_eq!(ok.args.start_timeout_s, 0.5);
     }
 }

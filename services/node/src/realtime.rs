@@ -89,52 +89,60 @@ impl RealtimeConfig {
         }
     }
 
-    /// Checks the values; the error names the key and the value (`[realtime] key = value
-    /// ...`), the caller adds the file.
+    /// Checks the values; the error is one line naming the table, the key, the value and
+    /// the allowed range (`[realtime.plant] sched_fifo_priority = 0: must be in [1, 99]`),
+    /// the caller adds the file. The ranges:
+    ///
+    /// | key | range |
+    /// |---|---|
+    /// | `e2e_budget_fraction` | (0, 1] periods |
+    /// | `command_wait_fraction` | (0, 1] periods |
+    /// | `input_deadline_periods` | [1, 1e6] periods |
+    /// | `interval_log_s` | [0.01, 3600] s |
+    /// | `<role>.sched_fifo_priority` | [1, 99] (absent: policy left alone) |
+    /// | `<role>.cpu_affinity` | at least one CPU, each index in [0, 1023] (absent: left alone) |
     pub fn validate(&self) -> Result<(), String> {
-        let frac = |key: &str, v: f64| {
-            if v > 0.0 && v <= 1.0 {
-                Ok(())
-            } else {
-                Err(format!("`{key}` = {v} must be in (0, 1]"))
+        use ipc_types::range::{InvalidValue, Range, Value};
+        let check = || -> Result<(), InvalidValue> {
+            let fraction = Range::open_closed(0.0, 1.0).unit("periods");
+            fraction.check("e2e_budget_fraction", self.e2e_budget_fraction)?;
+            fraction.check("command_wait_fraction", self.command_wait_fraction)?;
+            Range::closed(1.0, 1e6)
+                .unit("periods")
+                .check("input_deadline_periods", self.input_deadline_periods)?;
+            Range::closed(0.01, 3600.0)
+                .unit("s")
+                .check("interval_log_s", self.interval_log_s)?;
+            for (name, s) in [
+                ("plant", &self.plant),
+                ("guidance", &self.guidance),
+                ("attitude", &self.attitude),
+                ("wheels", &self.wheels),
+            ] {
+                if let Some(p) = s.sched_fifo_priority {
+                    Range::closed(1.0, 99.0)
+                        .check_int("sched_fifo_priority", p)
+                        .map_err(|e| e.within(name))?;
+                }
+                if let Some(c) = &s.cpu_affinity {
+                    if c.is_empty() {
+                        return Err(InvalidValue::relation(
+                            "cpu_affinity",
+                            Value::Text("[]"),
+                            "a list of at least one CPU",
+                        )
+                        .within(name));
+                    }
+                    for (i, &cpu) in c.iter().enumerate() {
+                        Range::closed(0.0, 1023.0)
+                            .check_int("cpu_affinity", cpu as u64)
+                            .map_err(|e| e.at(i).within(name))?;
+                    }
+                }
             }
+            Ok(())
         };
-        frac("e2e_budget_fraction", self.e2e_budget_fraction)?;
-        frac("command_wait_fraction", self.command_wait_fraction)?;
-        if !(self.input_deadline_periods >= 1.0 && self.input_deadline_periods <= 1e6) {
-            return Err(format!(
-                "`input_deadline_periods` = {} must be in [1, 1e6]",
-                self.input_deadline_periods
-            ));
-        }
-        if !(self.interval_log_s >= 0.01 && self.interval_log_s <= 3600.0) {
-            return Err(format!(
-                "`interval_log_s` = {} must be in [0.01, 3600]",
-                self.interval_log_s
-            ));
-        }
-        for (name, s) in [
-            ("plant", &self.plant),
-            ("guidance", &self.guidance),
-            ("attitude", &self.attitude),
-            ("wheels", &self.wheels),
-        ] {
-            if let Some(p) = s.sched_fifo_priority {
-                if !(1..=99).contains(&p) {
-                    return Err(format!(
-                        "[realtime.{name}] `sched_fifo_priority` = {p} must be in 1..=99"
-                    ));
-                }
-            }
-            if let Some(c) = &s.cpu_affinity {
-                if c.is_empty() {
-                    return Err(format!(
-                        "[realtime.{name}] `cpu_affinity` = [] must name at least one CPU"
-                    ));
-                }
-            }
-        }
-        Ok(())
+        check().map_err(|e| e.within("realtime").in_table())
     }
 }
 

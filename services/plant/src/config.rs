@@ -8,6 +8,7 @@ use crate::ephemeris;
 use crate::error::PlantError;
 use crate::geopotential::egm2008;
 use frames::consts;
+use ipc_types::range::{InvalidValue, Range};
 
 /// (s) the paper's nominal time of flight, 50.33 days (used as the default period `t_f*`
 /// of the thrust fluctuation series, eq. 54; a runner should pass the nominal `t_f` of
@@ -20,8 +21,8 @@ pub const PAPER_TF_S: f64 = 50.33 * consts::DAY_S;
 pub struct PlantConfig {
     /// Epoch of `t = 0` (default 2020-01-01 12:00 UTC, the paper's).
     pub epoch: EpochConfig,
-    /// (m³/s²) gravitational parameter of the central term (default the paper's
-    /// 398600.4 km³/s², `frames::consts::MU_EARTH_M3_S2`). Also used by the
+    /// (m³/s²) gravitational parameter of the central term, in [0, 1e16] (default the
+    /// paper's 398600.4 km³/s², `frames::consts::MU_EARTH_M3_S2`). Also used by the
     /// gravity-gradient torque. Zero gives field-free space (used by tests).
     pub mu_earth_m3_s2: f64,
     /// Gravitational perturbations (default: all on, as in the paper's GP and MC runs).
@@ -32,8 +33,8 @@ pub struct PlantConfig {
     pub inertia: InertiaConfig,
     /// Gravity-gradient torque on (default `false`: the paper neglects M_e, eq. 52).
     pub gravity_gradient: bool,
-    /// Integrator sub-steps per call of `step` (default 1). Each sub-step is one RK4 step
-    /// of length `dt_s / substeps`.
+    /// Integrator sub-steps per call of `step`, in [1, 1000] (default 1). Each sub-step is
+    /// one RK4 step of length `dt_s / substeps`.
     pub substeps: u32,
 }
 
@@ -55,23 +56,23 @@ impl Default for PlantConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EpochConfig {
-    /// Year (Gregorian), default 2020.
+    /// Year (Gregorian), in [1900, 2100], default 2020.
     pub year: i32,
-    /// Month 1–12, default 1.
+    /// Month, in [1, 12], default 1.
     pub month: u32,
-    /// Day of month, default 1.
+    /// Day of month, in [1, days of that month], default 1.
     pub day: u32,
-    /// Hour 0–23 UTC, default 12.
+    /// Hour UTC, in [0, 23], default 12.
     pub hour: u32,
-    /// Minute 0–59, default 0.
+    /// Minute, in [0, 59], default 0.
     pub minute: u32,
-    /// (s) seconds of the minute, 0 ≤ s < 61, default 0.
+    /// (s) seconds of the minute, in [0, 61), default 0.
     pub second_s: f64,
-    /// (s) UT1 − UTC at the epoch (default −0.1774 s, IERS value for 2020-01-01), used
-    /// by the sidereal time.
+    /// (s) UT1 − UTC at the epoch, in [−1, 1] (default −0.1774 s, IERS value for
+    /// 2020-01-01), used by the sidereal time.
     pub ut1_minus_utc_s: f64,
-    /// (s) TT − UTC (default 69.184 s = 37 leap seconds + 32.184 s), used by the Moon
-    /// and Sun mean elements.
+    /// (s) TT − UTC, in [−200, 200] (default 69.184 s = 37 leap seconds + 32.184 s), used
+    /// by the Moon and Sun mean elements.
     pub tt_minus_utc_s: f64,
 }
 
@@ -108,21 +109,21 @@ pub struct PerturbationConfig {
     pub moon: bool,
     /// Sun third body, circular Earth orbit (eqs. 21–22; default on).
     pub sun: bool,
-    /// (m³/s²) GM multiplying the harmonic terms (default EGM2008's own,
+    /// (m³/s²) GM multiplying the harmonic terms, in (0, 1e16] (default EGM2008's own,
     /// 398600.4415 km³/s², with which its coefficients were estimated).
     pub harmonics_gm_m3_s2: f64,
-    /// (m) reference radius of the harmonics (default EGM2008's, 6378.1363 km).
+    /// (m) reference radius of the harmonics, in (0, 1e8] (default EGM2008's, 6378.1363 km).
     pub harmonics_radius_m: f64,
-    /// (m³/s²) GM of the Moon (default 4902.800076 km³/s²).
+    /// (m³/s²) GM of the Moon, in [0, 1e16] (default 4902.800076 km³/s²).
     pub moon_gm_m3_s2: f64,
-    /// (m) radius of the circular lunar orbit (default 384400 km, the paper's).
+    /// (m) radius of the circular lunar orbit, in (0, 1e10] (default 384400 km, the paper's).
     pub moon_orbit_radius_m: f64,
-    /// (m³/s²) GM of the Sun (default 1.32712440041e11 km³/s²).
+    /// (m³/s²) GM of the Sun, in [0, 1e21] (default 1.32712440041e11 km³/s²).
     pub sun_gm_m3_s2: f64,
-    /// (m) Earth–Sun distance (default 1 AU = 149597870.7 km, the paper's).
+    /// (m) Earth–Sun distance, in (0, 1e13] (default 1 AU = 149597870.7 km, the paper's).
     pub sun_distance_m: f64,
-    /// (deg) obliquity of the ecliptic δ_E (default 23.45°, the paper's), used for the
-    /// Sun and to rotate the lunar elements to the equator.
+    /// (deg) obliquity of the ecliptic δ_E, in [−90, 90] (default 23.45°, the paper's),
+    /// used for the Sun and to rotate the lunar elements to the equator.
     pub obliquity_deg: f64,
 }
 
@@ -167,17 +168,20 @@ impl PerturbationConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ThrustConfig {
-    /// (m/s²) thrust acceleration at the initial mass, n0 (default 1e−4 g0, g0 = 9.8 m/s²).
+    /// (m/s²) thrust acceleration at the initial mass, n0, in [0, 0.1] (0: no thrust)
+    /// (default 1e−4 g0, g0 = 9.8 m/s²; in a scenario, the `[mission] n0_m_s2` unless set).
     pub n0_m_s2: f64,
-    /// (m/s) effective exhaust velocity c (default 30 km/s).
+    /// (m/s) effective exhaust velocity c, in (0, 1e6] (default 30 km/s; in a scenario, the
+    /// `[mission] c_m_s` unless set).
     pub exhaust_velocity_m_s: f64,
-    /// (kg) reference mass m̃0 of eq. 55: thrust force = n0ᵖ m̃0 (default 2400 kg).
+    /// (kg) reference mass m̃0 of eq. 55: thrust force = n0ᵖ m̃0, in (0, 1e5] (default
+    /// 2400 kg).
     pub reference_mass_kg: f64,
-    /// (-) fluctuation coefficients ã1…ã10 of eq. 54: ã1…ã5 multiply sin(2kπt/t_f*),
-    /// ã6…ã10 multiply cos(2kπt/t_f*) (default zeros: the nominal thrust).
+    /// (-) fluctuation coefficients ã1…ã10 of eq. 54, each in [−1, 1]: ã1…ã5 multiply
+    /// sin(2kπt/t_f*), ã6…ã10 multiply cos(2kπt/t_f*) (default zeros: the nominal thrust).
     pub fluctuation_coeffs: [f64; 10],
-    /// (s) period t_f* of the fluctuation series (default 50.33 d, the paper's nominal
-    /// time of flight; pass the guidance's nominal t_f).
+    /// (s) period t_f* of the fluctuation series, in (0, 3.1536e8] (3650 d) (default
+    /// 50.33 d, the paper's nominal time of flight; pass the guidance's nominal t_f).
     pub fluctuation_period_s: f64,
 }
 
@@ -203,17 +207,17 @@ impl Default for ThrustConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InertiaConfig {
-    /// (kg m²) I_x at t = 0 (default 1200).
+    /// (kg m²) I_x at t = 0, in (0, 1e6] (default 1200).
     pub ix0_kg_m2: f64,
-    /// (kg m²) I_y at t = 0 (default 800).
+    /// (kg m²) I_y at t = 0, in (0, 1e6] (default 800).
     pub iy0_kg_m2: f64,
-    /// (kg m²) I_z at t = 0 (default 800).
+    /// (kg m²) I_z at t = 0, in (0, 1e6] (default 800).
     pub iz0_kg_m2: f64,
-    /// (kg m²/s) dI_x/dt (default −3.92e−5; eq. 50 prints −3.92e−4, see above).
+    /// (kg m²/s) dI_x/dt, in [−1, 1] (default −3.92e−5; eq. 50 prints −3.92e−4, see above).
     pub ix_rate_kg_m2_s: f64,
-    /// (kg m²/s) dI_y/dt (default −2.61e−5; eq. 50 prints −2.61e−4).
+    /// (kg m²/s) dI_y/dt, in [−1, 1] (default −2.61e−5; eq. 50 prints −2.61e−4).
     pub iy_rate_kg_m2_s: f64,
-    /// (kg m²/s) dI_z/dt (default −2.61e−5; eq. 50 prints −2.61e−4).
+    /// (kg m²/s) dI_z/dt, in [−1, 1] (default −2.61e−5; eq. 50 prints −2.61e−4).
     pub iz_rate_kg_m2_s: f64,
 }
 
@@ -242,154 +246,96 @@ impl InertiaConfig {
     }
 }
 
-fn check(key: &'static str, value: f64, ok: bool, reason: &'static str) -> Result<(), PlantError> {
-    if ok && value.is_finite() {
-        Ok(())
-    } else {
-        Err(PlantError::InvalidConfig { key, value, reason })
+impl PlantConfig {
+    /// Checks every value against the range of its field doc; the first violation is
+    /// returned with its dotted key (`thrust.n0_m_s2`).
+    pub fn validate(&self) -> Result<(), PlantError> {
+        self.check_ranges().map_err(PlantError::InvalidConfig)
+    }
+
+    fn check_ranges(&self) -> Result<(), InvalidValue> {
+        self.epoch.check_ranges().map_err(|e| e.within("epoch"))?;
+        Range::closed(0.0, 1e16)
+            .unit("m³/s²")
+            .check("mu_earth_m3_s2", self.mu_earth_m3_s2)?;
+        self.perturbations
+            .check_ranges()
+            .map_err(|e| e.within("perturbations"))?;
+        self.thrust.check_ranges().map_err(|e| e.within("thrust"))?;
+        self.inertia
+            .check_ranges()
+            .map_err(|e| e.within("inertia"))?;
+        Range::closed(1.0, 1000.0).check_int("substeps", self.substeps)
     }
 }
 
-impl PlantConfig {
-    /// Checks every value's domain; the first violation is returned with its key.
-    pub fn validate(&self) -> Result<(), PlantError> {
-        let e = &self.epoch;
-        check(
-            "epoch.month",
-            e.month as f64,
-            (1..=12).contains(&e.month),
-            "must be 1..=12",
-        )?;
-        let dim = ephemeris::days_in_month(e.year, e.month);
-        check(
-            "epoch.day",
-            e.day as f64,
-            e.day >= 1 && e.day <= dim,
-            "not a day of that month",
-        )?;
-        check("epoch.hour", e.hour as f64, e.hour < 24, "must be 0..=23")?;
-        check(
-            "epoch.minute",
-            e.minute as f64,
-            e.minute < 60,
-            "must be 0..=59",
-        )?;
-        check(
-            "epoch.second_s",
-            e.second_s,
-            (0.0..61.0).contains(&e.second_s),
-            "must be in [0, 61)",
-        )?;
-        check(
-            "epoch.ut1_minus_utc_s",
-            e.ut1_minus_utc_s,
-            e.ut1_minus_utc_s.abs() <= 1.0,
-            "|UT1-UTC| <= 1 s",
-        )?;
-        check(
-            "epoch.tt_minus_utc_s",
-            e.tt_minus_utc_s,
-            e.tt_minus_utc_s.abs() <= 200.0,
-            "|TT-UTC| <= 200 s",
-        )?;
-        check(
-            "mu_earth_m3_s2",
-            self.mu_earth_m3_s2,
-            self.mu_earth_m3_s2 >= 0.0,
-            "must be >= 0",
-        )?;
-        let p = &self.perturbations;
-        check(
-            "perturbations.harmonics_gm_m3_s2",
-            p.harmonics_gm_m3_s2,
-            p.harmonics_gm_m3_s2 > 0.0,
-            "must be > 0",
-        )?;
-        check(
-            "perturbations.harmonics_radius_m",
-            p.harmonics_radius_m,
-            p.harmonics_radius_m > 0.0,
-            "must be > 0",
-        )?;
-        check(
-            "perturbations.moon_gm_m3_s2",
-            p.moon_gm_m3_s2,
-            p.moon_gm_m3_s2 >= 0.0,
-            "must be >= 0",
-        )?;
-        check(
-            "perturbations.moon_orbit_radius_m",
-            p.moon_orbit_radius_m,
-            p.moon_orbit_radius_m > 0.0,
-            "must be > 0",
-        )?;
-        check(
-            "perturbations.sun_gm_m3_s2",
-            p.sun_gm_m3_s2,
-            p.sun_gm_m3_s2 >= 0.0,
-            "must be >= 0",
-        )?;
-        check(
-            "perturbations.sun_distance_m",
-            p.sun_distance_m,
-            p.sun_distance_m > 0.0,
-            "must be > 0",
-        )?;
-        check(
-            "perturbations.obliquity_deg",
-            p.obliquity_deg,
-            p.obliquity_deg.abs() <= 90.0,
-            "|δ_E| <= 90°",
-        )?;
-        let t = &self.thrust;
-        check(
-            "thrust.n0_m_s2",
-            t.n0_m_s2,
-            t.n0_m_s2 >= 0.0,
-            "must be >= 0",
-        )?;
-        check(
-            "thrust.exhaust_velocity_m_s",
-            t.exhaust_velocity_m_s,
-            t.exhaust_velocity_m_s > 0.0,
-            "must be > 0",
-        )?;
-        check(
-            "thrust.reference_mass_kg",
-            t.reference_mass_kg,
-            t.reference_mass_kg > 0.0,
-            "must be > 0",
-        )?;
-        check(
-            "thrust.fluctuation_period_s",
-            t.fluctuation_period_s,
-            t.fluctuation_period_s > 0.0,
-            "must be > 0",
-        )?;
-        for a in t.fluctuation_coeffs {
-            check("thrust.fluctuation_coeffs", a, true, "must be finite")?;
-        }
-        let i = &self.inertia;
-        for (key, v) in [
-            ("inertia.ix0_kg_m2", i.ix0_kg_m2),
-            ("inertia.iy0_kg_m2", i.iy0_kg_m2),
-            ("inertia.iz0_kg_m2", i.iz0_kg_m2),
-        ] {
-            check(key, v, v > 0.0, "must be > 0")?;
-        }
-        for (key, v) in [
-            ("inertia.ix_rate_kg_m2_s", i.ix_rate_kg_m2_s),
-            ("inertia.iy_rate_kg_m2_s", i.iy_rate_kg_m2_s),
-            ("inertia.iz_rate_kg_m2_s", i.iz_rate_kg_m2_s),
-        ] {
-            check(key, v, true, "must be finite")?;
-        }
-        check(
-            "substeps",
-            self.substeps as f64,
-            self.substeps >= 1,
-            "must be >= 1",
-        )?;
-        Ok(())
+impl EpochConfig {
+    fn check_ranges(&self) -> Result<(), InvalidValue> {
+        Range::closed(1900.0, 2100.0).check_int("year", self.year)?;
+        Range::closed(1.0, 12.0).check_int("month", self.month)?;
+        let dim = ephemeris::days_in_month(self.year, self.month);
+        Range::closed(1.0, f64::from(dim))
+            .hi_from("days of the month")
+            .check_int("day", self.day)?;
+        Range::closed(0.0, 23.0).check_int("hour", self.hour)?;
+        Range::closed(0.0, 59.0).check_int("minute", self.minute)?;
+        Range::closed_open(0.0, 61.0)
+            .unit("s")
+            .check("second_s", self.second_s)?;
+        Range::closed(-1.0, 1.0)
+            .unit("s")
+            .check("ut1_minus_utc_s", self.ut1_minus_utc_s)?;
+        Range::closed(-200.0, 200.0)
+            .unit("s")
+            .check("tt_minus_utc_s", self.tt_minus_utc_s)
+    }
+}
+
+impl PerturbationConfig {
+    fn check_ranges(&self) -> Result<(), InvalidValue> {
+        let gm = |hi: f64| Range::closed(0.0, hi).unit("m³/s²");
+        let length = |hi: f64| Range::open_closed(0.0, hi).unit("m");
+        Range::open_closed(0.0, 1e16)
+            .unit("m³/s²")
+            .check("harmonics_gm_m3_s2", self.harmonics_gm_m3_s2)?;
+        length(1e8).check("harmonics_radius_m", self.harmonics_radius_m)?;
+        gm(1e16).check("moon_gm_m3_s2", self.moon_gm_m3_s2)?;
+        length(1e10).check("moon_orbit_radius_m", self.moon_orbit_radius_m)?;
+        gm(1e21).check("sun_gm_m3_s2", self.sun_gm_m3_s2)?;
+        length(1e13).check("sun_distance_m", self.sun_distance_m)?;
+        Range::closed(-90.0, 90.0)
+            .unit("deg")
+            .check("obliquity_deg", self.obliquity_deg)
+    }
+}
+
+impl ThrustConfig {
+    fn check_ranges(&self) -> Result<(), InvalidValue> {
+        Range::closed(0.0, 0.1)
+            .unit("m/s²")
+            .check("n0_m_s2", self.n0_m_s2)?;
+        Range::open_closed(0.0, 1e6)
+            .unit("m/s")
+            .check("exhaust_velocity_m_s", self.exhaust_velocity_m_s)?;
+        Range::open_closed(0.0, 1e5)
+            .unit("kg")
+            .check("reference_mass_kg", self.reference_mass_kg)?;
+        Range::closed(-1.0, 1.0).check_each("fluctuation_coeffs", &self.fluctuation_coeffs)?;
+        Range::open_closed(0.0, 3650.0 * consts::DAY_S)
+            .unit("s")
+            .check("fluctuation_period_s", self.fluctuation_period_s)
+    }
+}
+
+impl InertiaConfig {
+    fn check_ranges(&self) -> Result<(), InvalidValue> {
+        let moment = Range::open_closed(0.0, 1e6).unit("kg m²");
+        moment.check("ix0_kg_m2", self.ix0_kg_m2)?;
+        moment.check("iy0_kg_m2", self.iy0_kg_m2)?;
+        moment.check("iz0_kg_m2", self.iz0_kg_m2)?;
+        let rate = Range::closed(-1.0, 1.0).unit("kg m²/s");
+        rate.check("ix_rate_kg_m2_s", self.ix_rate_kg_m2_s)?;
+        rate.check("iy_rate_kg_m2_s", self.iy_rate_kg_m2_s)?;
+        rate.check("iz_rate_kg_m2_s", self.iz_rate_kg_m2_s)
     }
 }

@@ -6,16 +6,10 @@ use thiserror::Error;
 /// What can go wrong when building or stepping the plant.
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
 pub enum PlantError {
-    /// A configuration value is out of its domain.
-    #[error("plant config `{key}` = {value}: {reason}")]
-    InvalidConfig {
-        /// The key of [`crate::PlantConfig`] (dotted path).
-        key: &'static str,
-        /// The offending value (as f64; integers and flags are converted).
-        value: f64,
-        /// What the value must satisfy.
-        reason: &'static str,
-    },
+    /// A configuration value is out of its range (the key is a dotted path of
+    /// [`crate::PlantConfig`]).
+    #[error("plant config {0}")]
+    InvalidConfig(ipc_types::range::InvalidValue),
     /// The initial state is not usable.
     #[error("plant initial state `{field}`: {reason}")]
     InvalidState {

@@ -712,10 +712,7 @@ fn invalid_inputs_are_refused() {
     };
     assert!(matches!(
         Plant::new(&bad_cfg, leo_state([0.0; 3])),
-        Err(PlantError::InvalidConfig {
-            key: "substeps",
-            ..
-        })
+        Err(PlantError::InvalidConfig(e)) if e.key() == "substeps"
     ));
 }
 

@@ -55,6 +55,7 @@ use std::ffi::CString;
 use std::path::{Path, PathBuf};
 
 use hdrhistogram::Histogram;
+use ipc_types::range::{InvalidValue, Range, Value};
 use serde::{Deserialize, Serialize};
 use timing::{Clock, MetricSummary, MonotonicClock};
 
@@ -85,16 +86,18 @@ const HIST_DIGITS: u8 = 3;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SerialConfig {
-    /// Bus addresses of the wheels along body x, y, z. Default `[1, 2, 3]`.
+    /// Bus addresses of the wheels along body x, y, z, each in [0, 255], all different and
+    /// different from `master_address`. Default `[1, 2, 3]`.
     pub addresses: [u8; N_WHEELS],
-    /// Address of this driver on the bus. Default 0x11 ([`MASTER_ADDRESS`]).
+    /// Address of this driver on the bus, in [0, 255]. Default 0x11 ([`MASTER_ADDRESS`]).
     pub master_address: u8,
-    /// \[s\] reply timeout of one attempt. Default 0.01 (twice the ~5 ms reply time of
+    /// \[s\] reply timeout of one attempt, in (0, 10]. Default 0.01 (twice the ~5 ms reply time of
     /// NSP-style wheels, `plant-models.md`).
     pub reply_timeout_s: f64,
-    /// Retries of an exchange after the first attempt. Default 1.
+    /// Retries of an exchange after the first attempt, in [0, 10]. Default 1.
     pub retries: u32,
-    /// \[s\] shortest interval between two attempts to reopen a lost device. Default 0.05.
+    /// \[s\] shortest interval between two attempts to reopen a lost device, in [0, 60].
+    /// Default 0.05.
     pub reconnect_interval_s: f64,
 }
 
@@ -111,39 +114,29 @@ impl Default for SerialConfig {
 }
 
 impl SerialConfig {
-    /// Checks every value.
+    /// Checks every value against the range of its field doc (keys `serial.*`).
     pub fn validate(&self) -> Result<(), WheelsError> {
-        if !(self.reply_timeout_s.is_finite()
-            && self.reply_timeout_s > 0.0
-            && self.reply_timeout_s <= 10.0)
-        {
-            return Err(WheelsError::InvalidConfig {
-                name: "serial.reply_timeout_s",
-                value: self.reply_timeout_s,
-                reason: "must be in (0, 10] s",
-            });
-        }
-        if self.retries > 10 {
-            return Err(WheelsError::InvalidConfig {
-                name: "serial.retries",
-                value: f64::from(self.retries),
-                reason: "must be <= 10",
-            });
-        }
-        if !(self.reconnect_interval_s.is_finite() && self.reconnect_interval_s >= 0.0) {
-            return Err(WheelsError::InvalidConfig {
-                name: "serial.reconnect_interval_s",
-                value: self.reconnect_interval_s,
-                reason: "must be finite and >= 0",
-            });
-        }
+        Ok(self.check_ranges().map_err(|e| e.within("serial"))?)
+    }
+
+    fn check_ranges(&self) -> Result<(), InvalidValue> {
+        Range::open_closed(0.0, 10.0)
+            .unit("s")
+            .check("reply_timeout_s", self.reply_timeout_s)?;
+        Range::closed(0.0, 10.0).check_int("retries", self.retries)?;
+        Range::closed(0.0, 60.0)
+            .unit("s")
+            .check("reconnect_interval_s", self.reconnect_interval_s)?;
         let a = self.addresses;
-        if a[0] == a[1] || a[1] == a[2] || a[0] == a[2] || a.contains(&self.master_address) {
-            return Err(WheelsError::InvalidConfig {
-                name: "serial.addresses",
-                value: f64::from(a[0]),
-                reason: "wheel addresses must differ from each other and from master_address",
-            });
+        for i in 0..N_WHEELS {
+            if a[..i].contains(&a[i]) || a[i] == self.master_address {
+                return Err(InvalidValue::relation(
+                    "addresses",
+                    Value::Int(a[i].into()),
+                    "different from the other wheels' addresses and from master_address",
+                )
+                .at(i));
+            }
         }
         Ok(())
     }

@@ -3,16 +3,17 @@
 //! neglected", section "Attitude dynamics").
 
 use crate::{
-    check_positive, WheelModel, WheelOutput, WheelsError, FAULT_INVALID_COMMAND,
-    FAULT_INVALID_STEP, LIMIT_CLIP, N_WHEELS,
+    WheelModel, WheelOutput, WheelsError, FAULT_INVALID_COMMAND, FAULT_INVALID_STEP, LIMIT_CLIP,
+    N_WHEELS,
 };
+use ipc_types::range::Range;
 use serde::{Deserialize, Serialize};
 
 /// Parameters of [`IdealWheels`] (scenario section `[wheels.ideal]`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IdealConfig {
-    /// [N m] per-axis bound `M̄_c` of eq. 41. Default 0.5 (the paper's
+    /// [N m] per-axis bound `M̄_c` of eq. 41, in (0, 100]. Default 0.5 (the paper's
     /// `M̄_cx = M̄_cy = M̄_cz = 0.5 N m`).
     pub max_torque_nm: f64,
 }
@@ -24,9 +25,12 @@ impl Default for IdealConfig {
 }
 
 impl IdealConfig {
-    /// Checks the parameters.
+    /// Checks the parameters against the ranges of their field docs (keys `ideal.*`).
     pub fn validate(&self) -> Result<(), WheelsError> {
-        check_positive("ideal.max_torque_nm", self.max_torque_nm)
+        Range::open_closed(0.0, 100.0)
+            .unit("N m")
+            .check("max_torque_nm", self.max_torque_nm)
+            .map_err(|e| e.within("ideal").into())
     }
 }
 

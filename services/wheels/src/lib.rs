@@ -57,6 +57,7 @@ pub mod sim;
 pub use ideal::{IdealConfig, IdealWheels};
 pub use realistic::{RealisticConfig, RealisticState, RealisticWheels, DELAY_CAPACITY};
 
+use ipc_types::range::{InvalidValue, Range};
 use serde::{Deserialize, Serialize};
 
 /// Number of wheels (one per body axis).
@@ -101,19 +102,19 @@ pub const LIMIT_FAULT: u8 = 1 << 4;
 /// Errors of this crate (configuration only; the per-tick path is infallible).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WheelsError {
-    /// A configuration value is outside its domain.
-    #[error("wheels config: `{name}` = {value} is invalid ({reason})")]
-    InvalidConfig {
-        /// Key name, e.g. `realistic.max_torque_nm`.
-        name: &'static str,
-        /// Offending value.
-        value: f64,
-        /// What the value must satisfy.
-        reason: &'static str,
-    },
-    /// A `[wheels.sim]` fault setting is invalid (the message names the key and value).
+    /// A configuration value is outside its range (the key is a dotted path inside
+    /// `[wheels]`, e.g. `realistic.max_torque_nm`).
     #[error("wheels config: {0}")]
-    Sim(String),
+    InvalidConfig(InvalidValue),
+    /// A checkpoint does not fit the configuration (what differs).
+    #[error("wheels checkpoint: {0}")]
+    Checkpoint(&'static str),
+}
+
+impl From<InvalidValue> for WheelsError {
+    fn from(e: InvalidValue) -> Self {
+        WheelsError::InvalidConfig(e)
+    }
 }
 
 /// Telemetry of one step (what goes to `wheels/telemetry`).
@@ -206,16 +207,14 @@ pub struct WheelsConfig {
 }
 
 impl WheelsConfig {
-    /// Checks the parameters of the selected model (and of the serial backend when selected).
+    /// Checks every parameter of every sub-section (the model not selected and the serial
+    /// backend's included: a scenario file is checked whole).
     pub fn validate(&self) -> Result<(), WheelsError> {
-        if self.backend == WheelBackend::Serial {
-            self.serial.validate()?;
-            self.sim.validate().map_err(WheelsError::Sim)?;
-        }
-        match self.model {
-            WheelModelKind::Ideal => self.ideal.validate(),
-            WheelModelKind::Realistic => self.realistic.validate(),
-        }
+        self.ideal.validate()?;
+        self.realistic.validate()?;
+        self.serial.validate()?;
+        self.sim.validate().map_err(|e| e.within("sim"))?;
+        Ok(())
     }
 }
 
@@ -266,11 +265,9 @@ impl Wheels {
             (WheelModelKind::Realistic, WheelsSnapshot::Realistic(st)) => Ok(Wheels::Realistic(
                 RealisticWheels::restore(config.realistic, st)?,
             )),
-            _ => Err(WheelsError::InvalidConfig {
-                name: "model",
-                value: f64::NAN,
-                reason: "the checkpoint was written with another wheel model",
-            }),
+            _ => Err(WheelsError::Checkpoint(
+                "the checkpoint was written with another wheel model",
+            )),
         }
     }
 }
@@ -305,30 +302,9 @@ impl WheelModel for Wheels {
     }
 }
 
-/// Validation helper: finite and `> 0`.
+/// Validation helper: finite and `> 0` (a parameter without a physical cap of its own).
 fn check_positive(name: &'static str, value: f64) -> Result<(), WheelsError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(WheelsError::InvalidConfig {
-            name,
-            value,
-            reason: "must be finite and > 0",
-        })
-    }
-}
-
-/// Validation helper: finite and `>= 0`.
-fn check_non_negative(name: &'static str, value: f64) -> Result<(), WheelsError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(WheelsError::InvalidConfig {
-            name,
-            value,
-            reason: "must be finite and >= 0",
-        })
-    }
+    Ok(Range::open_closed(0.0, f64::MAX).check(name, value)?)
 }
 
 #[cfg(test)]
@@ -382,8 +358,8 @@ mod tests {
         };
         cfg.realistic.max_speed_rad_s = -1.0;
         match Wheels::new(&cfg) {
-            Err(WheelsError::InvalidConfig { name, .. }) => {
-                assert_eq!(name, "realistic.max_speed_rad_s")
+            Err(WheelsError::InvalidConfig(e)) => {
+                assert_eq!(e.key(), "realistic.max_speed_rad_s")
             }
             other => panic!("unexpected {other:?}"),
         }

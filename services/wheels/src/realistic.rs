@@ -3,10 +3,11 @@
 //! effector and flight wheel electronics).
 
 use crate::{
-    check_non_negative, check_positive, WheelModel, WheelOutput, WheelsError, FAULT_DELAY_OVERFLOW,
-    FAULT_INVALID_COMMAND, FAULT_INVALID_STEP, FAULT_OVERSPEED, LIMIT_CLIP, LIMIT_DEADBAND,
-    LIMIT_FAULT, LIMIT_POWER, LIMIT_SPEED, N_WHEELS,
+    WheelModel, WheelOutput, WheelsError, FAULT_DELAY_OVERFLOW, FAULT_INVALID_COMMAND,
+    FAULT_INVALID_STEP, FAULT_OVERSPEED, LIMIT_CLIP, LIMIT_DEADBAND, LIMIT_FAULT, LIMIT_POWER,
+    LIMIT_SPEED, N_WHEELS,
 };
+use ipc_types::range::{InvalidValue, Range};
 use serde::{Deserialize, Serialize};
 
 /// Capacity of the dead-time line: at most this many commands can be in flight, i.e. the
@@ -38,47 +39,50 @@ const RPM_6000_RAD_S: f64 = 6000.0 * std::f64::consts::TAU / 60.0;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealisticConfig {
-    /// [N m s] momentum capacity `H_max` at `max_speed_rad_s`. Default 100 (the largest of the
+    /// [N m s] momentum capacity `H_max` at `max_speed_rad_s`, in (0, 1e4]. Default 100 (the largest of the
     /// HR16's 50/75/100 N m s options). Sets the spin inertia `J_s = H_max/Ω_max`
     /// (0.159 kg m² by default).
     pub max_momentum_nms: f64,
-    /// [rad/s] speed limit `Ω_max` of the speed cut. Default 628.3 (6000 rpm, HR16).
+    /// [rad/s] speed limit `Ω_max` of the speed cut, in (0, 1e4]. Default 628.3 (6000 rpm,
+    /// HR16).
     pub max_speed_rad_s: f64,
-    /// [N m] motor torque clip `u_max`. Default 0.2 (HR16 class 0.1–0.2 N m; the upper value,
+    /// [N m] motor torque clip `u_max`, in (0, 100]. Default 0.2 (HR16 class 0.1–0.2 N m; the upper value,
     /// as in Basilisk's HR16 preset).
     pub max_torque_nm: f64,
-    /// [N m] deadband `u_min`: smaller commands give no torque. Default 1e-5 (HR16 preset).
+    /// [N m] deadband `u_min`: smaller commands give no torque, in [0, max_torque_nm).
+    /// Default 1e-5 (HR16 preset).
     pub min_torque_nm: f64,
-    /// [W] mechanical power limit `|u Ω| ≤ P_max` (0 disables). Default 100 (choice: full
+    /// [W] mechanical power limit `|u Ω| ≤ P_max`, 0 (no limit) or in (0, 1e5]. Default 100
+    /// (choice: full
     /// torque up to 4775 rpm, 0.159 N m at 6000 rpm).
     pub max_power_w: f64,
-    /// [N m] Coulomb friction `F_c`. Default 5e-4 (HR16 preset).
+    /// [N m] Coulomb friction `F_c`, in [0, 1]. Default 5e-4 (HR16 preset).
     pub coulomb_friction_nm: f64,
-    /// [N m] static (breakaway) friction `F_s ≥ F_c`; with `F_s > F_c` the kinetic friction
+    /// [N m] static (breakaway) friction `F_s`, in [coulomb_friction_nm, 1]; with `F_s > F_c` the kinetic friction
     /// follows the Stribeck curve `F_c + (F_s − F_c) exp(−(Ω/Ω_st)²)`. Default 5e-4 (= F_c,
     /// i.e. no Stribeck effect).
     pub static_friction_nm: f64,
-    /// [rad/s] Stribeck speed `Ω_st`. Default 0.1 (choice; inactive while `F_s = F_c`).
+    /// [rad/s] Stribeck speed `Ω_st`, in (0, 1e4]. Default 0.1 (choice; inactive while `F_s = F_c`).
     pub stribeck_speed_rad_s: f64,
-    /// [N m s/rad] viscous friction coefficient `c_v`. Default 2e-5 (choice: 12.6 mN m and
+    /// [N m s/rad] viscous friction coefficient `c_v`, in [0, 1]. Default 2e-5 (choice: 12.6 mN m and
     /// 7.9 W of drag at 6000 rpm, the order of a wheel of this class).
     pub viscous_friction_nm_s: f64,
-    /// [N m] torque command resolution (LSB; 0 disables). Default 0.2/2¹⁵ = 6.1035e-6
+    /// [N m] torque command resolution (LSB), 0 (continuous) or in (0, max_torque_nm]. Default 0.2/2¹⁵ = 6.1035e-6
     /// (choice: a 16-bit signed command word over ±`max_torque_nm`).
     pub torque_lsb_nm: f64,
-    /// [s] command dead time (transport + processing). Default 0.005 (middle of the 2–10 ms
+    /// [s] command dead time (transport + processing), in [0, 1]. Default 0.005 (middle of the 2–10 ms
     /// of `plant-models.md`).
     pub dead_time_s: f64,
-    /// [s] time constant of the first-order lag of the motor torque (0 disables). Default 0.02
-    /// (choice).
+    /// [s] time constant of the first-order lag of the motor torque, 0 (no lag) or in
+    /// (0, 10]. Default 0.02 (choice).
     pub lag_time_constant_s: f64,
     /// [rad/s] over-speed fault threshold: above it the fault latches and the motor is
-    /// disabled until a clear-fault command. Default 691.2 (choice: 110 % of 6000 rpm).
+    /// disabled until a clear-fault command; in (0, 1e4]. Default 691.2 (choice: 110 % of 6000 rpm).
     pub overspeed_fault_rad_s: f64,
-    /// [s] longest internal integration sub-step. Default 0.01 (limits and friction are
+    /// [s] longest internal integration sub-step, in [1e-6, 1]. Default 0.01 (limits and friction are
     /// re-evaluated every sub-step; lag, dead time and friction are otherwise exact).
     pub max_substep_s: f64,
-    /// [rad/s] wheel speeds at start and after a reset. Default 0.
+    /// [rad/s] wheel speeds at start and after a reset, each in [−1e4, 1e4]. Default 0.
     pub initial_speed_rad_s: [f64; N_WHEELS],
 }
 
@@ -105,52 +109,56 @@ impl Default for RealisticConfig {
 }
 
 impl RealisticConfig {
-    /// Checks every parameter.
+    /// Checks every parameter against the range of its field doc (keys `realistic.*`).
     pub fn validate(&self) -> Result<(), WheelsError> {
-        check_positive("realistic.max_momentum_nms", self.max_momentum_nms)?;
-        check_positive("realistic.max_speed_rad_s", self.max_speed_rad_s)?;
-        check_positive("realistic.max_torque_nm", self.max_torque_nm)?;
-        check_non_negative("realistic.min_torque_nm", self.min_torque_nm)?;
-        check_non_negative("realistic.max_power_w", self.max_power_w)?;
-        check_non_negative("realistic.coulomb_friction_nm", self.coulomb_friction_nm)?;
-        check_non_negative("realistic.static_friction_nm", self.static_friction_nm)?;
-        check_positive("realistic.stribeck_speed_rad_s", self.stribeck_speed_rad_s)?;
-        check_non_negative(
-            "realistic.viscous_friction_nm_s",
-            self.viscous_friction_nm_s,
-        )?;
-        check_non_negative("realistic.torque_lsb_nm", self.torque_lsb_nm)?;
-        check_non_negative("realistic.dead_time_s", self.dead_time_s)?;
-        check_non_negative("realistic.lag_time_constant_s", self.lag_time_constant_s)?;
-        check_positive(
-            "realistic.overspeed_fault_rad_s",
-            self.overspeed_fault_rad_s,
-        )?;
-        check_positive("realistic.max_substep_s", self.max_substep_s)?;
-        if self.static_friction_nm < self.coulomb_friction_nm {
-            return Err(WheelsError::InvalidConfig {
-                name: "realistic.static_friction_nm",
-                value: self.static_friction_nm,
-                reason: "must be >= coulomb_friction_nm",
-            });
-        }
-        if self.min_torque_nm >= self.max_torque_nm {
-            return Err(WheelsError::InvalidConfig {
-                name: "realistic.min_torque_nm",
-                value: self.min_torque_nm,
-                reason: "must be < max_torque_nm",
-            });
-        }
-        for &w in &self.initial_speed_rad_s {
-            if !w.is_finite() {
-                return Err(WheelsError::InvalidConfig {
-                    name: "realistic.initial_speed_rad_s",
-                    value: w,
-                    reason: "must be finite",
-                });
-            }
-        }
-        Ok(())
+        Ok(self.check_ranges().map_err(|e| e.within("realistic"))?)
+    }
+
+    fn check_ranges(&self) -> Result<(), InvalidValue> {
+        let speed = Range::open_closed(0.0, 1e4).unit("rad/s");
+        let torque = Range::open_closed(0.0, 100.0).unit("N m");
+        let friction = Range::closed(0.0, 1.0).unit("N m");
+        Range::open_closed(0.0, 1e4)
+            .unit("N m s")
+            .check("max_momentum_nms", self.max_momentum_nms)?;
+        speed.check("max_speed_rad_s", self.max_speed_rad_s)?;
+        torque.check("max_torque_nm", self.max_torque_nm)?;
+        Range::closed_open(0.0, self.max_torque_nm)
+            .hi_from("max_torque_nm")
+            .unit("N m")
+            .check("min_torque_nm", self.min_torque_nm)?;
+        Range::open_closed(0.0, 1e5)
+            .or_zero("no limit")
+            .unit("W")
+            .check("max_power_w", self.max_power_w)?;
+        friction.check("coulomb_friction_nm", self.coulomb_friction_nm)?;
+        Range::closed(self.coulomb_friction_nm, 1.0)
+            .lo_from("coulomb_friction_nm")
+            .unit("N m")
+            .check("static_friction_nm", self.static_friction_nm)?;
+        speed.check("stribeck_speed_rad_s", self.stribeck_speed_rad_s)?;
+        Range::closed(0.0, 1.0)
+            .unit("N m s/rad")
+            .check("viscous_friction_nm_s", self.viscous_friction_nm_s)?;
+        Range::open_closed(0.0, self.max_torque_nm)
+            .hi_from("max_torque_nm")
+            .or_zero("continuous")
+            .unit("N m")
+            .check("torque_lsb_nm", self.torque_lsb_nm)?;
+        Range::closed(0.0, 1.0)
+            .unit("s")
+            .check("dead_time_s", self.dead_time_s)?;
+        Range::open_closed(0.0, 10.0)
+            .or_zero("no lag")
+            .unit("s")
+            .check("lag_time_constant_s", self.lag_time_constant_s)?;
+        speed.check("overspeed_fault_rad_s", self.overspeed_fault_rad_s)?;
+        Range::closed(1e-6, 1.0)
+            .unit("s")
+            .check("max_substep_s", self.max_substep_s)?;
+        Range::closed(-1e4, 1e4)
+            .unit("rad/s")
+            .check_each("initial_speed_rad_s", &self.initial_speed_rad_s)
     }
 
     /// [kg m²] spin-axis inertia `J_s = H_max/Ω_max`.
@@ -252,11 +260,9 @@ impl RealisticWheels {
     pub fn restore(config: RealisticConfig, st: &RealisticState) -> Result<Self, WheelsError> {
         let mut w = Self::new(config)?;
         if st.pending_s.len() != DELAY_CAPACITY || st.pending_cmd.len() != DELAY_CAPACITY {
-            return Err(WheelsError::InvalidConfig {
-                name: "snapshot.pending",
-                value: st.pending_s.len() as f64,
-                reason: "dead-time buffer length differs from DELAY_CAPACITY",
-            });
+            return Err(WheelsError::Checkpoint(
+                "dead-time buffer length differs from DELAY_CAPACITY",
+            ));
         }
         w.omega_rad_s = st.omega_rad_s;
         w.lag_nm = st.lag_nm;

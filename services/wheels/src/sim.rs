@@ -23,6 +23,7 @@
 //! the clip and deadband is reported with an equal and opposite friction (no torque reaches
 //! the body) and [`WHEEL_FAULT_STALL`] is set while `|u|` exceeds the breakaway friction.
 
+use ipc_types::range::{InvalidValue, Range, Value};
 use serde::{Deserialize, Serialize};
 
 use crate::protocol::message::SetPoint;
@@ -376,24 +377,24 @@ mod tests {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimFaults {
-    /// Seed of the fault-injection generator (default 1).
+    /// Seed of the fault-injection generator, any u64 (default 1).
     pub seed: u64,
-    /// [-] probability that a reply is not sent (default 0).
+    /// [-] probability that a reply is not sent, in [0, 1] (default 0).
     pub drop_rate: f64,
-    /// [-] probability that a reply gets one byte corrupted (default 0).
+    /// [-] probability that a reply gets one byte corrupted, in [0, 1] (default 0).
     pub corrupt_rate: f64,
-    /// [ms] delay of every reply (default 0).
+    /// [ms] delay of every reply, in [0, 10000] (default 0).
     pub delay_ms: f64,
     /// Wheels (x, y, z) whose rotor is seized (default none).
     pub stuck: [bool; N_WHEELS],
-    /// \[bus ticks\] the wheels of `silent_axes` stop answering after this many ticks
-    /// (default: never).
+    /// \[bus ticks\] the wheels of `silent_axes` stop answering after this many ticks, any
+    /// u64 (default: never).
     pub silent_after: Option<u64>,
     /// Wheels that go silent (default: all three).
     pub silent_axes: [bool; N_WHEELS],
-    /// \[bus ticks\] the pty is closed when tick N + 1 begins (default: never).
+    /// \[bus ticks\] the pty is closed when tick N + 1 begins, any u64 (default: never).
     pub unplug_after: Option<u64>,
-    /// [ms] a new pty is opened this long after the unplug (default 500).
+    /// [ms] a new pty is opened this long after the unplug, in [0, 60000] (default 500).
     pub replug_after_ms: f64,
 }
 
@@ -414,26 +415,24 @@ impl Default for SimFaults {
 }
 
 impl SimFaults {
-    /// Checks every value; the error names the key and the value.
-    pub fn validate(&self) -> Result<(), String> {
-        for (key, p) in [
-            ("drop_rate", self.drop_rate),
-            ("corrupt_rate", self.corrupt_rate),
-        ] {
-            if !(0.0..=1.0).contains(&p) {
-                return Err(format!("`wheels.sim.{key}` = {p} must be in [0, 1]"));
-            }
-        }
-        for (key, v) in [
-            ("delay_ms", self.delay_ms),
-            ("replug_after_ms", self.replug_after_ms),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("`wheels.sim.{key}` = {v} must be finite and >= 0"));
-            }
-        }
+    /// Checks every value against the range of its field doc; the error names the key
+    /// (relative to `[wheels.sim]`) and the value.
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        let p = Range::closed(0.0, 1.0);
+        p.check("drop_rate", self.drop_rate)?;
+        p.check("corrupt_rate", self.corrupt_rate)?;
+        Range::closed(0.0, 1e4)
+            .unit("ms")
+            .check("delay_ms", self.delay_ms)?;
+        Range::closed(0.0, 6e4)
+            .unit("ms")
+            .check("replug_after_ms", self.replug_after_ms)?;
         if self.silent_after.is_some() && !self.silent_axes.iter().any(|&b| b) {
-            return Err("`wheels.sim.silent_axes` names no wheel for `silent_after`".into());
+            return Err(InvalidValue::relation(
+                "silent_axes",
+                Value::Text("[false, false, false]"),
+                "naming at least one wheel when silent_after is set",
+            ));
         }
         Ok(())
     }
@@ -504,6 +503,9 @@ mod fault_args_tests {
             drop_rate: 1.5,
             ..SimFaults::default()
         };
-        assert!(bad.validate().unwrap_err().contains("wheels.sim.drop_rate"));
+        assert_eq!(
+            bad.validate().unwrap_err().to_string(),
+            "drop_rate = 1.5: must be in [0, 1]"
+        );
     }
 }
