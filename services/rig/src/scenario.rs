@@ -6,11 +6,30 @@
 //! [tables]             # guidance::tables::TableOptions
 //! nodes_per_rev = 128
 //! ```
+//!
+//! **Ranges.** Every numeric value has an allowed range, stated with its unit in the doc of
+//! its field (here and in the configuration types the sections embed) and checked by
+//! [`Scenario::load`] before anything starts: a bad value is refused with one line naming
+//! the file, the table, the key, the value and the range,
+//!
+//! ```text
+//! scenario scenarios/x.toml: [run] control_period_s = -1: must be in [0.001, 60] s
+//! ```
+//!
+//! (`rig` exits with status 2, no run folder is created). NaN and ±∞ (TOML `nan`, `inf`,
+//! `-inf`) are outside every range. The "0 = off" conventions are part of the ranges
+//! (`stop_after_days`, `checkpoint_at_tau`, `[wheels.realistic] max_power_w`, ...).
+//!
+//! **Values that follow another section.** `[plant.thrust] n0_m_s2` and
+//! `exhaust_velocity_m_s` (the truth plant's thrust) default to `[mission] n0_m_s2` and
+//! `c_m_s` (the guidance's model) unless the file sets them; `scenario.resolved.toml` marks
+//! such a value with `# from [mission] <key>` ([`Scenario::resolved_toml`]).
 
 use std::path::{Path, PathBuf};
 
 use attitude::AttitudeConfig;
 use guidance::mission::MissionParams;
+use ipc_types::range::{InvalidValue, Range};
 use guidance::online::OnlineConfig;
 use guidance::tables::TableOptions;
 use plant::PlantConfig;
@@ -41,8 +60,41 @@ pub struct Scenario {
     pub dispersions: DispersionConfig,
     /// Real-time mode settings (`[run] mode = "realtime"`): budgets, monitors, interval
     /// log, and per role (`[realtime.plant]`, ...) SCHED_FIFO priority, CPU affinity,
-    /// mlockall. See `node::realtime::RealtimeConfig` for every default.
+    /// mlockall. See `node::realtime::RealtimeConfig` for every default and
+    /// `RealtimeConfig::validate` for the ranges.
     pub realtime: node::realtime::RealtimeConfig,
+    /// Which values were not in the file and follow another section (not serialised; the
+    /// resolved file spells the values out and says where they came from).
+    #[serde(skip)]
+    pub derived: Derived,
+}
+
+/// Values of a scenario that were not in its file and follow another section: the truth
+/// plant's thrust level and exhaust velocity follow `[mission]` unless `[plant.thrust]`
+/// sets them. Provenance only: it takes no part in comparing two scenarios (`==` is always
+/// true), which compare by their values.
+#[derive(Clone, Copy, Debug)]
+pub struct Derived {
+    /// `[plant.thrust] n0_m_s2` is `[mission] n0_m_s2`.
+    pub plant_n0_from_mission: bool,
+    /// `[plant.thrust] exhaust_velocity_m_s` is `[mission] c_m_s`.
+    pub plant_c_from_mission: bool,
+}
+
+impl Default for Derived {
+    /// Nothing set explicitly: both follow `[mission]` (and the defaults agree).
+    fn default() -> Self {
+        Self {
+            plant_n0_from_mission: true,
+            plant_c_from_mission: true,
+        }
+    }
+}
+
+impl PartialEq for Derived {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 /// How `rig run` paces the four processes.
@@ -66,22 +118,22 @@ pub const REALTIME_PERIOD_MIN_S: f64 = 1e-4;
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DispersionConfig {
-    /// Number of runs of the campaign (paper: 100).
+    /// Number of runs of the campaign, in [0, 1e6] (paper: 100).
     pub runs: u32,
-    /// Campaign seed.
+    /// Campaign seed, any u64.
     pub seed: u64,
-    /// [m] σ of the initial radius (paper: 10 km).
+    /// [m] σ of the initial radius, in [0, 1e6] (paper: 10 km).
     pub r0_sigma_m: f64,
-    /// [deg] σ of the initial latitude (paper: 0.085°).
+    /// [deg] σ of the initial latitude, in [0, 90] (paper: 0.085°).
     pub phi0_sigma_deg: f64,
-    /// [m/s] σ of the initial velocity error magnitude, direction uniform on the sphere
-    /// (paper: 30 m/s).
+    /// [m/s] σ of the initial velocity error magnitude, direction uniform on the sphere, in
+    /// [0, 1000] (paper: 30 m/s).
     pub v0_sigma_m_s: f64,
-    /// [deg] σ of each initial 3-2-1 Euler angle (paper: 10°).
+    /// [deg] σ of each initial 3-2-1 Euler angle, in [0, 180] (paper: 10°).
     pub euler_sigma_deg: f64,
-    /// [deg/s] σ of each initial body rate (paper: 10°/s).
+    /// [deg/s] σ of each initial body rate, in [0, 180] (paper: 10°/s).
     pub omega_sigma_deg_s: f64,
-    /// [-] σ of each thrust fluctuation coefficient ã_k, eq. 54 (paper: 0.01).
+    /// [-] σ of each thrust fluctuation coefficient ã_k, eq. 54, in [0, 0.1] (paper: 0.01).
     pub thrust_coeff_sigma: f64,
 }
 
@@ -89,18 +141,18 @@ pub struct DispersionConfig {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InitialConfig {
-    /// [deg] initial absolute longitude ξ_i (paper GP case: 0).
+    /// [deg] initial absolute longitude ξ_i, in [−360, 360] (paper GP case: 0).
     pub xi0_deg: f64,
-    /// [m] error of the initial radius.
+    /// [m] error of the initial radius, in [−1e6, 1e6].
     pub dr0_m: f64,
-    /// [deg] initial latitude φ0 (error; nominal 0).
+    /// [deg] initial latitude φ0 (error; nominal 0), in [−90, 90].
     pub dphi0_deg: f64,
-    /// [m/s] velocity error in the local frame (r̂, t̂, n̂).
+    /// [m/s] velocity error in the local frame (r̂, t̂, n̂), each in [−1000, 1000].
     pub dv0_rtn_m_s: [f64; 3],
     /// [deg] initial attitude error, 3-2-1 Euler angles (ψ about z, θ about y, φ about x) of
-    /// the body frame relative to the commanded attitude at t = 0.
+    /// the body frame relative to the commanded attitude at t = 0, each in [−360, 360].
     pub euler_321_deg: [f64; 3],
-    /// [deg/s] initial body rates.
+    /// [deg/s] initial body rates, each in [−180, 180].
     pub omega0_deg_s: [f64; 3],
 }
 
@@ -108,21 +160,25 @@ pub struct InitialConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
-    /// [s] control period: plant tick, attitude and wheel rate (paper: 1 s).
+    /// [s] control period: plant tick, attitude and wheel rate, in [0.001, 60] (paper: 1 s).
     pub control_period_s: f64,
-    /// [s] simulation time between two recorded rows of `records.csv`.
+    /// [s] simulation time between two recorded rows of `records.csv`, in
+    /// [control_period_s, 3.1536e8] (3650 d), rounded to whole ticks (`control_period_s`:
+    /// every tick).
     pub record_every_s: f64,
-    /// [d] safety stop if τ = 1 is not reached by then.
+    /// [d] safety stop if τ = 1 is not reached by then, in (0, 3650].
     pub max_duration_days: f64,
-    /// [d] stop early at this simulation time (a shortened run for tests); 0 = fly to τ = 1.
+    /// [d] stop early at this simulation time (a shortened run for tests), 0 (fly to τ = 1)
+    /// or in (0, 3650]; a value beyond `max_duration_days` stops at the latter.
     pub stop_after_days: f64,
     /// [-] write `checkpoint.bin` at the first guidance sampling time with τ_k ≥ this
-    /// (e.g. 0.995, the start of the final approach); 0 = none.
+    /// (e.g. 0.995, the start of the final approach), 0 (none) or in (0, 1).
     pub checkpoint_at_tau: f64,
     /// `"lockstep"` (default) or `"realtime"`.
     pub mode: RunModeConfig,
-    /// [-] simulation seconds per wall second in real-time mode (default 1: 1×); the
-    /// plant ticks every `control_period_s / time_scale` of wall time.
+    /// [-] simulation seconds per wall second in real-time mode, in (0, 1e6] and, in
+    /// real-time mode, at most `control_period_s / 1e-4 s` (default 1: 1×); the plant ticks
+    /// every `control_period_s / time_scale` of wall time.
     pub time_scale: f64,
 }
 
@@ -151,7 +207,8 @@ pub enum ScenarioError {
         /// OS error.
         err: std::io::Error,
     },
-    /// TOML syntax, unknown key or wrong type (the message names the key and the line).
+    /// TOML syntax, unknown key or wrong type (the message names the line, the table, the
+    /// key and the value as written).
     #[error("scenario {path}: {message}")]
     Parse {
         /// File.
@@ -159,17 +216,30 @@ pub enum ScenarioError {
         /// Parser message, flattened to one line.
         message: String,
     },
-    /// A value out of range.
-    #[error("scenario {path}: [{section}] {message}")]
+    /// A value out of its range, or two values that contradict each other.
+    #[error("scenario {path}: {}", .err.in_table())]
     Invalid {
         /// File.
         path: PathBuf,
-        /// Table of the offending key.
-        section: &'static str,
-        /// What is wrong (names the key and the value).
+        /// The key (placed in its top-level table), the value and the allowed range.
+        err: InvalidValue,
+    },
+    /// A refusal phrased by the section itself (`[realtime]`: `RealtimeConfig::validate`
+    /// states the table, the key, the value and the range).
+    #[error("scenario {path}: {message}")]
+    Refused {
+        /// File.
+        path: PathBuf,
+        /// The one-line message.
         message: String,
     },
 }
+
+/// \[d\] longest run a scenario may ask for (`max_duration_days`, `stop_after_days`).
+pub const DURATION_MAX_DAYS: f64 = 3650.0;
+
+/// \[s\] allowed `[run] control_period_s` (1 kHz to one minute).
+pub const CONTROL_PERIOD_RANGE: Range = Range::closed(1e-3, 60.0).unit("s");
 
 impl Scenario {
     /// Reads and validates a scenario file.
@@ -181,73 +251,225 @@ impl Scenario {
         Self::parse(&text, path)
     }
 
-    /// Parses and validates scenario text; `path` names the source in errors.
+    /// Parses and validates scenario text; `path` names the source in errors. Values that
+    /// follow another section and are not in the text are filled in (see [`Derived`]).
     pub fn parse(text: &str, path: &Path) -> Result<Self, ScenarioError> {
-        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+        let mut s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
             path: path.to_path_buf(),
-            message: one_line(&e.to_string()),
+            message: parse_message(text, &e),
         })?;
-        s.validate(path)?;
+        let table: toml::Table = text.parse().map_err(|e| ScenarioError::Parse {
+            path: path.to_path_buf(),
+            message: parse_message(text, &e),
+        })?;
+        let thrust = table
+            .get("plant")
+            .and_then(|p| p.get("thrust"))
+            .and_then(|t| t.as_table());
+        let set = |key: &str| thrust.is_some_and(|t| t.contains_key(key));
+        s.derived = Derived {
+            plant_n0_from_mission: !set("n0_m_s2"),
+            plant_c_from_mission: !set("exhaust_velocity_m_s"),
+        };
+        s.apply_derived();
+        s.validate().map_err(|err| match err {
+            Refusal::Value(err) => ScenarioError::Invalid {
+                path: path.to_path_buf(),
+                err,
+            },
+            Refusal::Line(message) => ScenarioError::Refused {
+                path: path.to_path_buf(),
+                message,
+            },
+        })?;
         Ok(s)
     }
 
-    fn validate(&self, path: &Path) -> Result<(), ScenarioError> {
-        let invalid = |section, message: String| ScenarioError::Invalid {
-            path: path.to_path_buf(),
-            section,
-            message,
-        };
-        self.mission
-            .validate()
-            .map_err(|e| invalid("mission", e.to_string()))?;
-        let t = &self.tables;
-        if !(16..=4096).contains(&t.nodes_per_rev) {
-            return Err(invalid(
-                "tables",
-                format!("`nodes_per_rev` = {} must be in 16..=4096", t.nodes_per_rev),
-            ));
+    /// Sets the values [`Scenario::derived`] marks from their sources (`[plant.thrust]` from
+    /// `[mission]`). [`Scenario::parse`] calls it; call it again after changing `[mission]`
+    /// in code.
+    pub fn apply_derived(&mut self) {
+        if self.derived.plant_n0_from_mission {
+            self.plant.thrust.n0_m_s2 = self.mission.n0_m_s2;
         }
-        if !(t.tau_sw > 0.5 && t.tau_sw < 1.0) {
-            return Err(invalid(
-                "tables",
-                format!("`tau_sw` = {} must be in (0.5, 1)", t.tau_sw),
-            ));
+        if self.derived.plant_c_from_mission {
+            self.plant.thrust.exhaust_velocity_m_s = self.mission.c_m_s;
         }
-        for (key, v) in [("nominal_tol", t.nominal_tol), ("sweep_rtol", t.sweep_rtol)] {
-            if !(v > 1e-15 && v < 1e-6) {
-                return Err(invalid(
-                    "tables",
-                    format!("`{key}` = {v} must be in (1e-15, 1e-6)"),
-                ));
+    }
+
+    /// The scenario with every value spelt out, as `scenario.resolved.toml`: loadable by
+    /// [`Scenario::load`] with the same values bit for bit; a value that followed another
+    /// section carries a comment naming it (`n0_m_s2 = 0.00196 # from [mission] n0_m_s2`).
+    pub fn resolved_toml(&self) -> Result<String, toml::ser::Error> {
+        let text = toml::to_string(self)?;
+        let mut out = String::with_capacity(text.len() + 512);
+        out.push_str(
+            "# Resolved scenario: every default filled in. `# from [mission] ...` marks a value\n\
+             # the scenario file did not set, taken from that key.\n",
+        );
+        let mut table = String::new();
+        for line in text.lines() {
+            out.push_str(line);
+            let t = line.trim();
+            if t.starts_with('[') {
+                table = t.to_string();
+            } else if table == "[plant.thrust]" {
+                let key = t.split('=').next().unwrap_or("").trim();
+                let from = match key {
+                    "n0_m_s2" if self.derived.plant_n0_from_mission => Some("n0_m_s2"),
+                    "exhaust_velocity_m_s" if self.derived.plant_c_from_mission => {
+                        Some("c_m_s")
+                    }
+                    _ => None,
+                };
+                if let Some(k) = from {
+                    out.push_str(" # from [mission] ");
+                    out.push_str(k);
+                }
             }
+            out.push('\n');
         }
-        let r = &self.run;
-        if !(r.time_scale > 0.0 && r.time_scale <= ipc_types::limits::TIME_SCALE_MAX) {
-            return Err(invalid(
-                "run",
-                format!(
-                    "`time_scale` = {} must be in (0, {}]",
-                    r.time_scale,
-                    ipc_types::limits::TIME_SCALE_MAX
-                ),
-            ));
-        }
-        if r.mode == RunModeConfig::Realtime {
-            let wall = r.control_period_s / r.time_scale;
-            if wall.is_nan() || wall < REALTIME_PERIOD_MIN_S {
-                return Err(invalid(
-                    "run",
-                    format!(
-                        "`time_scale` = {} gives a wall period of {wall} s (control_period_s {} / time_scale); the real-time mode needs at least {REALTIME_PERIOD_MIN_S} s",
-                        r.time_scale, r.control_period_s
-                    ),
-                ));
-            }
-        }
-        self.realtime
-            .validate()
-            .map_err(|m| invalid("realtime", m))?;
+        Ok(out)
+    }
+
+    /// Every range of every section, then the relations between sections.
+    fn validate(&self) -> Result<(), Refusal> {
+        let ctx = |section: &'static str| move |e: InvalidValue| Refusal::Value(e.within(section));
+        self.mission.validate().map_err(ctx("mission"))?;
+        self.tables.validate().map_err(ctx("tables"))?;
+        self.guidance.validate().map_err(ctx("guidance"))?;
+        self.plant.validate().map_err(|e| match e {
+            plant::PlantError::InvalidConfig(v) => Refusal::Value(v.within("plant")),
+            other => Refusal::Line(format!("[plant] {other}")),
+        })?;
+        self.attitude.validate().map_err(|e| match e {
+            attitude::AttitudeError::InvalidConfig(v) => Refusal::Value(v.within("attitude")),
+        })?;
+        self.wheels.validate().map_err(|e| match e {
+            wheels::WheelsError::InvalidConfig(v) => Refusal::Value(v.within("wheels")),
+            other => Refusal::Line(format!("[wheels] {other}")),
+        })?;
+        self.initial.validate().map_err(ctx("initial"))?;
+        self.run.validate().map_err(ctx("run"))?;
+        self.dispersions.validate().map_err(ctx("dispersions"))?;
+        self.realtime.validate().map_err(Refusal::Line)?;
+        // The guidance samples at ticks: an interval shorter than a tick would fall behind.
+        let dt = self.run.control_period_s;
+        Range::closed(dt, 864_000.0)
+            .lo_from("[run] control_period_s")
+            .unit("s")
+            .check("coarse_interval_s", self.guidance.coarse_interval_s)
+            .map_err(ctx("guidance"))?;
+        Range::closed(dt, 86_400.0)
+            .lo_from("[run] control_period_s")
+            .unit("s")
+            .check("fine_interval_s", self.guidance.fine_interval_s)
+            .map_err(ctx("guidance"))?;
         Ok(())
+    }
+}
+
+/// Why [`Scenario::validate`] refused.
+enum Refusal {
+    /// A value of a section (key relative to the scenario).
+    Value(InvalidValue),
+    /// A complete one-line message (the `[realtime]` table's own).
+    Line(String),
+}
+
+impl InitialConfig {
+    /// Checks every value against the range of its field doc.
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        let turn = Range::closed(-360.0, 360.0).unit("deg");
+        turn.check("xi0_deg", self.xi0_deg)?;
+        Range::closed(-1e6, 1e6)
+            .unit("m")
+            .check("dr0_m", self.dr0_m)?;
+        Range::closed(-90.0, 90.0)
+            .unit("deg")
+            .check("dphi0_deg", self.dphi0_deg)?;
+        Range::closed(-1e3, 1e3)
+            .unit("m/s")
+            .check_each("dv0_rtn_m_s", &self.dv0_rtn_m_s)?;
+        turn.check_each("euler_321_deg", &self.euler_321_deg)?;
+        Range::closed(-180.0, 180.0)
+            .unit("deg/s")
+            .check_each("omega0_deg_s", &self.omega0_deg_s)
+    }
+}
+
+impl RunConfig {
+    /// Checks every value against the range of its field doc.
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        CONTROL_PERIOD_RANGE.check("control_period_s", self.control_period_s)?;
+        Range::closed(self.control_period_s, DURATION_MAX_DAYS * frames::consts::DAY_S)
+            .lo_from("control_period_s")
+            .unit("s")
+            .check("record_every_s", self.record_every_s)?;
+        let days = Range::open_closed(0.0, DURATION_MAX_DAYS).unit("d");
+        days.check("max_duration_days", self.max_duration_days)?;
+        days.or_zero("fly to τ = 1")
+            .check("stop_after_days", self.stop_after_days)?;
+        Range::open(0.0, 1.0)
+            .or_zero("none")
+            .check("checkpoint_at_tau", self.checkpoint_at_tau)?;
+        Range::open_closed(0.0, ipc_types::limits::TIME_SCALE_MAX)
+            .check("time_scale", self.time_scale)?;
+        if self.mode == RunModeConfig::Realtime {
+            Range::open_closed(0.0, self.control_period_s / REALTIME_PERIOD_MIN_S)
+                .hi_from("control_period_s / 1e-4 s (the real-time mode needs a wall period of at least 0.1 ms)")
+                .check("time_scale", self.time_scale)?;
+        }
+        Ok(())
+    }
+}
+
+impl DispersionConfig {
+    /// Checks every value against the range of its field doc.
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        Range::closed(0.0, 1e6).check_int("runs", self.runs)?;
+        Range::closed(0.0, 1e6)
+            .unit("m")
+            .check("r0_sigma_m", self.r0_sigma_m)?;
+        Range::closed(0.0, 90.0)
+            .unit("deg")
+            .check("phi0_sigma_deg", self.phi0_sigma_deg)?;
+        Range::closed(0.0, 1e3)
+            .unit("m/s")
+            .check("v0_sigma_m_s", self.v0_sigma_m_s)?;
+        Range::closed(0.0, 180.0)
+            .unit("deg")
+            .check("euler_sigma_deg", self.euler_sigma_deg)?;
+        Range::closed(0.0, 180.0)
+            .unit("deg/s")
+            .check("omega_sigma_deg_s", self.omega_sigma_deg_s)?;
+        Range::closed(0.0, 0.1).check("thrust_coeff_sigma", self.thrust_coeff_sigma)
+    }
+}
+
+/// One line for a TOML error: the line number, the table, the `key = value` as written and
+/// the parser's message (`line 2: [tables] nodes_per_rev = nan: invalid type: ...`).
+fn parse_message(text: &str, e: &toml::de::Error) -> String {
+    let Some(span) = e.span() else {
+        return one_line(&e.to_string());
+    };
+    let start = span.start.min(text.len());
+    let line_no = text[..start].matches('\n').count() + 1;
+    let mut table = String::new();
+    for l in text[..start].lines() {
+        let l = l.split('#').next().unwrap_or("").trim();
+        if l.starts_with('[') && l.ends_with(']') {
+            table = format!("{l} ");
+        }
+    }
+    let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
+    let full = text[line_start..].lines().next().unwrap_or("");
+    let written = full.split('#').next().unwrap_or("").trim();
+    let message = one_line(e.message());
+    if written.is_empty() || written.starts_with('[') {
+        format!("line {line_no}: {written} {message}").replace("  ", " ")
+    } else {
+        format!("line {line_no}: {table}{written}: {message}")
     }
 }
 
