@@ -38,7 +38,7 @@ pub struct NodeArgs {
     #[arg(long, default_value = "none")]
     pub cpu: Cpu,
     /// Seconds to wait for the rig's Start before giving up, in (0, 86400].
-    #[arg(long, default_value_t = 120.0, value_parser = parse_start_timeout_s)]
+    #[arg(long, default_value_t = 120.0, value_parser = parse_start_timeout_s, allow_negative_numbers = true)]
     pub start_timeout_s: f64,
 }
 

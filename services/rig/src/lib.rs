@@ -7,6 +7,7 @@ pub mod closed_loop;
 pub mod mc;
 pub mod neighboring;
 pub mod nominal;
+pub mod options;
 pub mod plots;
 pub mod procs;
 pub mod report;

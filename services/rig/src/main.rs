@@ -94,7 +94,15 @@ fn cache_dir(cli: &Cli) -> PathBuf {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        // --help, --version: clap prints them and exits 0.
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            eprintln!("rig: error: {}", rig::options::one_line_clap_error(&e));
+            return ExitCode::from(2);
+        }
+    };
     let cache = cache_dir(&cli);
     let result = match &cli.command {
         Command::Nominal {

@@ -1107,11 +1107,11 @@ pub struct McCli {
     pub command: Option<McCommand>,
     /// Scenario file with a `[dispersions]` section (e.g. scenarios/mc.toml).
     pub file: Option<PathBuf>,
-    /// Number of runs (default: the scenario's `dispersions.runs`).
-    #[arg(long)]
+    /// Number of runs, in [1, 1e6] (default: the scenario's `dispersions.runs`).
+    #[arg(long, value_parser = crate::options::parse_runs, allow_negative_numbers = true)]
     pub runs: Option<u32>,
-    /// Parallel runs (default: the available cores; with --processes, half of them).
-    #[arg(long)]
+    /// Parallel runs, in [1, 1024] (default: the available cores; with --processes, half).
+    #[arg(long, value_parser = crate::options::parse_jobs, allow_negative_numbers = true)]
     pub jobs: Option<usize>,
     /// Send each run through the four-process rig (`rig run FILE --json`) instead of
     /// stepping it in this process.
@@ -1128,13 +1128,13 @@ pub struct McCli {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// [s] record interval of the runs' records.csv (a multiple of run.record_every_s).
-    #[arg(long, default_value_t = 3600.0)]
+    #[arg(long, default_value_t = 3600.0, value_parser = crate::options::parse_record_every_s, allow_negative_numbers = true)]
     pub record_every_s: f64,
     /// Runs 0..K (and the GP run) record at run.record_every_s during the first --dense-days.
     #[arg(long, default_value_t = 5)]
     pub detail_runs: u32,
-    /// [d] dense recording window of the detail runs.
-    #[arg(long, default_value_t = 2.0)]
+    /// [d] dense recording window of the detail runs, in [0, 3650].
+    #[arg(long, default_value_t = 2.0, value_parser = crate::options::parse_dense_days, allow_negative_numbers = true)]
     pub dense_days: f64,
     /// Rerun the runs recorded as failed.
     #[arg(long)]

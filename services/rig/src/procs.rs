@@ -82,11 +82,11 @@ pub struct LockstepArgs {
     /// CPU every lockstep process is pinned to, or `none`.
     #[arg(long, default_value = "0")]
     pub cpu: node::cli::Cpu,
-    /// Input deadline of every lockstep wait, in seconds; a miss is a fault.
-    #[arg(long, default_value_t = DEFAULT_INPUT_DEADLINE_S)]
+    /// Input deadline of every lockstep wait, in seconds, in (0, 10000]; a miss is a fault.
+    #[arg(long, default_value_t = DEFAULT_INPUT_DEADLINE_S, value_parser = crate::options::parse_deadline_s, allow_negative_numbers = true)]
     pub deadline_s: f64,
-    /// Seconds to wait for the processes (external ones included) to come up.
-    #[arg(long, default_value_t = 120.0)]
+    /// Seconds to wait for the processes (external ones included) to come up, in (0, 86400].
+    #[arg(long, default_value_t = 120.0, value_parser = node::cli::parse_start_timeout_s, allow_negative_numbers = true)]
     pub start_timeout_s: f64,
     /// Test only: the wheels publish one NaN telemetry at this tick (see the `wheels` binary).
     #[arg(long, hide = true)]

@@ -31,7 +31,9 @@ impl FolderSink {
     /// Creates the folder and its files; writes the resolved scenario.
     pub fn create(dir: &Path, sc: &Scenario) -> anyhow::Result<Self> {
         fs::create_dir_all(dir).with_context(|| format!("run folder {}", dir.display()))?;
-        let resolved = sc.resolved_toml().context("serialising the resolved scenario")?;
+        let resolved = sc
+            .resolved_toml()
+            .context("serialising the resolved scenario")?;
         fs::write(dir.join("scenario.resolved.toml"), resolved)
             .with_context(|| format!("{}", dir.display()))?;
         let open = |name: &str| -> anyhow::Result<BufWriter<File>> {

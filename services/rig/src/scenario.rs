@@ -29,9 +29,9 @@ use std::path::{Path, PathBuf};
 
 use attitude::AttitudeConfig;
 use guidance::mission::MissionParams;
-use ipc_types::range::{InvalidValue, Range};
 use guidance::online::OnlineConfig;
 use guidance::tables::TableOptions;
+use ipc_types::range::{InvalidValue, Range};
 use plant::PlantConfig;
 use serde::{Deserialize, Serialize};
 use wheels::WheelsConfig;
@@ -317,9 +317,7 @@ impl Scenario {
                 let key = t.split('=').next().unwrap_or("").trim();
                 let from = match key {
                     "n0_m_s2" if self.derived.plant_n0_from_mission => Some("n0_m_s2"),
-                    "exhaust_velocity_m_s" if self.derived.plant_c_from_mission => {
-                        Some("c_m_s")
-                    }
+                    "exhaust_velocity_m_s" if self.derived.plant_c_from_mission => Some("c_m_s"),
                     _ => None,
                 };
                 if let Some(k) = from {
@@ -402,10 +400,13 @@ impl RunConfig {
     /// Checks every value against the range of its field doc.
     pub fn validate(&self) -> Result<(), InvalidValue> {
         CONTROL_PERIOD_RANGE.check("control_period_s", self.control_period_s)?;
-        Range::closed(self.control_period_s, DURATION_MAX_DAYS * frames::consts::DAY_S)
-            .lo_from("control_period_s")
-            .unit("s")
-            .check("record_every_s", self.record_every_s)?;
+        Range::closed(
+            self.control_period_s,
+            DURATION_MAX_DAYS * frames::consts::DAY_S,
+        )
+        .lo_from("control_period_s")
+        .unit("s")
+        .check("record_every_s", self.record_every_s)?;
         let days = Range::open_closed(0.0, DURATION_MAX_DAYS).unit("d");
         days.check("max_duration_days", self.max_duration_days)?;
         days.or_zero("fly to τ = 1")

@@ -32,11 +32,12 @@ pub struct SoakCli {
     /// Scenario file (TOML), e.g. scenarios/soak.toml; run in real-time mode whatever its
     /// `[run] mode`.
     pub file: PathBuf,
-    /// Wall time of the soak: seconds, or with a unit (`90s`, `10m`, `1h`).
-    #[arg(long, value_parser = parse_duration_s)]
+    /// Wall time of the soak: seconds, or with a unit (`90s`, `10m`, `1h`); at most 30 days.
+    #[arg(long, value_parser = parse_duration_s, allow_negative_numbers = true)]
     pub duration: f64,
-    /// Plant tick rate in Hz (default: the scenario's time_scale / control_period_s).
-    #[arg(long)]
+    /// Plant tick rate in Hz, in (0, 10000] (default: the scenario's time_scale /
+    /// control_period_s).
+    #[arg(long, value_parser = crate::options::parse_rate_hz, allow_negative_numbers = true)]
     pub rate: Option<f64>,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
@@ -72,8 +73,8 @@ pub fn parse_duration_s(s: &str) -> Result<f64, String> {
         .parse()
         .map_err(|_| format!("`{s}` is not a duration (seconds, or 90s, 10m, 1h)"))?;
     let d = v * mul;
-    if !(d.is_finite() && d > 0.0) {
-        return Err(format!("duration `{s}` must be > 0"));
+    if !crate::options::SOAK_DURATION_RANGE.contains(d) {
+        return Err(format!("must be {}", crate::options::SOAK_DURATION_RANGE));
     }
     Ok(d)
 }
@@ -333,5 +334,12 @@ mod tests {
         assert!(e.contains("`ten`"), "{e}");
         assert!(parse_duration_s("-1").is_err());
         assert!(parse_duration_s("0s").is_err());
+        for bad in ["nan", "inf", "-inf", "1e308", "31d", "1e9"] {
+            let e = parse_duration_s(bad).unwrap_err();
+            assert!(
+                e.contains("(0, 2592000] s") || e.contains("not a duration"),
+                "{e}"
+            );
+        }
     }
 }
