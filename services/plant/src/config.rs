@@ -214,10 +214,13 @@ pub struct InertiaConfig {
     /// (kg m²) I_z at t = 0, in (0, 1e6] (default 800).
     pub iz0_kg_m2: f64,
     /// (kg m²/s) dI_x/dt, in [−1, 1] (default −3.92e−5; eq. 50 prints −3.92e−4, see above).
+    /// A scenario also requires `I_x` to stay positive until its run stops.
     pub ix_rate_kg_m2_s: f64,
-    /// (kg m²/s) dI_y/dt, in [−1, 1] (default −2.61e−5; eq. 50 prints −2.61e−4).
+    /// (kg m²/s) dI_y/dt, in [−1, 1] (default −2.61e−5; eq. 50 prints −2.61e−4); `I_y`
+    /// stays positive as for `ix_rate_kg_m2_s`.
     pub iy_rate_kg_m2_s: f64,
-    /// (kg m²/s) dI_z/dt, in [−1, 1] (default −2.61e−5; eq. 50 prints −2.61e−4).
+    /// (kg m²/s) dI_z/dt, in [−1, 1] (default −2.61e−5; eq. 50 prints −2.61e−4); `I_z`
+    /// stays positive as for `ix_rate_kg_m2_s`.
     pub iz_rate_kg_m2_s: f64,
 }
 

@@ -363,6 +363,21 @@ impl Scenario {
             .unit("s")
             .check("fine_interval_s", self.guidance.fine_interval_s)
             .map_err(ctx("guidance"))?;
+        // The plant refuses to step once a moment of inertia (eq. 49) is no longer positive:
+        // every one must stay positive until the run stops.
+        let i = &self.plant.inertia;
+        let t_end = self.run.stop_s();
+        for (key, i0, rate) in [
+            ("ix_rate_kg_m2_s", i.ix0_kg_m2, i.ix_rate_kg_m2_s),
+            ("iy_rate_kg_m2_s", i.iy0_kg_m2, i.iy_rate_kg_m2_s),
+            ("iz_rate_kg_m2_s", i.iz0_kg_m2, i.iz_rate_kg_m2_s),
+        ] {
+            Range::open_closed(-i0 / t_end, 1.0)
+                .lo_from("-I0 / run length (the moment must stay > 0)")
+                .unit("kg m²/s")
+                .check(key, rate)
+                .map_err(|e| Refusal::Value(e.within("inertia").within("plant")))?;
+        }
         Ok(())
     }
 }
@@ -397,6 +412,18 @@ impl InitialConfig {
 }
 
 impl RunConfig {
+    /// \[s\] the simulation time at which the run stops at the latest: `stop_after_days`
+    /// capped by `max_duration_days`, or the latter when 0.
+    pub fn stop_s(&self) -> f64 {
+        let max_d = self.max_duration_days;
+        let d = if self.stop_after_days > 0.0 {
+            self.stop_after_days.min(max_d)
+        } else {
+            max_d
+        };
+        d * frames::consts::DAY_S
+    }
+
     /// Checks every value against the range of its field doc.
     pub fn validate(&self) -> Result<(), InvalidValue> {
         CONTROL_PERIOD_RANGE.check("control_period_s", self.control_period_s)?;
@@ -565,6 +592,82 @@ mod tests {
             }
             assert!(!e.contains('\n'), "one line: {e}");
         }
+    }
+
+    #[test]
+    fn plant_thrust_follows_the_mission_unless_set_and_the_resolved_file_says_so() {
+        let only_mission = "[mission]\nn0_m_s2 = 1.96e-3\nc_m_s = 25000.0\n";
+        let s = Scenario::parse(only_mission, Path::new("m.toml")).unwrap();
+        assert_eq!(s.plant.thrust.n0_m_s2, 1.96e-3);
+        assert_eq!(s.plant.thrust.exhaust_velocity_m_s, 25000.0);
+        assert!(s.derived.plant_n0_from_mission && s.derived.plant_c_from_mission);
+        let text = s.resolved_toml().unwrap();
+        assert!(
+            text.contains("n0_m_s2 = 0.00196 # from [mission] n0_m_s2"),
+            "{text}"
+        );
+        assert!(text.contains("exhaust_velocity_m_s = 25000.0 # from [mission] c_m_s"));
+        // The resolved file loads back to the same values, bit for bit, and its own resolved
+        // form spells them out (now explicit: no comment).
+        let back = Scenario::parse(&text, Path::new("scenario.resolved.toml")).unwrap();
+        assert_eq!(back, s);
+        assert_eq!(
+            toml::to_string(&back).unwrap(),
+            toml::to_string(&s).unwrap()
+        );
+        assert!(!back.derived.plant_n0_from_mission);
+        assert!(!back
+            .resolved_toml()
+            .unwrap()
+            .contains(" # from [mission] n0_m_s2"));
+
+        let explicit = "[mission]\nn0_m_s2 = 1.96e-3\n[plant.thrust]\nn0_m_s2 = 1.5e-3\n";
+        let s = Scenario::parse(explicit, Path::new("e.toml")).unwrap();
+        assert_eq!(s.plant.thrust.n0_m_s2, 1.5e-3);
+        assert_eq!(s.plant.thrust.exhaust_velocity_m_s, s.mission.c_m_s);
+        assert!(!s.derived.plant_n0_from_mission && s.derived.plant_c_from_mission);
+        let text = s.resolved_toml().unwrap();
+        assert!(text.contains("n0_m_s2 = 0.0015\n"), "{text}");
+    }
+
+    #[test]
+    fn shipped_scenarios_fly_the_plant_thrust_they_flew_before() {
+        // Before [plant.thrust] followed [mission] it always had the plant's defaults: no
+        // shipped scenario may change its truth thrust through the new rule.
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios");
+        let old = plant::PlantConfig::default().thrust;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let p = entry.unwrap().path();
+            if p.extension().is_some_and(|e| e == "toml") {
+                let s = Scenario::load(&p).unwrap();
+                if s.derived.plant_n0_from_mission {
+                    assert_eq!(s.plant.thrust.n0_m_s2.to_bits(), old.n0_m_s2.to_bits());
+                }
+                if s.derived.plant_c_from_mission {
+                    assert_eq!(
+                        s.plant.thrust.exhaust_velocity_m_s.to_bits(),
+                        old.exhaust_velocity_m_s.to_bits(),
+                        "{}",
+                        p.display()
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_parse_error_names_the_line_the_table_the_key_and_the_value() {
+        let e = Scenario::parse(
+            "[run]\nmode = \"lockstep\"\n[tables]\nnodes_per_rev = nan\n",
+            Path::new("p.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.starts_with("scenario p.toml: line 4: [tables] nodes_per_rev = nan: "),
+            "{e}"
+        );
+        assert!(!e.contains('\n'), "{e}");
     }
 
     #[test]
