@@ -3,7 +3,8 @@
 //! pseudo-terminal speaking the wheel protocol — and hands its device to the `wheels`
 //! process (`--device`), which then runs the serial driver ([`wheels::driver::SerialWheels`])
 //! instead of the emulator. With a real bus, leave the wheels out (`--external wheels`) and
-//! start `wheels --backend serial` by hand on the adapter's device.
+//! start the printed `wheels` command by hand with `--device` (the adapter's device) and
+//! `--baud` appended; the backend comes from the role file, not from a flag.
 //!
 //! Files in the run folder:
 //!

@@ -10,7 +10,8 @@
 //! The same step can drive real wheels over a serial line (issue 7):
 //! [`protocol`] (pure: SLIP framing, CRC-16/IBM-SDLC, NSP-style addressed frames, fixed-point
 //! payloads), [`serial`] (a tty in termios raw mode), [`driver`] ([`driver::SerialWheels`],
-//! the backend behind `wheels --backend serial`), [`sim`] (the wheel side of the protocol
+//! the backend of the `wheels` process for `[wheels] backend = "serial"`, with `--device`),
+//! [`sim`] (the wheel side of the protocol
 //! over [`RealisticWheels`]) and [`pty`] (a pseudo-terminal for the `wheel-sim` binary).
 //!
 //! ## Sign convention
