@@ -11,8 +11,8 @@
 //! [`protocol`] (pure: SLIP framing, CRC-16/IBM-SDLC, NSP-style addressed frames, fixed-point
 //! payloads), [`serial`] (a tty in termios raw mode), [`driver`] ([`driver::SerialWheels`],
 //! the backend of the `wheels` process for `[wheels] backend = "serial"`, with `--device`),
-//! [`sim`] (the wheel side of the protocol
-//! over [`RealisticWheels`]) and [`pty`] (a pseudo-terminal for the `wheel-sim` binary).
+//! [`sim`] (the wheel side of the protocol over [`RealisticWheels`]) and [`pty`] (a
+//! pseudo-terminal for the `wheel-sim` binary).
 //!
 //! ## Sign convention
 //! The request is the torque the attitude controller wants **on the body** (body axes, N m).
