@@ -35,6 +35,7 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod lockstep;
+pub mod log;
 pub mod process;
 pub mod realtime;
 pub mod sched;
