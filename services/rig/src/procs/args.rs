@@ -1,0 +1,76 @@
+//! The command-line options of the lockstep mode of `rig run` and the role-name parser.
+
+use ipc_types::Role;
+use node::lockstep::DEFAULT_INPUT_DEADLINE_S;
+
+use super::ROLES;
+
+/// Options of the lockstep mode of `rig run`.
+#[derive(clap::Args, Debug, Clone, PartialEq)]
+pub struct LockstepArgs {
+    /// Roles left to processes started elsewhere (`plant`, `guidance`, `attitude`,
+    /// `wheels`; repeat or comma-separate): the rig prints the exact command line for each
+    /// and waits for it (`--start-timeout-s`).
+    #[arg(long, value_delimiter = ',', value_parser = parse_role)]
+    pub external: Vec<Role>,
+    /// iceoryx2 prefix of this rig (default `rig<pid>_`): rigs with different prefixes run
+    /// side by side without cross-talk.
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// CPU every lockstep process is pinned to, or `none`.
+    #[arg(long, default_value = "0")]
+    pub cpu: node::cli::Cpu,
+    /// Input deadline of every lockstep wait, in seconds; a miss is a fault.
+    #[arg(long, default_value_t = DEFAULT_INPUT_DEADLINE_S)]
+    pub deadline_s: f64,
+    /// Seconds to wait for the processes (external ones included) to come up.
+    #[arg(long, default_value_t = 120.0)]
+    pub start_timeout_s: f64,
+    /// Test only: the wheels publish one NaN telemetry at this tick (see the `wheels` binary).
+    #[arg(long, hide = true)]
+    pub inject_nan_at_tick: Option<u64>,
+    /// Test only (real time): attitude sleeps this many µs before answering a state.
+    #[arg(long, hide = true, default_value_t = 0)]
+    pub inject_delay_us: u64,
+    /// Test only: the delay at the ticks that are multiples of this.
+    #[arg(long, hide = true, default_value_t = 1)]
+    pub inject_delay_every: u64,
+}
+
+impl Default for LockstepArgs {
+    fn default() -> Self {
+        Self {
+            external: Vec::new(),
+            prefix: None,
+            cpu: node::cli::Cpu(Some(0)),
+            deadline_s: DEFAULT_INPUT_DEADLINE_S,
+            start_timeout_s: 120.0,
+            inject_nan_at_tick: None,
+            inject_delay_us: 0,
+            inject_delay_every: 1,
+        }
+    }
+}
+
+/// Parses a role name (`plant`, `guidance`, `attitude`, `wheels`).
+pub fn parse_role(s: &str) -> Result<Role, String> {
+    ROLES
+        .iter()
+        .copied()
+        .find(|r| r.slug() == s)
+        .ok_or_else(|| format!("`{s}` is not a role (plant, guidance, attitude, wheels)"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn role_names_parse_and_bad_ones_are_named() {
+        for r in ROLES {
+            assert_eq!(parse_role(r.slug()), Ok(r));
+        }
+        let e = parse_role("rig").unwrap_err();
+        assert!(e.contains("`rig`"), "{e}");
+    }
+}

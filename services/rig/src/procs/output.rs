@@ -1,0 +1,195 @@
+//! What `rig run` prints and the health records: the result as text or one JSON object
+//! (`--json`), a fault's JSON, each role's [`RoleHealth`] from its last heartbeat, and the
+//! serial-wheel fields and line.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::Path;
+
+use ipc_types::{Heartbeat, Reason};
+use serde::Serialize;
+use tracing::info;
+
+use super::{LockstepRun, RunFault};
+use crate::scenario::Scenario;
+use crate::serial_rig;
+
+/// Health of one role at the end of the run, from its last heartbeat.
+#[derive(Debug, Clone, Serialize)]
+pub struct RoleHealth {
+    /// Last state reported.
+    pub state: String,
+    /// Input deadlines it missed.
+    pub missed_deadlines: u64,
+    /// Messages it lost (sequence gaps).
+    pub lost_messages: u64,
+    /// Messages it rejected, by reason (only reasons with a count).
+    pub rejected: BTreeMap<String, u64>,
+    /// \[tick\] its last tick.
+    pub tick: u64,
+}
+
+/// A role's health from its heartbeat.
+pub(super) fn health_of(h: &Heartbeat) -> RoleHealth {
+    RoleHealth {
+        state: h.state().map_or("?", |s| s.name()).to_string(),
+        missed_deadlines: h.missed_deadlines,
+        lost_messages: h.lost_messages,
+        rejected: Reason::ALL
+            .iter()
+            .filter(|r| h.rejected[**r as usize] > 0)
+            .map(|r| (r.name().to_string(), h.rejected[*r as usize]))
+            .collect(),
+        tick: h.header.tick,
+    }
+}
+
+/// Prints a finished run: one JSON object (the in-process fields plus `run_dir`, `mode`,
+/// `tick_start`, `timing`, `prefix`, the wall times, `health` and the wheel fields), or the
+/// text lines.
+pub(super) fn print_finished(
+    sc: &Scenario,
+    r: &LockstepRun,
+    mode: &str,
+    json: bool,
+) -> anyhow::Result<()> {
+    let result = &r.result;
+    if json {
+        let mut v = serde_json::to_value(result)?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert("run_dir".into(), r.run_dir.display().to_string().into());
+            o.insert("mode".into(), mode.into());
+            o.insert("tick_start".into(), r.tick_start.into());
+            if let Some(t) = &r.timing {
+                o.insert("timing".into(), serde_json::to_value(t)?);
+            }
+            o.insert("prefix".into(), r.prefix.clone().into());
+            o.insert("wall_total_s".into(), r.wall_total_s.into());
+            o.insert("wall_supervised_s".into(), r.wall_supervised_s.into());
+            o.insert("health".into(), serde_json::to_value(&r.health)?);
+            wheel_json(sc, &r.run_dir, o)?;
+        }
+        println!("{}", serde_json::to_string(&v)?);
+    } else {
+        println!(
+            "final errors: dr {:.4} km, dphi {:.3e} deg, dv_r {:.4} m/s, dv_t {:.4} m/s, dv_n {:.3e} m/s; t_f {:.4} d",
+            result.dr_km, result.dphi_deg, result.dvr_m_s, result.dvt_m_s, result.dvn_m_s, result.tf_days
+        );
+        println!(
+            "{} ticks, {} guidance intervals, tau=1 reached: {}; four processes in {mode}: loop {:.2} s ({:.3} us/tick), total {:.2} s; folder {}",
+            result.ticks,
+            result.guidance_intervals,
+            result.reached_tau1,
+            result.wall_s,
+            result.wall_s * 1e6 / result.ticks.saturating_sub(r.tick_start).max(1) as f64,
+            r.wall_total_s,
+            r.run_dir.display()
+        );
+        if let Some(t) = &r.timing {
+            print!("{}", t.text());
+        }
+        if let Some(l) = wheel_line(sc, &r.run_dir) {
+            println!("{l}");
+        }
+    }
+    Ok(())
+}
+
+/// `--json` only, for a failed run: a fault as one JSON object (run folder, mode, prefix,
+/// the fault, health, wheel fields); another error gives the serial-wheel line (if any)
+/// on stderr. The error itself is printed by `main`.
+pub(super) fn print_failed(
+    sc: &Scenario,
+    e: &anyhow::Error,
+    dir: &Path,
+    mode: &str,
+    json: bool,
+) -> anyhow::Result<()> {
+    if !json {
+        return Ok(());
+    }
+    if let Some(f) = e.downcast_ref::<RunFault>() {
+        let mut v = serde_json::json!({
+            "run_dir": f.run_dir.display().to_string(), "mode": mode,
+            "prefix": f.prefix, "fault": f.fault, "health": f.health,
+        });
+        if let Some(o) = v.as_object_mut() {
+            wheel_json(sc, &f.run_dir, o)?;
+        }
+        println!("{}", serde_json::to_string(&v)?);
+    } else if let Some(l) = wheel_line(sc, dir) {
+        info!("{l}");
+    }
+    Ok(())
+}
+
+/// The wheel fields of `rig run --json`: `wheel_backend`, and for serial wheels
+/// `serial_latency_us`, `crc_errors`, `timeouts`, the driver's counters and the simulator's.
+fn wheel_json(
+    sc: &Scenario,
+    run_dir: &Path,
+    o: &mut serde_json::Map<String, serde_json::Value>,
+) -> anyhow::Result<()> {
+    if sc.wheels.backend != wheels::WheelBackend::Serial {
+        o.insert("wheel_backend".into(), "emulator".into());
+        return Ok(());
+    }
+    match serial_rig::read_serial_stats(run_dir)? {
+        Some(st) => o.extend(serial_rig::json_fields(&st)),
+        None => {
+            o.insert("wheel_backend".into(), "serial".into());
+        }
+    }
+    o.insert(
+        "wheel_faults".into(),
+        serial_rig::read_fault_events(run_dir)?.into(),
+    );
+    let p = run_dir.join(serial_rig::SIM_STATS_FILE);
+    if let Ok(text) = fs::read_to_string(&p) {
+        o.insert("wheel_sim".into(), serde_json::from_str(&text)?);
+    }
+    Ok(())
+}
+
+/// One line on the serial wheel path for the text output (none for the emulator).
+fn wheel_line(sc: &Scenario, run_dir: &Path) -> Option<String> {
+    if sc.wheels.backend != wheels::WheelBackend::Serial {
+        return None;
+    }
+    let st = serial_rig::read_serial_stats(run_dir).ok().flatten()?;
+    let faults = serial_rig::read_fault_events(run_dir).unwrap_or_default();
+    let named: Vec<String> = faults
+        .iter()
+        .take(6)
+        .map(|e| {
+            format!(
+                "wheel {} {} {} at tick {}",
+                e["wheel"].as_str().unwrap_or("?"),
+                e["fault"].as_str().unwrap_or("?"),
+                if e["on"].as_bool() == Some(true) {
+                    "flagged"
+                } else {
+                    "cleared"
+                },
+                e["step"]
+            )
+        })
+        .collect();
+    let faults_text = if named.is_empty() {
+        String::new()
+    } else {
+        format!("; faults: {}", named.join(", "))
+    };
+    Some(format!(
+        "serial wheels: exchange p50 {:.0} us, p99 {:.0} us; {} exchanges, {} timeouts, {} retries, {} CRC errors, {} disconnects, {} reconnects, {} faulted ticks",
+        st.round_trip_us.p50,
+        st.round_trip_us.p99,
+        st.exchanges,
+        st.timeouts,
+        st.retries,
+        st.crc_errors,
+        st.disconnects,
+        st.reconnects,
+        st.faulted_ticks
+    ) + &faults_text)
+}

@@ -1,0 +1,281 @@
+//! Starting the four role processes: where their binaries are, each one's command line,
+//! the printed command of an `--external` role, the serial wheels' `wheel-sim`, and
+//! [`Member`], the rig's handle on one role (child, heartbeat subscriber, last heartbeat).
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use iceoryx2::node::Node;
+use iceoryx2::prelude::ipc;
+use ipc_types::{open_heartbeat, Heartbeat, ProcessState, RejectCounter, Role, TopicSubscriber};
+use node::NodeArgs;
+use tracing::{info, warn};
+
+use super::{LockstepArgs, ROLES};
+use crate::scenario::Scenario;
+use crate::serial_rig::WheelSimProcess;
+
+/// Quotes one argument for a POSIX shell when needed.
+pub fn shell_quote(s: &str) -> String {
+    if !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@".contains(c))
+    {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', "'\\''"))
+    }
+}
+
+/// The folder holding the role binaries: the `rig` executable's.
+pub fn binary_dir() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the rig executable")?;
+    exe.parent()
+        .map(Path::to_path_buf)
+        .context("the rig executable has no folder")
+}
+
+/// `p` made absolute against the current folder.
+pub(super) fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
+    Ok(if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        std::env::current_dir()?.join(p)
+    })
+}
+
+/// The folder of the role binaries, refused when one the rig must start is missing.
+pub(super) fn role_binaries(args: &LockstepArgs) -> anyhow::Result<PathBuf> {
+    let bin_dir = binary_dir()?;
+    for r in ROLES {
+        let p = bin_dir.join(r.slug());
+        if !args.external.contains(&r) && !p.is_file() {
+            bail!(
+                "{} not found next to the rig executable: build the workspace (cargo build --release)",
+                p.display()
+            );
+        }
+    }
+    Ok(bin_dir)
+}
+
+/// Serial wheels: the wheel side is a `wheel-sim` on a pty this rig starts, unless the
+/// wheels process is external (a real bus: its device is given by hand).
+pub(super) fn start_wheel_sim(
+    sc: &Scenario,
+    args: &LockstepArgs,
+    bin_dir: &Path,
+    dir: &Path,
+) -> anyhow::Result<Option<WheelSimProcess>> {
+    if sc.wheels.backend != wheels::WheelBackend::Serial || args.external.contains(&Role::Wheels) {
+        return Ok(None);
+    }
+    let ws = WheelSimProcess::start(bin_dir, dir, &sc.wheels)?;
+    info!(
+        "rig: wheel-sim on {} (link {}) for the serial wheel driver",
+        ws.pty.display(),
+        ws.device.display()
+    );
+    Ok(Some(ws))
+}
+
+/// Stops the rig's `wheel-sim` (after the wheels process is gone) and keeps its statistics
+/// in the run folder; a simulator that cannot report is named, the run's results stand.
+pub(super) fn stop_wheel_sim(ws: &mut Option<WheelSimProcess>) {
+    if let Some(ws) = ws.take() {
+        if let Err(e) = ws.stop() {
+            warn!("rig: wheel-sim statistics lost: {e:#}");
+        }
+    }
+}
+
+/// What every role's command line is made of.
+pub(super) struct Launch<'a> {
+    /// Folder of the role binaries.
+    pub(super) bin_dir: &'a Path,
+    /// iceoryx2 prefix of the run.
+    pub(super) prefix: &'a str,
+    /// The role file (absolute).
+    pub(super) role_path: &'a Path,
+    /// Run id of the Start.
+    pub(super) run_id: u64,
+    /// Guidance-table cache (absolute).
+    pub(super) cache: &'a Path,
+    /// Serial wheels: the device the wheels process opens.
+    pub(super) wheel_device: Option<&'a Path>,
+    /// The `rig run` options.
+    pub(super) args: &'a LockstepArgs,
+}
+
+impl Launch<'_> {
+    /// The arguments of `role`'s binary.
+    fn argv(&self, role: Role) -> Vec<String> {
+        let args = self.args;
+        let node_args = NodeArgs {
+            prefix: self.prefix.to_string(),
+            config: self.role_path.to_path_buf(),
+            run_id: Some(self.run_id),
+            cpu: args.cpu,
+            start_timeout_s: args.start_timeout_s,
+        };
+        let mut argv = node_args.to_args();
+        if role == Role::Guidance {
+            argv.push("--cache-dir".into());
+            argv.push(self.cache.display().to_string());
+        }
+        if role == Role::Attitude && args.inject_delay_us > 0 {
+            argv.push("--inject-delay-us".into());
+            argv.push(args.inject_delay_us.to_string());
+            argv.push("--inject-delay-every".into());
+            argv.push(args.inject_delay_every.to_string());
+        }
+        if role == Role::Wheels {
+            if let Some(d) = self.wheel_device {
+                argv.push("--device".into());
+                argv.push(d.display().to_string());
+            }
+            if let Some(k) = args.inject_nan_at_tick {
+                argv.push("--inject-nan-at-tick".into());
+                argv.push(k.to_string());
+            }
+        }
+        argv
+    }
+
+    /// Step 3 of a run: for each role in [`ROLES`] order, subscribes to its heartbeats and
+    /// starts its binary (stdout discarded, stderr shared with the rig), or for an
+    /// `--external` role prints the exact command line to start it with.
+    pub(super) fn start_members(
+        &self,
+        rig_node: &Node<ipc::Service>,
+    ) -> anyhow::Result<Vec<Member>> {
+        let mut members = Vec::new();
+        for role in ROLES {
+            let heartbeat = open_heartbeat(rig_node, role)?.subscriber()?;
+            let argv = self.argv(role);
+            let program = self.bin_dir.join(role.slug());
+            let external = self.args.external.contains(&role);
+            let child = if external {
+                let line: Vec<String> = std::iter::once(program.display().to_string())
+                    .chain(argv)
+                    .map(|a| shell_quote(&a))
+                    .collect();
+                info!(
+                    "rig: waiting for an external {} process (up to {} s); start it with:\n  {}",
+                    role.slug(),
+                    self.args.start_timeout_s,
+                    line.join(" ")
+                );
+                None
+            } else {
+                Some(
+                    Command::new(&program)
+                        .args(&argv)
+                        .stdin(Stdio::null())
+                        .stdout(Stdio::null())
+                        .stderr(Stdio::inherit())
+                        .spawn()
+                        .with_context(|| format!("starting {}", program.display()))?,
+                )
+            };
+            members.push(Member {
+                role,
+                external,
+                child,
+                status: None,
+                heartbeat,
+                last: None,
+                last_at: None,
+            });
+        }
+        Ok(members)
+    }
+}
+
+/// Writes `processes.json` (prefix, run id, each started role's pid) into the run folder.
+pub(super) fn write_processes_json(
+    dir: &Path,
+    prefix: &str,
+    run_id: u64,
+    members: &[Member],
+) -> anyhow::Result<()> {
+    let pids: BTreeMap<&str, Option<u32>> = members
+        .iter()
+        .map(|m| (m.role.slug(), m.child.as_ref().map(Child::id)))
+        .collect();
+    fs::write(
+        dir.join("processes.json"),
+        serde_json::to_string_pretty(&serde_json::json!({
+            "prefix": prefix, "run_id": run_id, "pids": pids,
+        }))?,
+    )?;
+    Ok(())
+}
+
+/// One role's process as the rig sees it.
+pub(super) struct Member {
+    pub(super) role: Role,
+    pub(super) external: bool,
+    pub(super) child: Option<Child>,
+    pub(super) status: Option<ExitStatus>,
+    heartbeat: TopicSubscriber<Heartbeat>,
+    pub(super) last: Option<Heartbeat>,
+    pub(super) last_at: Option<Instant>,
+}
+
+impl Member {
+    /// The process id: the child's, or an external process's from its heartbeats.
+    pub(super) fn pid(&self) -> Option<u32> {
+        self.child
+            .as_ref()
+            .map(Child::id)
+            .or_else(|| self.last.map(|h| h.pid))
+    }
+
+    /// Drains the heartbeats; returns the first `Faulted` one seen.
+    pub(super) fn drain(&mut self, rejects: &mut RejectCounter) -> anyhow::Result<bool> {
+        let _ = self.heartbeat.take_notifications();
+        let mut faulted = false;
+        while let Some(h) = self
+            .heartbeat
+            .receive(rejects)
+            .map_err(|e| anyhow::anyhow!("receiving heartbeats: {e:?}"))?
+        {
+            if h.role() != Some(self.role) {
+                continue;
+            }
+            faulted |= h.state() == Some(ProcessState::Faulted);
+            self.last = Some(h);
+            self.last_at = Some(Instant::now());
+        }
+        Ok(faulted)
+    }
+
+    /// The child's exit status once it has exited (`None` while it runs, and for an
+    /// external role).
+    pub(super) fn poll_exit(&mut self) -> anyhow::Result<Option<ExitStatus>> {
+        if self.status.is_none() {
+            if let Some(c) = self.child.as_mut() {
+                self.status = c.try_wait().context("waiting for a child")?;
+            }
+        }
+        Ok(self.status)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shell_quoting_survives_spaces_and_quotes() {
+        assert_eq!(shell_quote("--prefix"), "--prefix");
+        assert_eq!(shell_quote("/a b/c"), "'/a b/c'");
+        assert_eq!(shell_quote("it's"), "'it'\\''s'");
+        assert_eq!(shell_quote(""), "''");
+    }
+}

@@ -1,0 +1,489 @@
+//! The rig's watch over a run: the Start once every role has said `Starting`, then every
+//! [`MONITOR_PERIOD`] the children's exits, their heartbeats (a `Faulted` state, or
+//! silence), and dead nodes; the first of them is the run's [`Fault`]. Also Stop/Abort and
+//! the escalation to SIGTERM/SIGKILL, the RunControl messages, and the memory samples.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::ExitStatus;
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::CallbackProgression;
+use iceoryx2::waitset::WaitSetRunResult;
+use ipc_types::{
+    Header, ProcessState, RejectCounter, Role, RunCommand, RunControl, RunMode, TopicPublisher,
+};
+use serde::Serialize;
+use timing::{Clock, MonotonicClock};
+
+use super::output::{health_of, RoleHealth};
+use super::resources::{sample_rss, RssTrack, RSS_FIRST_SAMPLE, RSS_PERIOD, RSS_WARM};
+use super::spawn::Member;
+use super::{KILL_GRACE, MONITOR_PERIOD, ROLES, SWEEP_PERIOD};
+
+/// \[s\] silence after which a role's heartbeats count as stopped: two input deadlines,
+/// at least one second.
+pub fn heartbeat_timeout(deadline_s: f64) -> Duration {
+    Duration::from_secs_f64((2.0 * deadline_s).max(1.0))
+}
+
+/// A fault of the run, as `fault.json` and the error line give it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Fault {
+    /// The role at fault (`plant`, `guidance`, `attitude`, `wheels`).
+    pub role: String,
+    /// Its process id, when known.
+    pub pid: Option<u32>,
+    /// What happened: `died` (killed by a signal), `exited` (non-zero or early exit),
+    /// `faulted` (it reported a fault), `silent` (no heartbeat), `node-dead` (found dead).
+    pub kind: String,
+    /// One line of detail.
+    pub detail: String,
+    /// \[tick\] the plant's last reported tick.
+    pub tick: u64,
+    /// \[ns\] CLOCK_MONOTONIC when the rig detected it.
+    pub detected_monotonic_ns: u64,
+    /// \[s\] since the Start.
+    pub detected_after_start_s: f64,
+}
+
+impl std::fmt::Display for Fault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.role)?;
+        if let Some(p) = self.pid {
+            write!(f, " (pid {p})")?;
+        }
+        write!(
+            f,
+            " {}: {} (plant at tick {})",
+            self.kind, self.detail, self.tick
+        )
+    }
+}
+
+/// The run failed with a fault (the error `rig run` ends with).
+#[derive(Debug, thiserror::Error)]
+#[error("fault: {fault}; stopped the other processes; records kept in {}", run_dir.display())]
+pub struct RunFault {
+    /// The fault.
+    pub fault: Fault,
+    /// The run folder.
+    pub run_dir: PathBuf,
+    /// The prefix of the run.
+    pub prefix: String,
+    /// Each role's last heartbeat.
+    pub health: BTreeMap<String, RoleHealth>,
+}
+
+fn describe(status: &ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(s)) => format!("killed by signal {s}{}", signal_name(s)),
+        _ => "unknown status".into(),
+    }
+}
+
+fn signal_name(s: i32) -> &'static str {
+    match s {
+        libc::SIGKILL => " (SIGKILL)",
+        libc::SIGTERM => " (SIGTERM)",
+        libc::SIGSEGV => " (SIGSEGV)",
+        libc::SIGABRT => " (SIGABRT)",
+        libc::SIGINT => " (SIGINT)",
+        _ => "",
+    }
+}
+
+/// What every RunControl of a run carries besides the command.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct RunParams {
+    pub(super) run_id: u64,
+    pub(super) hash: u64,
+    pub(super) tick_start: u64,
+    pub(super) tick_end: u64,
+    pub(super) dt: f64,
+    pub(super) deadline_s: f64,
+    /// 0 in lockstep; the time scale in real time.
+    pub(super) time_scale: f64,
+}
+
+fn run_control(p: &RunParams, command: RunCommand, seq: u64) -> RunControl {
+    RunControl {
+        header: Header::new(0, 0.0, 0, seq),
+        run_id: p.run_id,
+        scenario_hash: p.hash,
+        tick_start: p.tick_start,
+        tick_end: p.tick_end,
+        control_period_s: p.dt,
+        time_scale: p.time_scale,
+        input_deadline_s: p.deadline_s,
+        command: command.to_wire(),
+        mode: if p.time_scale > 0.0 {
+            RunMode::Realtime
+        } else {
+            RunMode::Lockstep
+        }
+        .to_wire(),
+        reserved: [0; 6],
+    }
+}
+
+/// Keeps the monitor off the CPUs of the chain when there is another one (its wake-ups
+/// would preempt the chain); the children have pinned themselves already.
+pub(super) fn keep_monitor_off_chain(
+    realtime: Option<&node::realtime::RealtimeSection>,
+    cpu: node::cli::Cpu,
+) {
+    let mut chain_cpus: Vec<usize> = Vec::new();
+    for r in ROLES {
+        let own = realtime.and_then(|rt| rt.config.settings(r).cpu_affinity.clone());
+        match (own, cpu.0) {
+            (Some(v), _) => chain_cpus.extend(v),
+            (None, Some(c)) => chain_cpus.push(c),
+            (None, None) => {}
+        }
+    }
+    if !chain_cpus.is_empty() {
+        if let Ok(cpus) = timing::rt::current_thread_affinity() {
+            let others: Vec<usize> = cpus
+                .into_iter()
+                .filter(|x| !chain_cpus.contains(x))
+                .collect();
+            if !others.is_empty() {
+                let _ = timing::rt::set_current_thread_affinity(&others);
+            }
+        }
+    }
+}
+
+/// How the supervision of a run ended.
+pub(super) enum Outcome {
+    /// The plant exited cleanly after the Start.
+    Finished {
+        /// \[s\] from the Start to the plant's exit.
+        loop_wall_s: f64,
+    },
+    /// A fault (see [`Fault`]).
+    Fault(Fault),
+    /// The rig itself got SIGTERM or SIGINT.
+    Signal,
+}
+
+/// The rig's side of a run: the members, the RunControl publisher, the prefix's
+/// configuration (for dead-node sweeps) and the memory samples.
+pub(super) struct Rig {
+    pub(super) members: Vec<Member>,
+    pub(super) control: TopicPublisher<RunControl>,
+    pub(super) config: iceoryx2::config::Config,
+    pub(super) clock: MonotonicClock,
+    pub(super) rejects: RejectCounter,
+    pub(super) params: RunParams,
+    pub(super) deadline_s: f64,
+    pub(super) seq: u64,
+    /// Per role: the VmRSS samples \[kB\].
+    pub(super) rss: BTreeMap<String, RssTrack>,
+}
+
+impl Rig {
+    fn send(&mut self, command: RunCommand) -> anyhow::Result<()> {
+        let msg = run_control(&self.params, command, self.seq);
+        self.control.publish(&msg)?;
+        self.seq += 1;
+        Ok(())
+    }
+
+    fn plant_tick(&self) -> u64 {
+        self.members
+            .iter()
+            .find(|m| m.role == Role::Plant)
+            .and_then(|m| m.last)
+            .map_or(0, |h| h.header.tick)
+    }
+
+    fn fault(&self, m: &Member, kind: &str, detail: String, start: Option<Instant>) -> Fault {
+        Fault {
+            role: m.role.slug().to_string(),
+            pid: m.pid(),
+            kind: kind.to_string(),
+            detail,
+            tick: self.plant_tick(),
+            detected_monotonic_ns: self.clock.now_ns(),
+            detected_after_start_s: start.map_or(0.0, |s| s.elapsed().as_secs_f64()),
+        }
+    }
+
+    /// Lists the prefix's nodes; a dead one of a role (its resources removed) is a fault.
+    fn dead_member(&self, started: Option<Instant>) -> anyhow::Result<Option<Fault>> {
+        let s = node::stale::sweep(&self.config)?;
+        for dead in s.removed.iter().chain(&s.failed) {
+            if let Some(m) = self
+                .members
+                .iter()
+                .find(|m| node::process::node_name(m.role) == dead.name)
+            {
+                return Ok(Some(self.fault(
+                    m,
+                    "node-dead",
+                    format!("its node was found dead (process {} gone)", dead.pid),
+                    started,
+                )));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Startup, Start, and monitoring until the plant's exit or a fault.
+    pub(super) fn supervise(&mut self, start_timeout_s: f64) -> anyhow::Result<Outcome> {
+        let ws = node::wait::waitset()?;
+        let _tick = ws
+            .attach_interval(MONITOR_PERIOD)
+            .map_err(|e| anyhow::anyhow!("attaching the monitor interval: {e:?}"))?;
+        let t0 = Instant::now();
+        let start_timeout = Duration::from_secs_f64(start_timeout_s);
+        let hb_timeout = heartbeat_timeout(self.deadline_s);
+        let mut started: Option<Instant> = None;
+        let mut last_sweep = Instant::now();
+        let mut last_rss: Option<Instant> = None;
+        loop {
+            if let Some(st) = started {
+                self.sample_rss_when_due(st, &mut last_rss);
+            }
+            let r = ws
+                .wait_and_process_once(|_| CallbackProgression::Continue)
+                .map_err(|e| anyhow::anyhow!("rig WaitSet: {e:?}"))?;
+            if matches!(
+                r,
+                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+            ) {
+                return Ok(Outcome::Signal);
+            }
+            // Children first: an exit is the most precise diagnosis.
+            if let Some(o) = self.check_exits(started)? {
+                return Ok(o);
+            }
+            if let Some(f) = self.check_heartbeats(started, &mut last_sweep)? {
+                return Ok(Outcome::Fault(f));
+            }
+            let f = match started {
+                None => self.start_when_ready(t0, start_timeout, start_timeout_s, &mut started)?,
+                Some(s) => self.silent_member(s, hb_timeout),
+            };
+            if let Some(f) = f {
+                return Ok(Outcome::Fault(f));
+            }
+        }
+    }
+
+    /// The first memory sample once the loops run (their mlockall and first ticks done),
+    /// then one every [`RSS_PERIOD`].
+    fn sample_rss_when_due(&mut self, started: Instant, last_rss: &mut Option<Instant>) {
+        let due = match *last_rss {
+            None => started.elapsed() >= RSS_FIRST_SAMPLE,
+            Some(t) => t.elapsed() >= RSS_PERIOD,
+        };
+        if due {
+            *last_rss = Some(Instant::now());
+            self.sample_rss(started.elapsed() >= RSS_WARM);
+        }
+    }
+
+    /// A child that exited: the plant's clean exit after the Start finishes the run, any
+    /// other exit is a fault.
+    fn check_exits(&mut self, started: Option<Instant>) -> anyhow::Result<Option<Outcome>> {
+        for i in 0..self.members.len() {
+            let Some(status) = self.members[i].poll_exit()? else {
+                continue;
+            };
+            let m = &self.members[i];
+            if m.role == Role::Plant && status.success() {
+                if started.is_none() {
+                    let f = self.fault(m, "exited", "before the run started".into(), None);
+                    return Ok(Some(Outcome::Fault(f)));
+                }
+                // Read the plant's final heartbeat for the report.
+                let mut rj = RejectCounter::new();
+                let _ = self.members[i].drain(&mut rj);
+                let s = started.map_or(0.0, |s| s.elapsed().as_secs_f64());
+                return Ok(Some(Outcome::Finished { loop_wall_s: s }));
+            }
+            let when = if started.is_some() {
+                "during the run"
+            } else {
+                "before the run started"
+            };
+            let kind = if status.code().is_some() {
+                "exited"
+            } else {
+                "died"
+            };
+            let f = self.fault(m, kind, format!("{} {when}", describe(&status)), started);
+            return Ok(Some(Outcome::Fault(f)));
+        }
+        Ok(None)
+    }
+
+    /// Drains every heartbeat; a reported fault, or a dead node (looked for every
+    /// [`SWEEP_PERIOD`] and whenever a fault is reported), is the run's fault.
+    fn check_heartbeats(
+        &mut self,
+        started: Option<Instant>,
+        last_sweep: &mut Instant,
+    ) -> anyhow::Result<Option<Fault>> {
+        let mut rejects = std::mem::take(&mut self.rejects);
+        let mut reporter = None;
+        for i in 0..self.members.len() {
+            if self.members[i].drain(&mut rejects)? && reporter.is_none() {
+                reporter = Some(i);
+            }
+        }
+        self.rejects = rejects;
+        // A reported fault is usually a symptom (an input went silent): look for a dead
+        // node first, so the fault names the cause.
+        if reporter.is_some() || last_sweep.elapsed() >= SWEEP_PERIOD {
+            *last_sweep = Instant::now();
+            if let Some(f) = self.dead_member(started)? {
+                return Ok(Some(f));
+            }
+        }
+        Ok(reporter.map(|i| {
+            self.fault(
+                &self.members[i],
+                "faulted",
+                "reported a fault (its line above names the input and the tick)".into(),
+                started,
+            )
+        }))
+    }
+
+    /// Before the Start: sends it once every role has sent a heartbeat (and sets
+    /// `started`); a role still silent after `start_timeout` (`start_timeout_s`) is a fault.
+    fn start_when_ready(
+        &mut self,
+        t0: Instant,
+        start_timeout: Duration,
+        start_timeout_s: f64,
+        started: &mut Option<Instant>,
+    ) -> anyhow::Result<Option<Fault>> {
+        if self.members.iter().all(|m| m.last.is_some()) {
+            self.send(RunCommand::Start)?;
+            *started = Some(Instant::now());
+            for m in &mut self.members {
+                m.last_at = Some(Instant::now());
+            }
+        } else if t0.elapsed() >= start_timeout {
+            let missing: Vec<&Member> = self.members.iter().filter(|m| m.last.is_none()).collect();
+            let m = missing[0];
+            let names: Vec<&str> = missing.iter().map(|m| m.role.slug()).collect();
+            let detail = format!(
+                "no heartbeat within {start_timeout_s} s ({}{})",
+                names.join(", "),
+                if m.external {
+                    ": start the external process with the command printed above"
+                } else {
+                    ""
+                }
+            );
+            return Ok(Some(self.fault(m, "silent", detail, None)));
+        }
+        Ok(None)
+    }
+
+    /// After the Start: a role (not yet stopping) silent for `hb_timeout` is a fault.
+    fn silent_member(&self, started: Instant, hb_timeout: Duration) -> Option<Fault> {
+        for m in &self.members {
+            let quiet = m.last_at.map_or(started.elapsed(), |t| t.elapsed());
+            let done = m
+                .last
+                .and_then(|h| h.state())
+                .is_some_and(|st| st == ProcessState::Stopping);
+            if quiet >= hb_timeout && !done {
+                return Some(self.fault(
+                    m,
+                    "silent",
+                    format!("no heartbeat for {:.2} s", quiet.as_secs_f64()),
+                    Some(started),
+                ));
+            }
+        }
+        None
+    }
+
+    /// Sends `command` (Stop or Abort) and waits for the children: SIGTERM after
+    /// [`KILL_GRACE`], SIGKILL after another.
+    pub(super) fn stop_all(&mut self, command: RunCommand) {
+        let _ = self.send(command);
+        let t0 = Instant::now();
+        let mut termed = false;
+        loop {
+            let mut running = 0;
+            for m in &mut self.members {
+                if m.poll_exit().ok().flatten().is_none() && m.child.is_some() {
+                    running += 1;
+                }
+            }
+            if running == 0 {
+                break;
+            }
+            let waited = t0.elapsed();
+            if !termed && waited >= KILL_GRACE {
+                termed = true;
+                for m in &self.members {
+                    if let (Some(c), None) = (&m.child, m.status) {
+                        // SAFETY: plain kill(2) on our own child's pid.
+                        unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+                    }
+                }
+            }
+            if waited >= 2 * KILL_GRACE {
+                for m in &mut self.members {
+                    if let (Some(c), None) = (m.child.as_mut(), m.status) {
+                        let _ = c.kill();
+                        m.status = c.wait().ok();
+                    }
+                }
+                break;
+            }
+            std::thread::sleep(MONITOR_PERIOD);
+        }
+        let mut rejects = RejectCounter::new();
+        for m in &mut self.members {
+            let _ = m.drain(&mut rejects);
+        }
+    }
+
+    /// Reads every running child's VmRSS (kB) into `rss`; `warm`: the run is past
+    /// [`RSS_WARM`].
+    fn sample_rss(&mut self, warm: bool) {
+        for m in &self.members {
+            let (Some(c), None) = (&m.child, m.status) else {
+                continue;
+            };
+            sample_rss(&mut self.rss, m.role.slug(), c.id(), warm);
+        }
+    }
+
+    /// Each role's last heartbeat, as `health.json` gives it.
+    pub(super) fn health(&self) -> BTreeMap<String, RoleHealth> {
+        self.members
+            .iter()
+            .filter_map(|m| m.last.map(|h| (m.role.slug().to_string(), health_of(&h))))
+            .collect()
+    }
+
+    /// Per role: the memory samples \[kB\] taken during the run.
+    pub(super) fn rss_kb(&self) -> BTreeMap<String, super::RssKb> {
+        self.rss.iter().map(|(k, v)| (k.clone(), v.kb)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heartbeat_timeout_is_two_deadlines_at_least_a_second() {
+        assert_eq!(heartbeat_timeout(0.1), Duration::from_secs(1));
+        assert_eq!(heartbeat_timeout(2.0), Duration::from_secs(4));
+    }
+}
