@@ -1,0 +1,242 @@
+//! The numbers of a campaign: Table 1's six quantities, their mean and sample standard
+//! deviation over the completed runs, and the [`CampaignSummary`] of a folder as recorded.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use serde::{Deserialize, Serialize};
+
+use super::runlog::read_id;
+use super::{read_entries, CampaignId, RunEntry, RunStatus};
+use crate::closed_loop::RunResult;
+
+/// The six quantities of Table 1.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Quantities {
+    /// [km] Δr_f.
+    pub dr_km: f64,
+    /// [deg] Δφ_f.
+    pub dphi_deg: f64,
+    /// [m/s] Δv_rf.
+    pub dvr_m_s: f64,
+    /// [m/s] Δv_tf.
+    pub dvt_m_s: f64,
+    /// [m/s] Δv_nf.
+    pub dvn_m_s: f64,
+    /// [d] t_f.
+    pub tf_days: f64,
+}
+
+impl Quantities {
+    /// The quantities of one run.
+    pub fn of(r: &RunResult) -> Self {
+        Self {
+            dr_km: r.dr_km,
+            dphi_deg: r.dphi_deg,
+            dvr_m_s: r.dvr_m_s,
+            dvt_m_s: r.dvt_m_s,
+            dvn_m_s: r.dvn_m_s,
+            tf_days: r.tf_days,
+        }
+    }
+
+    /// As an array in the column order of Table 1.
+    pub fn to_array(self) -> [f64; 6] {
+        [
+            self.dr_km,
+            self.dphi_deg,
+            self.dvr_m_s,
+            self.dvt_m_s,
+            self.dvn_m_s,
+            self.tf_days,
+        ]
+    }
+
+    /// From an array in the column order of Table 1.
+    pub fn from_array(a: [f64; 6]) -> Self {
+        Self {
+            dr_km: a[0],
+            dphi_deg: a[1],
+            dvr_m_s: a[2],
+            dvt_m_s: a[3],
+            dvn_m_s: a[4],
+            tf_days: a[5],
+        }
+    }
+}
+
+/// Mean and sample standard deviation (n − 1 in the denominator; 0 for n < 2) of each
+/// quantity over `results`, accumulated in the order given.
+pub fn mean_std<'a>(results: impl IntoIterator<Item = &'a RunResult>) -> (Quantities, Quantities) {
+    let rows: Vec<[f64; 6]> = results
+        .into_iter()
+        .map(|r| Quantities::of(r).to_array())
+        .collect();
+    let n = rows.len();
+    let mut mean = [0.0; 6];
+    let mut std = [0.0; 6];
+    if n == 0 {
+        return (Quantities::from_array(mean), Quantities::from_array(std));
+    }
+    for k in 0..6 {
+        mean[k] = rows.iter().map(|r| r[k]).sum::<f64>() / n as f64;
+        if n > 1 {
+            let ss: f64 = rows.iter().map(|r| (r[k] - mean[k]).powi(2)).sum();
+            std[k] = (ss / (n - 1) as f64).sqrt();
+        }
+    }
+    (Quantities::from_array(mean), Quantities::from_array(std))
+}
+
+/// A failed run, for the summary.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Failure {
+    /// Run index (`None`: the GP run).
+    pub index: Option<u32>,
+    /// Its error message.
+    pub error: String,
+}
+
+/// The JSON of `rig mc --json` (and `summary.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CampaignSummary {
+    /// Runs this folder is meant to hold (the shard's share of the campaign).
+    pub runs: u32,
+    /// Runs finished with a result.
+    pub completed: u32,
+    /// Runs recorded as failed.
+    pub failed: u32,
+    /// Ok runs that reached τ = 1.
+    pub reached_tau1: u32,
+    /// Mean of each quantity over the completed runs (index order).
+    pub mean: Quantities,
+    /// Sample standard deviation of each quantity over the completed runs.
+    pub std: Quantities,
+    /// [s] wall time of this invocation (0 for a summary regenerated from records).
+    pub wall_s: f64,
+    /// [s] sum of the runs' own loop wall times (in-process) over the completed runs.
+    pub runs_wall_s: f64,
+    /// The GP reference run (None when this folder does not hold it or it failed).
+    pub gp: Option<Quantities>,
+    /// Whether the GP run reached τ = 1.
+    pub gp_reached_tau1: Option<bool>,
+    /// Runs of the whole campaign.
+    pub campaign_runs: u32,
+    /// The shard (`I/N`) or none.
+    pub shard: Option<String>,
+    /// Campaign seed.
+    pub seed: u64,
+    /// Campaign folder.
+    pub dir: String,
+    /// Failed runs with their messages.
+    pub failures: Vec<Failure>,
+    /// Indices of ok runs that did not reach τ = 1.
+    pub not_reached_tau1: Vec<u32>,
+}
+
+/// A campaign folder's contents as read back.
+pub struct Campaign {
+    /// The folder.
+    pub dir: PathBuf,
+    /// Its `campaign.json`.
+    pub id: CampaignId,
+    /// The last entry of each index, in index order (GP excluded).
+    pub entries: BTreeMap<u32, RunEntry>,
+    /// The GP entry, if recorded.
+    pub gp: Option<RunEntry>,
+}
+
+impl Campaign {
+    /// Reads a campaign folder (`campaign.json`, `runs.jsonl`).
+    pub fn load(dir: &Path) -> anyhow::Result<Self> {
+        let id = read_id(dir)?.with_context(|| {
+            format!(
+                "{}: no campaign.json (not a campaign folder)",
+                dir.display()
+            )
+        })?;
+        let (entries, gp) = read_entries(&dir.join("runs.jsonl"))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            id,
+            entries,
+            gp,
+        })
+    }
+
+    /// The summary of what is recorded (`wall_s` = 0).
+    pub fn summary(&self) -> CampaignSummary {
+        let wanted = self.id.indices();
+        let ok: Vec<&RunEntry> = wanted
+            .iter()
+            .filter_map(|i| self.entries.get(i))
+            .filter(|e| e.status == RunStatus::Ok && e.result.is_some())
+            .collect();
+        let results: Vec<&RunResult> = ok.iter().filter_map(|e| e.result.as_ref()).collect();
+        let (mean, std) = mean_std(results.iter().copied());
+        let failures: Vec<Failure> = self
+            .gp
+            .iter()
+            .chain(wanted.iter().filter_map(|i| self.entries.get(i)))
+            .filter(|e| e.status == RunStatus::Failed)
+            .map(|e| Failure {
+                index: e.index,
+                error: e.error.clone().unwrap_or_default(),
+            })
+            .collect();
+        let gp_result = self.gp.as_ref().and_then(|e| e.result.as_ref());
+        CampaignSummary {
+            runs: wanted.len() as u32,
+            completed: results.len() as u32,
+            failed: failures.iter().filter(|f| f.index.is_some()).count() as u32,
+            reached_tau1: results.iter().filter(|r| r.reached_tau1).count() as u32,
+            mean,
+            std,
+            wall_s: 0.0,
+            runs_wall_s: results.iter().map(|r| r.wall_s).sum(),
+            gp: gp_result.map(Quantities::of),
+            gp_reached_tau1: gp_result.map(|r| r.reached_tau1),
+            campaign_runs: self.id.runs,
+            shard: self.id.shard.map(|s| s.to_string()),
+            seed: self.id.seed,
+            dir: self.dir.display().to_string(),
+            failures,
+            not_reached_tau1: ok
+                .iter()
+                .filter(|e| e.result.as_ref().is_some_and(|r| !r.reached_tau1))
+                .filter_map(|e| e.index)
+                .collect(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mean_std_against_hand_values() {
+        // Values 1, 2, 3, 4: mean 2.5, sample variance 5/3 (by hand).
+        let mk = |v: f64| RunResult {
+            dr_km: v,
+            dphi_deg: v,
+            dvr_m_s: v,
+            dvt_m_s: v,
+            dvn_m_s: v,
+            tf_days: v,
+            wall_s: 0.0,
+            ticks: 0,
+            guidance_intervals: 0,
+            reached_tau1: true,
+            max_torque_nm: [0.0; 3],
+            max_pointing_err_deg_after_1h: 0.0,
+            mass_final_kg: 0.0,
+            final_polar: [0.0; 6],
+        };
+        let rs: Vec<RunResult> = [1.0, 2.0, 3.0, 4.0].map(mk).to_vec();
+        let (m, s) = mean_std(&rs);
+        assert_eq!(m.dr_km, 2.5);
+        assert!((s.tf_days - (5.0f64 / 3.0).sqrt()).abs() < 1e-15);
+    }
+}
