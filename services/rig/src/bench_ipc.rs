@@ -153,7 +153,7 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
         polar_ip = r.final_polar;
     }
     let inprocess = median(ip);
-    eprintln!("bench-ipc: in process {inprocess:.0} ticks/s ({ticks} ticks)");
+    tracing::info!("bench-ipc: in process {inprocess:.0} ticks/s ({ticks} ticks)");
 
     // Four processes and the raw ring, interleaved (each lockstep run followed by a ring
     // measurement), so both see the same machine.
@@ -179,9 +179,10 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
         ls.push(r.result.ticks as f64 / r.result.wall_s);
         let _ = std::fs::remove_dir_all(&dir);
         rings.push(ring(a)?);
-        eprintln!(
+        tracing::info!(
             "bench-ipc: run {i}: lockstep {:.0} ticks/s, raw ring {:.0} cycles/s",
-            ls[i], rings[i]
+            ls[i],
+            rings[i]
         );
     }
     let lockstep = median(ls);

@@ -4,7 +4,8 @@
 //! - `rig check-neighboring [--scenario FILE] [--json]`: the neighboring-optimal law against
 //!   re-solved optimal paths and the linear neighboring extremal.
 //!
-//! Errors print one line and exit with status 2 (bad input) or 1 (failure).
+//! Errors print one line and exit with status 2 (bad input) or 1 (failure). Everything
+//! else on stderr goes through `tracing` (`node::log`), filtered by `--log-level`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -23,6 +24,10 @@ struct Cli {
     /// Folder of the guidance-table cache (default: $HIL_RIG_CACHE or ./cache).
     #[arg(long, global = true)]
     cache_dir: Option<PathBuf>,
+    /// What goes to stderr: a `tracing` filter such as `debug` or `rig=debug,iceoryx2=info`
+    /// (default: $RUST_LOG, else info for the rig's own messages and warn for the rest).
+    #[arg(long, global = true, value_parser = node::log::check_filter)]
+    log_level: Option<String>,
     #[command(subcommand)]
     command: Command,
 }
@@ -95,6 +100,7 @@ fn cache_dir(cli: &Cli) -> PathBuf {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    node::log::init("rig", cli.log_level.as_deref());
     let cache = cache_dir(&cli);
     let result = match &cli.command {
         Command::Nominal {

@@ -144,7 +144,7 @@ pub fn run(scenario: Option<&Path>, cache: &Path, json: bool) -> anyhow::Result<
             noise_s: full.noise_s.max(half.noise_s),
         };
         if !json {
-            eprintln!("rig: {} done", c.name);
+            tracing::info!("rig: {} done", c.name);
         }
         cases.push(row);
     }

@@ -61,7 +61,7 @@ pub fn run(scenario: Option<&Path>, cache: &Path, json: bool, force: bool) -> an
     }
     let (t, outcome, path) = tables::load_or_compute(cache, &sc.mission, &sc.tables)?;
     if let CacheOutcome::Miss { reason: Some(r) } = &outcome {
-        eprintln!("rig: cache file rejected, recomputed: {r}");
+        tracing::warn!("rig: cache file rejected, recomputed: {r}");
     }
     let report = summarise(&t, &outcome, &path, start.elapsed().as_secs_f64());
     if json {

@@ -142,7 +142,7 @@ pub fn default_run_dir(scenario: &Path) -> PathBuf {
 pub fn tables_for(sc: &Scenario, cache: &Path) -> anyhow::Result<Arc<GuidanceTables>> {
     let (t, outcome, _) = tables::load_or_compute(cache, &sc.mission, &sc.tables)?;
     if let tables::CacheOutcome::Miss { reason: Some(r) } = outcome {
-        eprintln!("rig: cache file rejected, recomputed: {r}");
+        tracing::warn!("rig: cache file rejected, recomputed: {r}");
     }
     Ok(Arc::new(t))
 }

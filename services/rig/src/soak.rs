@@ -190,7 +190,7 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
     }
     let dir = a.out.clone().unwrap_or_else(|| default_run_dir(&a.file));
     if !a.json {
-        eprintln!(
+        tracing::info!(
             "rig soak: {} at {rate} Hz for {} s ({ticks} ticks, time_scale {}), folder {}",
             a.file.display(),
             a.duration,
@@ -222,7 +222,7 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
                 .and_then(|v| v.first().copied())
                 .or(a.procs.cpu.0);
             if !a.json {
-                eprintln!(
+                tracing::info!(
                     "rig soak: baseline: cyclictest {} ({} s)",
                     o.args()?.join(" "),
                     a.duration
@@ -233,7 +233,7 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
             baseline = Some(c);
         } else {
             baseline_command = "cyclictest not found: install rt-tests (apt-get install -y rt-tests) for the baseline".into();
-            eprintln!("rig soak: {baseline_command}; the soak ran without it");
+            tracing::warn!("rig soak: {baseline_command}; the soak ran without it");
         }
     }
     let late = &plant.report.lateness_us;
