@@ -494,3 +494,73 @@ fn what_crashed_rigs_left_is_removed_at_the_next_start() {
     // Another test's rig may have cleaned the default prefix first; either way it is gone.
     assert!(shm_files(&default).is_empty(), "{:?}", shm_files(&default));
 }
+
+/// The result fields of a `runs.jsonl` entry or a `result.json`, without the loop's wall
+/// time (the one field that differs between two runs of the same scenario).
+fn without_wall(mut v: serde_json::Value) -> serde_json::Value {
+    if let Some(o) = v.as_object_mut() {
+        o.remove("wall_s");
+    }
+    v
+}
+
+/// `runs.jsonl` of a campaign folder, by run index.
+fn campaign_entries(dir: &Path) -> Vec<serde_json::Value> {
+    read(&dir.join("runs.jsonl"))
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("runs.jsonl line"))
+        .collect()
+}
+
+#[test]
+fn mc_processes_records_each_childs_result_json_and_matches_the_in_process_campaign() {
+    // Truth: the run folders' result.json (written by the plant process; the child's stdout
+    // is not read), and the same campaign stepped in process (bit-identical but wall_s).
+    prepare_tables();
+    let sb = Sandbox::new("mc_processes");
+    let sc = sb.scenario("mc", "mc.toml", 0.05, &[]);
+    let campaign = |name: &str, extra: &[&str]| -> PathBuf {
+        let dir = sb.path(name);
+        let mut args = vec![
+            "mc",
+            path_str(&sc),
+            "--runs",
+            "2",
+            "--no-gp",
+            "--jobs",
+            "1",
+            "--json",
+            "--no-report",
+            "--out",
+            path_str(&dir),
+        ];
+        args.extend_from_slice(extra);
+        let mut r = Rig::spawn(&sb, name, &args);
+        let st = r.wait(name);
+        assert!(st.success(), "{name} failed: {st}\n{}", r.stderr());
+        let summary = r.json();
+        assert_eq!(summary["completed"], 2, "{summary}\n{}", r.stderr());
+        assert_eq!(summary["failed"], 0, "{summary}");
+        dir
+    };
+    let ip = campaign("inprocess", &[]);
+    let ps = campaign("processes", &["--processes"]);
+    let (ip_e, ps_e) = (campaign_entries(&ip), campaign_entries(&ps));
+    assert_eq!(ps_e.len(), 2, "{ps_e:?}");
+    for e in &ps_e {
+        assert_eq!(e["status"], "ok", "{e}");
+        let run_dir = ps.join(e["run_dir"].as_str().expect("run_dir"));
+        let file = json(&run_dir.join("result.json"));
+        assert_eq!(e["result"], file, "{}", run_dir.display());
+        let twin = ip_e
+            .iter()
+            .find(|x| x["index"] == e["index"])
+            .unwrap_or_else(|| panic!("run {} in process", e["index"]));
+        assert_eq!(
+            without_wall(twin["result"].clone()),
+            without_wall(e["result"].clone()),
+            "run {}",
+            e["index"]
+        );
+    }
+}
