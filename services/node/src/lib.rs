@@ -38,6 +38,7 @@ pub mod config;
 pub mod error;
 pub mod hooks;
 pub mod lockstep;
+pub mod log;
 pub mod process;
 pub mod realtime;
 pub mod role;
