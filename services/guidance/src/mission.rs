@@ -2,8 +2,8 @@
 //! works in (DU = R_LEO, TU = √(DU³/μ), so μ = 1).
 
 use frames::consts;
-use ipc_types::schema::{fnv1a64_u64, FNV_OFFSET_BASIS};
 use ipc_types::range::{InvalidValue, Range};
+use ipc_types::schema::{fnv1a64_u64, FNV_OFFSET_BASIS};
 use serde::{Deserialize, Serialize};
 
 use crate::dynamics::Model;

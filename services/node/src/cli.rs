@@ -40,6 +40,10 @@ pub struct NodeArgs {
     /// Seconds to wait for the rig's Start before giving up, in (0, 86400].
     #[arg(long, default_value_t = 120.0, value_parser = parse_start_timeout_s, allow_negative_numbers = true)]
     pub start_timeout_s: f64,
+    /// Log filter (`tracing` directives, e.g. `info` or `node=debug`); default `RUST_LOG`,
+    /// else warnings and this workspace's info lines.
+    #[arg(long, value_parser = crate::log::check_filter)]
+    pub log_level: Option<String>,
 }
 
 /// A `--cpu` value: a CPU index, or `none` (leave the affinity alone).
@@ -105,6 +109,10 @@ impl NodeArgs {
         v.push(self.cpu.to_string());
         v.push("--start-timeout-s".into());
         v.push(format!("{}", self.start_timeout_s));
+        if let Some(l) = &self.log_level {
+            v.push("--log-level".into());
+            v.push(l.clone());
+        }
         v
     }
 }
@@ -127,6 +135,7 @@ mod tests {
                 let a = NodeArgs {
                     prefix: "rig42_".into(),
                     config: PathBuf::from("/tmp/run dir/roles.toml"),
+                    log_level: run_id.map(|_| "node=debug,warn".to_string()),
                     run_id,
                     cpu,
                     start_timeout_s: 2.5,

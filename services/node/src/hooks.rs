@@ -66,7 +66,8 @@ impl<R: Role> Role for Hooked<R> {
         cmd: Option<&GuidanceCommand>,
         out: &mut R::Output,
     ) -> Result<bool, NodeError> {
-        if self.args.inject_delay_us > 0 && t.tick.is_multiple_of(self.args.inject_delay_every.max(1))
+        if self.args.inject_delay_us > 0
+            && t.tick.is_multiple_of(self.args.inject_delay_every.max(1))
         {
             std::thread::sleep(std::time::Duration::from_micros(self.args.inject_delay_us));
             self.delays += 1;

@@ -63,7 +63,13 @@ impl Tick {
     /// The tick `tick` at `t_s` of a run whose first tick not run is `tick_end`, with the
     /// command in force `cmd` and control period `dt_s`. **The end-of-run rule, written
     /// once:** a tick is the last when its step ends at the cut-off or `tick + 1 ≥ tick_end`.
-    pub fn new(tick: u64, t_s: f64, dt_s: f64, tick_end: u64, cmd: Option<&GuidanceCommand>) -> Self {
+    pub fn new(
+        tick: u64,
+        t_s: f64,
+        dt_s: f64,
+        tick_end: u64,
+        cmd: Option<&GuidanceCommand>,
+    ) -> Self {
         let (step_s, cutoff) = cmd.map_or((dt_s, false), |c| c.step_dt(t_s, dt_s));
         Self {
             tick,
@@ -151,9 +157,6 @@ pub trait Role {
         Vec::new()
     }
 }
-
-
-
 
 #[cfg(test)]
 mod tests {

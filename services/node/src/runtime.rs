@@ -65,6 +65,7 @@ pub fn serve<R: Role>(
     args: &NodeArgs,
     build: impl FnOnce(&RoleFile, &RunSection) -> Result<R, NodeError>,
 ) -> std::process::ExitCode {
+    crate::log::init(R::ID.slug(), args.log_level.as_deref());
     let code = match serve_inner(args, build) {
         Ok(c) => c,
         Err(e) => {
@@ -72,6 +73,7 @@ pub fn serve<R: Role>(
             e.exit_code()
         }
     };
+    crate::log::flush();
     std::process::ExitCode::from(code)
 }
 
@@ -252,7 +254,11 @@ fn lockstep<R: Role>(
                             "guidance command for tick {} (interval {}) at tick {tick}, where {}",
                             got.header.tick,
                             got.interval_j,
-                            if due { "one was due for this tick" } else { "none was due" }
+                            if due {
+                                "one was due for this tick"
+                            } else {
+                                "none was due"
+                            }
                         )));
                     }
                     **cmd.get_or_insert_with(|| Box::new(GuidanceCommand::ZERO)) = got;

@@ -55,6 +55,7 @@ fn args(prefix: &str) -> NodeArgs {
         run_id: Some(RUN_ID),
         cpu: Cpu(None),
         start_timeout_s: 1.0,
+        log_level: None,
     }
 }
 

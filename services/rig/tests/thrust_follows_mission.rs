@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use guidance::tables;
-use rig::closed_loop::{ClosedLoop, NullSink};
+use rig::closed_loop::NullSink;
 use rig::scenario::Scenario;
 
 fn cache_dir() -> PathBuf {
@@ -32,7 +32,7 @@ fn a_mission_only_thrust_of_2e_4_g0_is_flown_by_the_plant_and_reaches_geo_in_25_
     assert!(resolved.contains(" # from [mission] n0_m_s2"), "{resolved}");
 
     let (t, _, _) = tables::load_or_compute(&cache_dir(), &sc.mission, &sc.tables).unwrap();
-    let r = ClosedLoop::new(&sc, Arc::new(t))
+    let r = rig::closed_loop::closed_loop(&sc, Arc::new(t))
         .unwrap()
         .run(&mut NullSink)
         .unwrap();

@@ -27,7 +27,10 @@ pub struct AttitudeRole {
 
 impl AttitudeRole {
     /// The role at the start, or restored from `snapshot`.
-    pub fn new(cfg: AttitudeConfig, snapshot: Option<&ControllerSnapshot>) -> Result<Self, NodeError> {
+    pub fn new(
+        cfg: AttitudeConfig,
+        snapshot: Option<&ControllerSnapshot>,
+    ) -> Result<Self, NodeError> {
         let mut controller = Controller::new(cfg).map_err(crate::model_err)?;
         if let Some(s) = snapshot {
             controller.restore(s);

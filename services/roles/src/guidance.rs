@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use guidance::online::{OnlineGuidance, GuidanceSnapshot, UpdateInfo};
+use guidance::online::{GuidanceSnapshot, OnlineGuidance, UpdateInfo};
 use guidance::tables::{self, CacheOutcome, GuidanceTables};
 use ipc_types::{GuidanceCommand, PlantState, Topic};
 use node::role::{CommandUse, InputUse, Role, Tick};
@@ -56,8 +56,8 @@ impl GuidanceRole {
         cache: &Path,
     ) -> Result<Self, NodeError> {
         let sec: GuidanceSection = file.section("guidance")?;
-        let (t, outcome, path) = tables::load_or_compute(cache, &sec.mission, &sec.tables)
-            .map_err(crate::model_err)?;
+        let (t, outcome, path) =
+            tables::load_or_compute(cache, &sec.mission, &sec.tables).map_err(crate::model_err)?;
         if let CacheOutcome::Miss { reason } = outcome {
             tracing::warn!(
                 "guidance: computed the tables into {}{}",

@@ -209,7 +209,8 @@ impl InProcess {
                 *h = Header::new(k, t, 0, *seq);
                 *seq += 1;
             };
-            self.plant.lead(&Tick::new(k, t, self.dt, self.tick_end, None), &mut state)?;
+            self.plant
+                .lead(&Tick::new(k, t, self.dt, self.tick_end, None), &mut state)?;
             stamp(&mut state.header, &mut seq);
             let free = Tick::new(k, t, self.dt, self.tick_end, None);
             if self.guidance.step(&free, &state, None, &mut next_cmd)? {

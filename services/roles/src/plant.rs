@@ -219,9 +219,8 @@ impl Role for PlantRole {
             max_torque_nm: self.max_torque,
             max_pointing_err_rad_after_1h: self.max_err_1h,
         };
-        let result = RunResult::of(&nav, self.mu_m3_s2, self.r_geo_m, &figures).ok_or_else(|| {
-            NodeError::Model(format!("non-finite final state {:?}", nav.polar))
-        })?;
+        let result = RunResult::of(&nav, self.mu_m3_s2, self.r_geo_m, &figures)
+            .ok_or_else(|| NodeError::Model(format!("non-finite final state {:?}", nav.polar)))?;
         if let Some(p) = &self.result_path {
             let text = serde_json::to_string_pretty(&result)
                 .map_err(|e| NodeError::Model(format!("result.json: {e}")))?;

@@ -55,7 +55,12 @@ pub struct RunFigures {
 impl RunResult {
     /// The final errors of `nav` against the circular orbit of radius `r_geo_m` \[m\] about
     /// μ = `mu_m3_s2` \[m³/s²\]; `None` for a non-finite final state.
-    pub fn of(nav: &plant::Navigation, mu_m3_s2: f64, r_geo_m: f64, f: &RunFigures) -> Option<Self> {
+    pub fn of(
+        nav: &plant::Navigation,
+        mu_m3_s2: f64,
+        r_geo_m: f64,
+        f: &RunFigures,
+    ) -> Option<Self> {
         let x = nav.polar;
         if !x.iter().all(|v| v.is_finite()) {
             return None;

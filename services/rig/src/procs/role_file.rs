@@ -7,7 +7,7 @@ use std::path::Path;
 
 use anyhow::{bail, Context};
 use node::config::role_file_hash;
-use node::{tick_time_s, RunSection};
+use node::RunSection;
 use serde::{Deserialize, Serialize};
 
 use crate::closed_loop::LoopCheckpoint;
@@ -120,6 +120,7 @@ pub fn write_role_file(roles: &RoleFileOut, path: &Path) -> anyhow::Result<u64> 
 mod tests {
     use super::*;
     use crate::procs::tests::gp;
+    use node::tick_time_s;
     use node::ROLE_FILE_NAME;
 
     #[test]

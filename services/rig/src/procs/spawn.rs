@@ -121,6 +121,7 @@ impl Launch<'_> {
             run_id: Some(self.run_id),
             cpu: args.cpu,
             start_timeout_s: args.start_timeout_s,
+            log_level: None, // the children inherit RUST_LOG
         };
         let mut argv = node_args.to_args();
         if role == Role::Guidance {

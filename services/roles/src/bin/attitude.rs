@@ -10,7 +10,10 @@ use node::NodeArgs;
 use roles::attitude::AttitudeRole;
 
 #[derive(Parser, Debug)]
-#[command(name = "attitude", about = "PD-RM attitude-controller process of the HIL rig")]
+#[command(
+    name = "attitude",
+    about = "PD-RM attitude-controller process of the HIL rig"
+)]
 struct Cli {
     #[command(flatten)]
     node: NodeArgs,
@@ -22,6 +25,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     node::runtime::serve(&cli.node, |file, _run| {
         let role = AttitudeRole::from_role_file(file)?;
-        Ok(Hooked::new(role, cli.hooks.clone(), |q| q.torque_b_nm[0] = f64::NAN))
+        Ok(Hooked::new(role, cli.hooks.clone(), |q| {
+            q.torque_b_nm[0] = f64::NAN
+        }))
     })
 }

@@ -22,6 +22,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     node::runtime::serve(&cli.node, |file, run| {
         let role = PlantRole::from_role_file(file, run)?;
-        Ok(Hooked::new(role, cli.hooks.clone(), |s| s.mass_kg = f64::NAN))
+        Ok(Hooked::new(role, cli.hooks.clone(), |s| {
+            s.mass_kg = f64::NAN
+        }))
     })
 }

@@ -66,6 +66,8 @@ fn main() -> ExitCode {
     node::runtime::serve(&cli.node, |file, run| {
         let model = FaultLog::new(model_of(&cli, file)?, run.run_dir.join(SERIAL_STATS_FILE));
         let role = WheelsRole::new(model);
-        Ok(Hooked::new(role, cli.hooks.clone(), |t| t.torque_b_nm[0] = f64::NAN))
+        Ok(Hooked::new(role, cli.hooks.clone(), |t| {
+            t.torque_b_nm[0] = f64::NAN
+        }))
     })
 }
