@@ -12,7 +12,7 @@
 //!   repeated measurements with the same processes (default 3; the median is printed last).
 //! - `--placement`: `one-core` (default; all three on CPU `--cpu`, default 0: only one
 //!   process is runnable at a time, so this avoids the VM's ~35 µs cross-vCPU wake-up, see
-//!   iceoryx2-notes.md sec. 2(ii)), `split` (ctrl on the other CPU), `unpinned`.
+//!   docs/iceoryx2.md sec. 2(ii)), `split` (ctrl on the other CPU), `unpinned`.
 //! - `--threads`: three threads in one process instead of three processes.
 //! - `--validate`: every publish and receive validates (the cost the rig adds for checks).
 //! - `--json`: also print one JSON line with the figures.

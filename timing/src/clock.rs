@@ -210,7 +210,7 @@ impl Clock for FakeClock {
 ///
 /// The kernel may delay a timer wake-up by up to the slack to batch wake-ups; the default is
 /// 50 µs. On this VM, slack 1 ns cut the 1 kHz wake-up lateness p50 from ~88 µs to 37 µs
-/// (iceoryx2-notes §2(iii)). `0` is refused because for PR_SET_TIMERSLACK it means "reset to the
+/// (docs/iceoryx2.md §2(iii)). `0` is refused because for PR_SET_TIMERSLACK it means "reset to the
 /// default", not "no slack"; use 1. Threads created afterwards inherit the value.
 pub fn set_timer_slack_ns(slack_ns: u64) -> Result<(), TimingError> {
     if slack_ns == 0 {

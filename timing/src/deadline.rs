@@ -4,7 +4,7 @@
 //! plant) that must arrive at least every `deadline_ns`. It is **armed by the first real input**,
 //! not at creation: the startup gap (other processes still starting, handshakes) is not a miss.
 //! The iceoryx2 probes counted exactly that gap as misses when the deadline was attached at
-//! startup (iceoryx2-notes §2(iii)).
+//! startup (docs/iceoryx2.md §2(iii)).
 //!
 //! Miss counting, with `e = now − last_seen`: the `n`-th deadline period after an input is
 //! missed once `e > n·deadline_ns`, so `⌊(e − 1) / deadline_ns⌋` periods are missed (an input

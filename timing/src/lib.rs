@@ -25,7 +25,7 @@
 //! -i timing.hlog -tag lateness -outputValueUnitRatio 1000` prints the same count, p50, p90,
 //! p99.9 and max (µs) as [`TimingReport`]'s table.
 //!
-//! Measured on this rig's VM (see `shared/docs/iceoryx2-notes.md` §2(iii)): absolute
+//! Measured on this rig's VM (see `docs/iceoryx2.md` §2(iii)): absolute
 //! `clock_nanosleep` with the timer slack at 1 ns wakes 37 µs late at p50 and 136 µs at p99 at
 //! 1 kHz, with ms-scale outliers; a WaitSet interval coalesces missed periods, so it is not used
 //! as the cycle clock.

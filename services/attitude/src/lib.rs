@@ -14,7 +14,7 @@
 //! | 43–46 | linearisation and gain selection `k_p = ω_n² Ī/2`, `k_d = 2 ζ ω_n Ī` | [`Gains::from_bandwidth`] |
 //! | 47–48 | actual thrust angles `(α_a, β_a)` from `R`, `ξ`, `φ` | [`actual_thrust_angles`] |
 //!
-//! Conventions (`frames` crate, `plant-models.md`): rows of `R` (ECI → body) are the body
+//! Conventions (`frames` crate, `docs/plant-models.md`): rows of `R` (ECI → body) are the body
 //! axes in ECI, `Ṙ = −ω× R` with `ω` in body axes; the thrust is along `x̂_b`.
 //!
 //! ## I/O of the attitude service (one call of [`Controller::step`] per control period)

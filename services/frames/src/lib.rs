@@ -1,7 +1,7 @@
 //! Frames, elementary rotations and physical constants shared by the plant (truth model),
 //! the guidance and the attitude controller.
 //!
-//! Conventions (paper eqs. 2, 35, 38; `../shared/docs/plant-models.md`):
+//! Conventions (paper eqs. 2, 35, 38; `docs/plant-models.md`):
 //! - ECI: triad `(ĉ1, ĉ2, ĉ3)`, equator and equinox of the epoch.
 //! - `R_j(η)` is the counter-clockwise elementary rotation about axis `j`, written as a
 //!   *frame* rotation: the rows of `R_j(η)` are the rotated axes expressed in the old ones.

@@ -2,7 +2,7 @@
 //! interpolant is C¹ and 4th-order accurate in the node spacing. The guidance stores the
 //! nominal and the gains this way, with nodes placed per orbital revolution (see
 //! `nominal`), because a uniform 10 000-point table with linear interpolation is far too
-//! coarse for 327 revolutions (vtd-nog.md §6).
+//! coarse for 327 revolutions (docs/vtd-nog.md §6).
 
 use serde::{Deserialize, Serialize};
 

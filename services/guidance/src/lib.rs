@@ -2,7 +2,7 @@
 //!
 //! Offline: the nominal extremal by indirect shooting ([`nominal`], eqs. 3–16), the
 //! second-order quantities ([`dynamics`], eqs. 24–28), the classical and modified sweeps
-//! ([`sweep`], eqs. 25, 29, 32–34 as reconstructed in vtd-nog.md §§4–5), stored in a
+//! ([`sweep`], eqs. 25, 29, 32–34 as reconstructed in docs/vtd-nog.md §§4–5), stored in a
 //! versioned, hashed table file ([`tables`]).
 #![deny(missing_docs)]
 

@@ -1,4 +1,4 @@
-//! Checks of the neighboring-optimal law against independent truths (vtd-nog.md §7):
+//! Checks of the neighboring-optimal law against independent truths (docs/vtd-nog.md §7):
 //! the linear neighboring extremal of eqs. (26)–(28) must meet ψ = 0, and the first-order
 //! time-of-flight change Wᵀδx₀ must match the optimal path re-solved from the displaced
 //! state, with a second-order (quadratic) error.

@@ -1,5 +1,5 @@
 //! The minimum-time nominal (paper eqs. 3–16): first-order necessary conditions solved by
-//! indirect shooting with a damped Newton method (vtd-nog.md §2).
+//! indirect shooting with a damped Newton method (docs/vtd-nog.md §2).
 //!
 //! Unknowns: the initial costates and t_f. The costate ODE is homogeneous and the control
 //! depends only on the direction of λ_v, so λ₅(0) = −1 fixes the scale; λ₂ ≡ 0 (ξ is free at
@@ -272,7 +272,7 @@ pub fn hamiltonian_at(model: &Model, t: f64, y: &Augmented) -> f64 {
     model.hamiltonian_t(&x, &lam, &u, t)
 }
 
-/// Initial guess of vtd-nog.md §2: energy-gradient costates λ ∝ −(μ/r², 0, 0, v) with the
+/// Initial guess of docs/vtd-nog.md §2: energy-gradient costates λ ∝ −(μ/r², 0, 0, v) with the
 /// small radial component λ₄ = −0.004, and the rocket-equation t_f.
 pub fn default_guess(model: &Model, x0: &[f64; 6]) -> [f64; 6] {
     let _ = model;

@@ -1,4 +1,4 @@
-//! Online VTD-NOG (paper eqs. 23–31, steps 1–8 of vtd-nog.md §6): at each sampling time
+//! Online VTD-NOG (paper eqs. 23–31, steps 1–8 of docs/vtd-nog.md §6): at each sampling time
 //! the displacement from the nominal at the *normalized* time τ_k gives the time-of-flight
 //! correction and the costate displacement; the linear neighboring system (26)–(28) is
 //! integrated over the interval and turned into control corrections (eq. 24), and the

@@ -1,4 +1,4 @@
-//! Backward sweep for the VTD-NOG gains (vtd-nog.md §§4–5; paper eqs. 25, 29, 32–34).
+//! Backward sweep for the VTD-NOG gains (docs/vtd-nog.md §§4–5; paper eqs. 25, 29, 32–34).
 //!
 //! On [τ_sw, 1] the classical sweep (Hull) of
 //! `δλ = Sδx + R dν + m da`, `dψ = Rᵀδx + Q dν + n da`, `dΩ = mᵀδx + nᵀdν + α da`:
@@ -22,7 +22,7 @@
 //! ```
 //!
 //! The paper's eqs. (32)–(34) cannot be integrated as printed for this problem (Q is
-//! exactly singular, so the (m, α) form blows up; vtd-nog.md §5); this is the equivalent
+//! exactly singular, so the (m, α) form blows up; docs/vtd-nog.md §5); this is the equivalent
 //! closed form. Q⁻¹ is never formed.
 
 use nalgebra::{Matrix6, SMatrix, Vector6};
@@ -136,7 +136,7 @@ impl Classical {
     }
 
     /// The VTD-NOG gains from the classical quantities: Ŝ = S − UV⁻¹Uᵀ, W = −UV⁻¹Θ,
-    /// γ = ΘᵀV⁻¹Θ (vtd-nog.md §5). `None` when V is singular (τ = 1).
+    /// γ = ΘᵀV⁻¹Θ (docs/vtd-nog.md §5). `None` when V is singular (τ = 1).
     pub fn gains(&self) -> Option<Gains> {
         let (u, v) = self.u_v();
         let vinv = v.try_inverse()?;

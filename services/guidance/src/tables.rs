@@ -348,7 +348,7 @@ impl GuidanceTables {
     }
 
     /// VTD-NOG gains at τ ∈ [0, 1): from the modified table on [0, τ_sw], from the
-    /// classical quantities at the exact τ beyond (vtd-nog.md §8: Ŝ and W grow like
+    /// classical quantities at the exact τ beyond (docs/vtd-nog.md §8: Ŝ and W grow like
     /// 1/(1 − τ) there, the classical quantities stay smooth). `None` only at τ = 1, where
     /// V is singular.
     pub fn gains_at(&self, tau: f64) -> Option<Gains> {

@@ -1,4 +1,4 @@
-//! Offline guidance checks on the paper's mission (vtd-nog.md §7): the nominal, the
+//! Offline guidance checks on the paper's mission (docs/vtd-nog.md §7): the nominal, the
 //! sweep identities, the linear neighboring extremal, re-solved optimal paths, the table
 //! file and its cache. One table computation is shared by the tests of this binary.
 
@@ -32,7 +32,7 @@ fn nominal_matches_the_paper_and_meets_the_terminal_conditions() {
         (tf_days - TF_PAPER_DAYS).abs() <= TF_BAND_DAYS,
         "t_f = {tf_days} d"
     );
-    // vtd-nog.md §2 (independent prototype, R_E 6378.137, R_GEO 42164.0): 50.3165 d; with
+    // docs/vtd-nog.md §2 (independent prototype, R_E 6378.137, R_GEO 42164.0): 50.3165 d; with
     // our radii t_f moves by 550 s/km·(−0.0007) + 34 s/km·0.1696 ≈ +5.4 s.
     assert!(
         (tf_days - 50.3165).abs() < 2e-4,
@@ -70,7 +70,7 @@ fn huu_positive_and_gains_bounded_along_the_path() {
     );
 }
 
-/// μ(τ) = −τ H_t(aτ) (vtd-nog.md §2): integrate μ̇ = −H_a = −λᵀ f_a along the table and
+/// μ(τ) = −τ H_t(aτ) (docs/vtd-nog.md §2): integrate μ̇ = −H_a = −λᵀ f_a along the table and
 /// compare with the closed form.
 #[test]
 fn parameter_multiplier_closed_form() {
@@ -111,7 +111,7 @@ fn table_interpolation_error_is_small() {
     assert!(e.r_m < 0.1 && e.v_m_s < 1e-4 && e.lam_rel < 1e-7, "{e:?}");
 }
 
-/// W = λ/(1 + τH_t) (closed form, vtd-nog.md §5) and γ = 0; Q has one zero eigenvalue;
+/// W = λ/(1 + τH_t) (closed form, docs/vtd-nog.md §5) and γ = 0; Q has one zero eigenvalue;
 /// the ξ row/column of Ŝ is zero; in-plane and out-of-plane blocks decouple.
 #[test]
 fn sweep_structure() {
@@ -152,7 +152,7 @@ fn sweep_structure() {
 }
 
 /// The modified sweep started at τ_sw equals S − UV⁻¹Uᵀ of a classical sweep continued
-/// below τ_sw (vtd-nog.md §7.4; prototype: ≤ 2e-9 relative).
+/// below τ_sw (docs/vtd-nog.md §7.4; prototype: ≤ 2e-9 relative).
 #[test]
 fn modified_sweep_equals_classical_formula() {
     let t = paper();
@@ -179,7 +179,7 @@ fn modified_sweep_equals_classical_formula() {
     }
 }
 
-/// The sharpest test of Ŝ, W and the δμ sign (vtd-nog.md §7.6): the linear neighboring
+/// The sharpest test of Ŝ, W and the δμ sign (docs/vtd-nog.md §7.6): the linear neighboring
 /// extremal from δλ₀ = Ŝ(0)δx₀, da = W(0)ᵀδx₀ meets ψ = 0 at τ = 1. Issue bound:
 /// ≤ 1e-3 km and ≤ 1e-4 m/s for a 10 km / 10 m/s start.
 #[test]

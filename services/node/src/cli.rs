@@ -34,7 +34,7 @@ pub struct NodeArgs {
     pub run_id: Option<u64>,
     /// CPU to pin this process to (an index below the number of online CPUs), or `none` to
     /// leave its affinity alone. `rig run` pins every lockstep process to one CPU (only one is
-    /// runnable at a time; iceoryx2-notes.md 2(ii)).
+    /// runnable at a time; docs/iceoryx2.md 2(ii)).
     #[arg(long, default_value = "none")]
     pub cpu: Cpu,
     /// Seconds to wait for the rig's Start before giving up, in (0, 86400].

@@ -17,7 +17,7 @@
 //! | [`stale`] | dead iceoryx2 nodes of crashed runs: listing and cleanup |
 //! | [`error`] | [`NodeError`] and the process exit codes ([`exit`]) |
 //!
-//! The lockstep protocol (architecture.md, "Lockstep mode"), tick `k` at `t_k = k·Δt`:
+//! The lockstep protocol (docs/architecture.md, "Lockstep mode"), tick `k` at `t_k = k·Δt`:
 //!
 //! ```text
 //! plant     publish state(k) ─► wait telemetry(k) ─► integrate [t_k, t_k + dt_k] ─► k+1

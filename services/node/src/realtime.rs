@@ -1,4 +1,4 @@
-//! The real-time mode of the four processes (architecture.md, "Real-time mode"): the
+//! The real-time mode of the four processes (docs/architecture.md, "Real-time mode"): the
 //! settings every role reads from the role file, a precise wait on input listeners, and the
 //! loop statistics each process records and writes beside the run's results.
 //!
@@ -42,7 +42,7 @@ use crate::wait::{WaitOutcome, Wakeable, MAX_INPUTS};
 pub struct RealtimeConfig {
     /// \[-\] the plant waits for telemetry(k) until its slot's deadline plus this fraction
     /// of the period; later telemetry is a miss (default 0.5, the budget of
-    /// iceoryx2-notes.md §2(iii)).
+    /// docs/iceoryx2.md §2(iii)).
     pub e2e_budget_fraction: f64,
     /// \[-\] attitude waits for a due guidance command until the state's publish stamp plus
     /// this fraction of the period, then keeps the command in force (default 0.25).

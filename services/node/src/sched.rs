@@ -2,7 +2,7 @@
 //!
 //! In lockstep only one process of the chain is runnable at a time, so the rig pins all of
 //! them to one CPU by default: a wake-up on the same CPU costs ~4 µs on this VM, one across
-//! CPUs ~35 µs (iceoryx2-notes.md, 2(i)–(ii)).
+//! CPUs ~35 µs (docs/iceoryx2.md, 2(i)–(ii)).
 
 use crate::error::NodeError;
 

@@ -2,7 +2,7 @@
 //!
 //! A process killed with SIGKILL leaves its node and port resources behind (shared memory in
 //! `/dev/shm`, metadata under `/tmp/iceoryx2`); its peers still count its publisher until
-//! someone removes them (iceoryx2-notes.md §4). [`sweep`] does that: `Node::list` with the
+//! someone removes them (docs/iceoryx2.md §4). [`sweep`] does that: `Node::list` with the
 //! rig's config, and `try_remove_stale_resources` on every dead node. Removing a dead node
 //! also sends the "publisher dead" event to the listeners of its topics.
 

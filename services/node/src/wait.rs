@@ -1,7 +1,7 @@
 //! A WaitSet over a process's inputs.
 //!
 //! A subscriber has no file descriptor; each topic's paired event listener does
-//! (iceoryx2-notes.md §1). [`Waiter::wait`] blocks until a listener fires, the timeout passes
+//! (docs/iceoryx2.md §1). [`Waiter::wait`] blocks until a listener fires, the timeout passes
 //! or a signal arrives, then **consumes** the notifications of every listener that fired (or
 //! the WaitSet would wake again at once), so the caller only drains its subscribers.
 //!

@@ -1,5 +1,5 @@
 //! Time scales, Greenwich sidereal time and the paper's circular Moon and Sun models
-//! (eqs. 20–22), with epoch values computed from the epoch (`plant-models.md`).
+//! (eqs. 20–22), with epoch values computed from the epoch (`docs/plant-models.md`).
 //!
 //! Time `t` (s) everywhere is elapsed time since the epoch; it is used as elapsed TT for
 //! the Moon and Sun and as elapsed UT1 for the Earth's rotation (their difference in rate
@@ -293,7 +293,7 @@ mod tests {
 
     #[test]
     fn doc_gmst_at_epoch() {
-        // Truth: plant-models.md, θ_G0 = 280.6139035° at 2020-01-01 12:00 UTC, UT1−UTC = −0.1774 s.
+        // Truth: docs/plant-models.md, θ_G0 = 280.6139035° at 2020-01-01 12:00 UTC, UT1−UTC = −0.1774 s.
         let t = EpochTimes::from_config(&EpochConfig::default());
         let g = gmst_iau1982_rad(t.t_ut1_centuries);
         let d = deg_diff(g, 280.6139035);
@@ -326,7 +326,7 @@ mod tests {
 
     #[test]
     fn doc_moon_and_sun_at_epoch() {
-        // Truth: plant-models.md: Ω_M = 12.996339°, i_M = 23.247009°, θ_M = 339.963313°,
+        // Truth: docs/plant-models.md: Ω_M = 12.996339°, i_M = 23.247009°, θ_M = 339.963313°,
         // θ̇_M ≈ 2.6619e−6 rad/s; θ_E0 = 100.621227°, θ̇_E = 1.99106e−7 rad/s.
         let t = EpochTimes::from_config(&EpochConfig::default());
         let obl = OBLIQUITY_PAPER_DEG.to_radians();
@@ -350,7 +350,7 @@ mod tests {
 
     #[test]
     fn moon_linear_model_tracks_meeus_chain_over_60_days() {
-        // Truth: the full Meeus rotation chain; plant-models.md says the linear model stays
+        // Truth: the full Meeus rotation chain; docs/plant-models.md says the linear model stays
         // within 0.007° over 60 days.
         const LINEAR_MOON_TOL_DEG: f64 = 0.007;
         let t = EpochTimes::from_config(&EpochConfig::default());

@@ -1,6 +1,6 @@
 //! Geopotential harmonics J2, J3, J4, J22, J31 (paper eqs. 17–18), EGM2008 coefficients.
 //!
-//! Eq. 17 with the `μ/r` factor restored in its tesseral sum (`plant-models.md`, pitfall 1):
+//! Eq. 17 with the `μ/r` factor restored in its tesseral sum (`docs/plant-models.md`, pitfall 1):
 //!
 //! `U = μ/r − (μ/r) Σ_l (R/r)^l J_l P_l0(sin φ) + (μ/r) Σ_l Σ_m (R/r)^l J_lm P_lm(sin φ) cos m(λ_g − λ_lm)`
 //!
@@ -351,7 +351,7 @@ mod tests {
 
     #[test]
     fn doc_un_normalized_values_from_the_table() {
-        // Truth: plant-models.md, J values and λ computed there from the same C̄/S̄ table.
+        // Truth: docs/plant-models.md, J values and λ computed there from the same C̄/S̄ table.
         let c = HarmonicCoefficients::egm2008();
         for (got, want) in [
             (c.j2, 1.0826261738522e-3),

@@ -21,7 +21,7 @@
 //! | `I(t) = I0 + İ t` | eqs. 49–50 | [`InertiaConfig::at`] |
 //! | gravity-gradient torque (optional, off as in the paper) | eq. 52 | [`rigid_body::gravity_gradient_torque_b_nm`] |
 //!
-//! Choices (`plant-models.md` closes the rest):
+//! Choices (`docs/plant-models.md` closes the rest):
 //! - The central term uses the paper's μ ([`PlantConfig::mu_earth_m3_s2`]); the harmonic
 //!   terms use EGM2008's own GM = 398600.4415 km³/s² and R = 6378.1363 km, with which its
 //!   coefficients were estimated ([`PerturbationConfig::harmonics_gm_m3_s2`]). The

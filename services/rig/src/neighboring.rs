@@ -27,7 +27,7 @@ pub struct Case {
 /// The standard cases. The quadratic-regime cases are a few hundred metres and about a
 /// metre per second: for this 327-revolution transfer the re-solved t_f(ε) carries
 /// cubic and higher terms that reach the size of the quadratic one near 1 km and 1 m/s
-/// (the prototype's own figures in vtd-nog.md §7.6b show the same), so the half-displacement
+/// (the prototype's own figures in docs/vtd-nog.md §7.6b show the same), so the half-displacement
 /// ratio is only meaningful below that. The km-level cases of the issue are kept as the
 /// "large" regime, where the 3 % test applies.
 pub const CASES: [Case; 7] = [

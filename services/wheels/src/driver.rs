@@ -92,7 +92,7 @@ pub struct SerialConfig {
     /// Address of this driver on the bus, in [0, 255]. Default 0x11 ([`MASTER_ADDRESS`]).
     pub master_address: u8,
     /// \[s\] reply timeout of one attempt, in (0, 10]. Default 0.01 (twice the ~5 ms reply time of
-    /// NSP-style wheels, `plant-models.md`).
+    /// NSP-style wheels, `docs/plant-models.md`).
     pub reply_timeout_s: f64,
     /// Retries of an exchange after the first attempt, in [0, 10]. Default 1.
     pub retries: u32,

@@ -21,7 +21,7 @@
 //! the body; bearing friction applies `f_i` to the wheel and `−f_i` to the body. Hence the
 //! torque on the body is `−ḣ_w` (`h_w = (h_1, h_2, h_3)`), and a wheel answers a body-torque
 //! request `M` with the motor command `u = −M`. The plant couples the wheels into eq. 40 as
-//! `I ω̇ + ω×(I ω + h_w) = −ḣ_w + M_e` (`plant-models.md`), reading both
+//! `I ω̇ + ω×(I ω + h_w) = −ḣ_w + M_e` (`docs/plant-models.md`), reading both
 //! [`WheelOutput::torque_b_nm`] (= `−Δh_w/Δt` over the step, exactly) and
 //! [`WheelOutput::wheel_momentum_nms`].
 //!

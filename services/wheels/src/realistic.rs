@@ -1,4 +1,4 @@
-//! Three HR16-class reaction wheels along the body axes (`plant-models.md`, "Reaction
+//! Three HR16-class reaction wheels along the body axes (`docs/plant-models.md`, "Reaction
 //! wheels"; the shape follows established wheel simulators such as Basilisk's reaction-wheel
 //! effector and flight wheel electronics).
 
@@ -34,7 +34,7 @@ struct Substep {
 const RPM_6000_RAD_S: f64 = 6000.0 * std::f64::consts::TAU / 60.0;
 
 /// Parameters of [`RealisticWheels`] (scenario section `[wheels.realistic]`); the three
-/// wheels share them. Defaults: an HR16-class wheel (`plant-models.md`); values marked
+/// wheels share them. Defaults: an HR16-class wheel (`docs/plant-models.md`); values marked
 /// "choice" are not datasheet figures but plausible values of this class, stated here.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -71,7 +71,7 @@ pub struct RealisticConfig {
     /// (choice: a 16-bit signed command word over ±`max_torque_nm`).
     pub torque_lsb_nm: f64,
     /// [s] command dead time (transport + processing), in [0, 1]. Default 0.005 (middle of the 2–10 ms
-    /// of `plant-models.md`).
+    /// of `docs/plant-models.md`).
     pub dead_time_s: f64,
     /// [s] time constant of the first-order lag of the motor torque, 0 (no lag) or in
     /// (0, 10]. Default 0.02 (choice).

@@ -1,5 +1,5 @@
 //! The byte protocol a flight reaction wheel speaks on its RS-485 bus, in the shape of the
-//! NewSpace-style "NSP" wheels (`plant-models.md`, "A hardware wheel protocol to speak").
+//! NewSpace-style "NSP" wheels (`docs/plant-models.md`, "A hardware wheel protocol to speak").
 //! Pure data and functions: no I/O, no clock, no allocation.
 //!
 //! # Layers
