@@ -77,6 +77,42 @@ pub fn serve<R: Role>(
     std::process::ExitCode::from(code)
 }
 
+/// No role-specific command-line options.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct NoArgs {}
+
+/// A role binary's command line: the common options, the test hooks, the role's own.
+#[derive(clap::Parser, Debug)]
+struct Cli<A: clap::Args> {
+    #[command(flatten)]
+    node: NodeArgs,
+    #[command(flatten)]
+    hooks: crate::hooks::HookArgs,
+    #[command(flatten)]
+    role: A,
+}
+
+/// The whole `main` of a role binary: parses the command line (common options, hidden test
+/// hooks, the role's own options `A`), builds the role with `build` and [`serve`]s it
+/// wrapped in [`crate::hooks::Hooked`]; `corrupt` makes the corrupted output of
+/// `--inject-nan-at-tick`.
+pub fn main<R: Role, A: clap::Args>(
+    about: &'static str,
+    corrupt: fn(&mut R::Output),
+    build: impl FnOnce(&A, &NodeArgs, &RoleFile, &RunSection) -> Result<R, NodeError>,
+) -> std::process::ExitCode {
+    use clap::{CommandFactory, FromArgMatches};
+    let cmd = Cli::<A>::command().name(R::ID.slug()).about(about);
+    let cli = match Cli::<A>::from_arg_matches(&cmd.get_matches()) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
+    serve(&cli.node, |file, run| {
+        let role = build(&cli.role, &cli.node, file, run)?;
+        Ok(crate::hooks::Hooked::new(role, cli.hooks.clone(), corrupt))
+    })
+}
+
 /// The ports of a role's process.
 struct Ports<R: Role> {
     input: TopicSubscriber<R::Input>,

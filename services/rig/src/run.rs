@@ -19,12 +19,14 @@ use guidance::tables::{self, GuidanceTables};
 
 use crate::closed_loop::{self, LoopCheckpoint, RunResult, Sink, TickRecord};
 use crate::scenario::Scenario;
+use roles::record;
 
 /// Writes a run folder as the run goes.
 pub struct FolderSink {
     records: BufWriter<File>,
     guidance: BufWriter<File>,
     dir: PathBuf,
+    row: String,
 }
 
 impl FolderSink {
@@ -43,16 +45,14 @@ impl FolderSink {
             ))
         };
         let mut records = open("records.csv")?;
-        writeln!(
-            records,
-            "t_s,r_m,xi_rad,phi_rad,vr_m_s,vt_m_s,vn_m_s,mass_kg,alpha_c_rad,beta_c_rad,alpha_a_rad,beta_a_rad,pointing_err_rad,mx_nm,my_nm,mz_nm,wx_rad_s,wy_rad_s,wz_rad_s,n0p_m_s2"
-        )?;
+        writeln!(records, "{}", record::RECORDS_HEADER)?;
         let mut guidance = open("guidance.csv")?;
-        writeln!(guidance, "k,t_s,tau,tau_next,tf_s,t_final_pred_s,dtf_s,dr_m,dv_m_s,dmu,max_dalpha_rad,max_dbeta_rad,last")?;
+        writeln!(guidance, "{}", record::GUIDANCE_HEADER)?;
         Ok(Self {
             records,
             guidance,
             dir: dir.to_path_buf(),
+            row: String::with_capacity(512),
         })
     }
 
@@ -69,53 +69,16 @@ impl FolderSink {
 
 impl Sink for FolderSink {
     fn tick(&mut self, r: &TickRecord) -> anyhow::Result<()> {
-        let x = &r.nav.polar;
-        let w = &r.nav.omega_b_rad_s;
-        writeln!(
-            self.records,
-            "{},{},{},{:e},{:e},{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
-            r.t_s,
-            x[0],
-            x[1],
-            x[2],
-            x[3],
-            x[4],
-            x[5],
-            r.nav.mass_kg,
-            r.alpha_c,
-            r.beta_c,
-            r.alpha_a,
-            r.beta_a,
-            r.pointing_err_rad,
-            r.torque_b_nm[0],
-            r.torque_b_nm[1],
-            r.torque_b_nm[2],
-            w[0],
-            w[1],
-            w[2],
-            r.n0p_m_s2
-        )?;
+        self.row.clear();
+        record::record_row(&mut self.row, r);
+        self.records.write_all(self.row.as_bytes())?;
         Ok(())
     }
 
     fn interval(&mut self, i: &UpdateInfo) -> anyhow::Result<()> {
-        writeln!(
-            self.guidance,
-            "{},{},{},{},{},{},{},{},{},{:e},{:e},{:e},{}",
-            i.k,
-            i.t_s,
-            i.tau,
-            i.tau_next,
-            i.tf_s,
-            i.t_final_pred_s,
-            i.dtf_s,
-            i.dr_m,
-            i.dv_m_s,
-            i.dmu,
-            i.max_dalpha_rad,
-            i.max_dbeta_rad,
-            u8::from(i.last)
-        )?;
+        self.row.clear();
+        record::guidance_row(&mut self.row, i);
+        self.guidance.write_all(self.row.as_bytes())?;
         // Flush at each guidance interval so an interrupted run keeps what it recorded.
         self.guidance.flush()?;
         self.records.flush()?;

@@ -9,22 +9,15 @@
 //! `wheels-serial.json` written on every exit).
 
 use std::path::PathBuf;
-use std::process::ExitCode;
 
-use clap::Parser;
-use node::hooks::{HookArgs, Hooked};
 use node::{NodeArgs, NodeError, RoleFile};
 use roles::wheels::{FaultLog, WheelsRole, SERIAL_STATS_FILE};
 use wheels::driver::SerialWheels;
 use wheels::{WheelBackend, WheelModel, Wheels, WheelsConfig, WheelsSnapshot};
 
-#[derive(Parser, Debug)]
-#[command(name = "wheels", about = "Reaction-wheel process of the HIL rig")]
-struct Cli {
-    #[command(flatten)]
-    node: NodeArgs,
-    #[command(flatten)]
-    hooks: HookArgs,
+/// The serial backend's options.
+#[derive(clap::Args, Debug)]
+struct Bus {
     /// Serial device of the wheels (`backend = "serial"` only), e.g. `/dev/ttyUSB0`.
     #[arg(long)]
     device: Option<PathBuf>,
@@ -38,12 +31,12 @@ fn model_err(e: impl std::fmt::Display) -> NodeError {
 }
 
 /// The wheels of the role file: the emulator (restored in a segment) or the serial driver.
-fn model_of(cli: &Cli, file: &RoleFile) -> Result<Box<dyn WheelModel>, NodeError> {
+fn model_of(bus: &Bus, args: &NodeArgs, file: &RoleFile) -> Result<Box<dyn WheelModel>, NodeError> {
     let cfg: WheelsConfig = file.section("wheels")?;
     cfg.validate().map_err(model_err)?;
     let snap = node::segment::part::<WheelsSnapshot>(file, "wheels")?;
     let bad = |message: &str| NodeError::Config {
-        path: cli.node.config.clone(),
+        path: args.config.clone(),
         message: message.into(),
     };
     match (cfg.backend, snap) {
@@ -53,21 +46,22 @@ fn model_of(cli: &Cli, file: &RoleFile) -> Result<Box<dyn WheelModel>, NodeError
         (WheelBackend::Emulator, None) => Ok(Box::new(Wheels::new(&cfg).map_err(model_err)?)),
         (WheelBackend::Serial, Some(_)) => Err(bad("[segment.wheels]: a segment restores the emulated wheels only (backend = \"emulator\")")),
         (WheelBackend::Serial, None) => {
-            let dev = cli.device.as_ref().ok_or_else(|| bad("[wheels] backend = \"serial\" needs --device PATH (and --baud N): start this process with `rig run --external wheels` and add them"))?;
-            let w = SerialWheels::open(dev, cli.baud, cfg.serial)
+            let dev = bus.device.as_ref().ok_or_else(|| bad("[wheels] backend = \"serial\" needs --device PATH (and --baud N): start this process with `rig run --external wheels` and add them"))?;
+            let w = SerialWheels::open(dev, bus.baud, cfg.serial)
                 .map_err(|e| NodeError::Model(format!("{}: {e}", dev.display())))?;
             Ok(Box::new(w))
         }
     }
 }
 
-fn main() -> ExitCode {
-    let cli = Cli::parse();
-    node::runtime::serve(&cli.node, |file, run| {
-        let model = FaultLog::new(model_of(&cli, file)?, run.run_dir.join(SERIAL_STATS_FILE));
-        let role = WheelsRole::new(model);
-        Ok(Hooked::new(role, cli.hooks.clone(), |t| {
-            t.torque_b_nm[0] = f64::NAN
-        }))
-    })
+fn main() -> std::process::ExitCode {
+    node::runtime::main(
+        "Reaction-wheel process of the HIL rig",
+        |t: &mut ipc_types::WheelTelemetry| t.torque_b_nm[0] = f64::NAN,
+        |bus: &Bus, args, file, run| {
+            let model = model_of(bus, args, file)?;
+            let logged = FaultLog::new(model, run.run_dir.join(SERIAL_STATS_FILE));
+            Ok(WheelsRole::new(logged))
+        },
+    )
 }
