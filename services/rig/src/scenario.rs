@@ -114,7 +114,8 @@ pub const REALTIME_PERIOD_MIN_S: f64 = 1e-4;
 
 /// Monte Carlo dispersions, all Gaussian with zero mean (paper, MC row of Table 1). Run i of
 /// a campaign draws from a generator seeded by (`seed`, i). All zero by default (no
-/// dispersion); `scenarios/mc.toml` sets the paper's values.
+/// dispersion); `scenarios/mc.toml` sets the paper's values. Each σ is at most a tenth of the
+/// range of the key it disperses, so a run's values stay in range (to 10 σ).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DispersionConfig {
@@ -122,16 +123,16 @@ pub struct DispersionConfig {
     pub runs: u32,
     /// Campaign seed, any u64.
     pub seed: u64,
-    /// [m] σ of the initial radius, in [0, 1e6] (paper: 10 km).
+    /// [m] σ of the initial radius, in [0, 1e5] (paper: 10 km).
     pub r0_sigma_m: f64,
-    /// [deg] σ of the initial latitude, in [0, 90] (paper: 0.085°).
+    /// [deg] σ of the initial latitude, in [0, 9] (paper: 0.085°).
     pub phi0_sigma_deg: f64,
     /// [m/s] σ of the initial velocity error magnitude, direction uniform on the sphere, in
-    /// [0, 1000] (paper: 30 m/s).
+    /// [0, 100] (paper: 30 m/s).
     pub v0_sigma_m_s: f64,
-    /// [deg] σ of each initial 3-2-1 Euler angle, in [0, 180] (paper: 10°).
+    /// [deg] σ of each initial 3-2-1 Euler angle, in [0, 36] (paper: 10°).
     pub euler_sigma_deg: f64,
-    /// [deg/s] σ of each initial body rate, in [0, 180] (paper: 10°/s).
+    /// [deg/s] σ of each initial body rate, in [0, 18] (paper: 10°/s).
     pub omega_sigma_deg_s: f64,
     /// [-] σ of each thrust fluctuation coefficient ã_k, eq. 54, in [0, 0.1] (paper: 0.01).
     pub thrust_coeff_sigma: f64,
@@ -456,19 +457,19 @@ impl DispersionConfig {
     /// Checks every value against the range of its field doc.
     pub fn validate(&self) -> Result<(), InvalidValue> {
         Range::closed(0.0, 1e6).check_int("runs", self.runs)?;
-        Range::closed(0.0, 1e6)
+        Range::closed(0.0, 1e5)
             .unit("m")
             .check("r0_sigma_m", self.r0_sigma_m)?;
-        Range::closed(0.0, 90.0)
+        Range::closed(0.0, 9.0)
             .unit("deg")
             .check("phi0_sigma_deg", self.phi0_sigma_deg)?;
-        Range::closed(0.0, 1e3)
+        Range::closed(0.0, 100.0)
             .unit("m/s")
             .check("v0_sigma_m_s", self.v0_sigma_m_s)?;
-        Range::closed(0.0, 180.0)
+        Range::closed(0.0, 36.0)
             .unit("deg")
             .check("euler_sigma_deg", self.euler_sigma_deg)?;
-        Range::closed(0.0, 180.0)
+        Range::closed(0.0, 18.0)
             .unit("deg/s")
             .check("omega_sigma_deg_s", self.omega_sigma_deg_s)?;
         Range::closed(0.0, 0.1).check("thrust_coeff_sigma", self.thrust_coeff_sigma)
