@@ -153,9 +153,7 @@ impl Range {
     pub fn check_each(&self, key: &'static str, values: &[f64]) -> Result<(), InvalidValue> {
         for (i, &v) in values.iter().enumerate() {
             if !self.contains(v) {
-                let mut e = InvalidValue::out_of(key, Value::F64(v), *self);
-                e.index = Some(i as u32);
-                return Err(e);
+                return Err(InvalidValue::out_of(key, Value::F64(v), *self).at(i));
             }
         }
         Ok(())
@@ -271,18 +269,19 @@ impl fmt::Display for Must {
 
 /// A configuration value that is refused: the key (a dotted path inside the section that
 /// checked it, e.g. `thrust.n0_m_s2`, with `[i]` for an array element), the value, and what
-/// it must be. Displayed as `key = value: must be ...`. `Copy` and allocation-free, so a
-/// model's error type can carry it.
-#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
-#[error("{}{} = {value}: must be {must}", self.key(), self.index_text())]
-pub struct InvalidValue {
+/// it must be. Displayed as `key = value: must be ...`. One pointer wide (the detail is
+/// boxed), so an error type of a per-tick path can carry it at no cost to its `Ok` path.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{}{} = {}: must be {}", self.key(), self.index_text(), self.0.value, self.0.must)]
+pub struct InvalidValue(Box<Detail>);
+
+#[derive(Clone, Debug, PartialEq)]
+struct Detail {
     path: [&'static str; MAX_DEPTH],
     depth: u8,
     index: Option<u32>,
-    /// The value.
-    pub value: Value,
-    /// The range, or the relation.
-    pub must: Must,
+    value: Value,
+    must: Must,
 }
 
 impl InvalidValue {
@@ -293,13 +292,13 @@ impl InvalidValue {
     fn new(key: &'static str, value: Value, must: Must) -> Self {
         let mut path = [""; MAX_DEPTH];
         path[MAX_DEPTH - 1] = key;
-        Self {
+        Self(Box::new(Detail {
             path,
             depth: 1,
             index: None,
             value,
             must,
-        }
+        }))
     }
 
     /// A value that violates the relation `must` (a range violation comes from
@@ -310,36 +309,47 @@ impl InvalidValue {
 
     /// The same error for element `i` of the array `key`.
     pub fn at(mut self, i: usize) -> Self {
-        self.index = Some(i as u32);
+        self.0.index = Some(i as u32);
         self
     }
 
     /// The same error with its key placed in the sub-table `table` (`n0_m_s2` in `thrust`
     /// becomes `thrust.n0_m_s2`); beyond the deepest path the outermost tables are dropped.
     pub fn within(mut self, table: &'static str) -> Self {
-        if usize::from(self.depth) < MAX_DEPTH {
-            self.depth += 1;
-            self.path[MAX_DEPTH - usize::from(self.depth)] = table;
+        let d = &mut *self.0;
+        if usize::from(d.depth) < MAX_DEPTH {
+            d.depth += 1;
+            d.path[MAX_DEPTH - usize::from(d.depth)] = table;
         }
         self
     }
 
     /// The dotted key (without the element index).
     pub fn key(&self) -> String {
-        self.path[MAX_DEPTH - usize::from(self.depth)..].join(".")
+        self.0.path[MAX_DEPTH - usize::from(self.0.depth)..].join(".")
     }
 
     /// The key's last component (the name in its own table).
     pub fn leaf(&self) -> &'static str {
-        self.path[MAX_DEPTH - 1]
+        self.0.path[MAX_DEPTH - 1]
+    }
+
+    /// The refused value.
+    pub fn value(&self) -> Value {
+        self.0.value
+    }
+
+    /// What the value must be.
+    pub fn must(&self) -> Must {
+        self.0.must
     }
 
     /// The error as a scenario file locates it: the tables of the key as a TOML table header,
     /// then the key's own name, `[plant.thrust] n0_m_s2 = -1: must be in [0, 0.1] m/s²`
     /// (place the key in its top table with [`InvalidValue::within`] first).
     pub fn in_table(&self) -> String {
-        let start = MAX_DEPTH - usize::from(self.depth);
-        let tables = self.path[start..MAX_DEPTH - 1].join(".");
+        let start = MAX_DEPTH - usize::from(self.0.depth);
+        let tables = self.0.path[start..MAX_DEPTH - 1].join(".");
         let head = if tables.is_empty() {
             String::new()
         } else {
@@ -349,13 +359,13 @@ impl InvalidValue {
             "{head}{}{} = {}: must be {}",
             self.leaf(),
             self.index_text(),
-            self.value,
-            self.must
+            self.0.value,
+            self.0.must
         )
     }
 
     fn index_text(&self) -> String {
-        self.index.map(|i| format!("[{i}]")).unwrap_or_default()
+        self.0.index.map(|i| format!("[{i}]")).unwrap_or_default()
     }
 }
 
@@ -385,7 +395,7 @@ mod tests {
             (-f64::INFINITY, "-inf"),
         ] {
             let e = r.check("k", v).unwrap_err();
-            assert_eq!(e.value.to_string(), s);
+            assert_eq!(e.value().to_string(), s);
             assert!(
                 e.to_string().starts_with(&format!("k = {s}: must be ")),
                 "{e}"
@@ -410,11 +420,14 @@ mod tests {
             .check_each("v", &[0.0, 2.0])
             .unwrap_err();
         assert_eq!(e.to_string(), "v[1] = 2: must be in [-1, 1]");
-        assert_eq!(e.within("a").to_string(), "a.v[1] = 2: must be in [-1, 1]");
+        assert_eq!(
+            e.clone().within("a").to_string(),
+            "a.v[1] = 2: must be in [-1, 1]"
+        );
         assert_eq!(e.within("a").within("b").key(), "b.a.v");
         let e = InvalidValue::relation("x", Value::Int(3), "odd").within("t");
         assert_eq!(e.to_string(), "t.x = 3: must be odd");
-        assert_eq!(e.within("s").in_table(), "[s.t] x = 3: must be odd");
+        assert_eq!(e.clone().within("s").in_table(), "[s.t] x = 3: must be odd");
         assert_eq!(e.at(2).in_table(), "[t] x[2] = 3: must be odd");
     }
 

@@ -1,10 +1,11 @@
-//! Errors of the plant library. Every variant carries its context without allocating, so
-//! the per-tick [`crate::Plant::step`] can return one.
+//! Errors of the plant library. Every variant the per-tick [`crate::Plant::step`] can return
+//! carries its context without allocating; [`PlantError::InvalidConfig`], returned only when
+//! a plant is built, boxes its detail.
 
 use thiserror::Error;
 
 /// What can go wrong when building or stepping the plant.
-#[derive(Debug, Clone, Copy, PartialEq, Error)]
+#[derive(Debug, Clone, PartialEq, Error)]
 pub enum PlantError {
     /// A configuration value is out of its range (the key is a dotted path of
     /// [`crate::PlantConfig`]).
