@@ -101,8 +101,8 @@ pub struct AttitudeConfig {
     /// [kg m²] maximum principal inertias `Ī = (I_x0, I_y0, I_z0)` (eq. 50, the inertias
     /// at t = 0), each in (0, 1e6]. Default `[1200, 800, 800]`.
     pub inertia_max_kg_m2: [f64; 3],
-    /// [N m] per-axis torque bound `M̄_c` of eq. 41, in (0, 100]. Default 0.5 (the paper's
-    /// wheels).
+    /// [N m] per-axis torque bound `M̄_c` of eq. 41, in (0, 1000] (above the wire limit of a
+    /// torque command, 100 N m: no saturation). Default 0.5 (the paper's wheels).
     pub max_torque_nm: f64,
     /// [s] control period (one [`Controller::step`] per period, torque held in between), in
     /// [0.001, 60] (as `[run] control_period_s`). Default 1.0 (the rig's tick).
@@ -144,7 +144,7 @@ impl AttitudeConfig {
         Range::open_closed(0.0, 1e6)
             .unit("kg m²")
             .check_each("inertia_max_kg_m2", &self.inertia_max_kg_m2)?;
-        Range::open_closed(0.0, 100.0)
+        Range::open_closed(0.0, 1000.0)
             .unit("N m")
             .check("max_torque_nm", self.max_torque_nm)?;
         Range::closed(1e-3, 60.0)
