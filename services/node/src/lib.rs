@@ -8,6 +8,8 @@
 //! | [`config`] | the role file `roles.toml` the rig writes into the run folder, its hash, its `[run]` section |
 //! | [`process`] | a process's iceoryx2 node, heartbeat publisher and run-control subscriber; Start handshake, Stop/Abort, health counters |
 //! | [`wait`] | a WaitSet over a process's inputs: per-input wake-ups, notifications consumed, signals (SIGTERM/SIGINT) reported |
+//! | [`log`] | logging through `tracing` (`--log-level`, `RUST_LOG`), iceoryx2's log forwarded with bursts collapsed into one counted line |
+//! | [`hooks`] | test hooks as a wrapper around a role (`--inject-delay-us`, `--inject-nan-at-tick`) |
 //! | [`lockstep`] | the lockstep rules every role applies identically (when a guidance command is due), time grid, deadlines |
 //! | [`realtime`] | the real-time mode: `[realtime]` settings, precise input waits (`ppoll`), loop statistics and `timing-<role>.json` |
 //! | [`role`] | the [`Role`] trait: the model-facing contract of a process (inputs, one step per tick, outputs, snapshot, counters) |
