@@ -352,6 +352,20 @@ fn meaning<R: Role>() -> &'static str {
     }
 }
 
+/// A follower's tick for the statistics: its lateness is the time from the input's publish
+/// stamp `stamp_ns` to the wake-up (or read) `woke_ns` \[ns\].
+fn input_tick(seq: u64, slot: u64, stamp_ns: u64, woke_ns: u64) -> timing::Tick {
+    timing::Tick {
+        seq,
+        slot,
+        deadline_ns: stamp_ns,
+        woke_ns,
+        lateness_ns: woke_ns.saturating_sub(stamp_ns),
+        missed_slots: 0,
+        overrun: false,
+    }
+}
+
 /// Counters of a real-time loop.
 #[derive(Default)]
 struct RtCounts {
@@ -511,15 +525,8 @@ fn realtime<R: Role>(
             let woke = clock.now_ns();
             let hd = *m.header();
             tick = hd.tick;
-            rec.stats.record_tick(&timing::Tick {
-                seq: rec.stats.ticks(),
-                slot: hd.tick,
-                deadline_ns: hd.stamp_ns,
-                woke_ns: woke,
-                lateness_ns: woke.saturating_sub(hd.stamp_ns),
-                missed_slots: 0,
-                overrun: false,
-            });
+            rec.stats
+                .record_tick(&input_tick(rec.stats.ticks(), hd.tick, hd.stamp_ns, woke));
             (hd.t_s, woke, 0, hd.stamp_ns)
         };
         let mut waited_ns = waited_ns;
@@ -760,15 +767,10 @@ fn when_due<R: Role>(
                 let stamp = proc.now_ns();
                 r.publish(role, &tk, &mut out, &mut seq, stamp)?;
                 if let Some(s) = stats.as_mut() {
-                    s.rec.stats.record_tick(&timing::Tick {
-                        seq: s.rec.stats.ticks(),
-                        slot: hd.tick,
-                        deadline_ns: hd.stamp_ns,
-                        woke_ns: read_ns,
-                        lateness_ns: read_ns.saturating_sub(hd.stamp_ns),
-                        missed_slots: 0,
-                        overrun: false,
-                    });
+                    let n = s.rec.stats.ticks();
+                    s.rec
+                        .stats
+                        .record_tick(&input_tick(n, hd.tick, hd.stamp_ns, read_ns));
                     s.rec
                         .stats
                         .record_compute_ns(proc.now_ns().saturating_sub(read_ns));
