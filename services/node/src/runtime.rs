@@ -754,14 +754,13 @@ fn when_due<R: Role>(
             }
             let tk = Tick::new(hd.tick, hd.t_s, dt, r.tick_end, None);
             let step = role.step(&tk, &m, None, &mut out);
-            let publish = step.map_err(|e| {
+            let publish = step.inspect_err(|_| {
                 tracing::info!(
                     far = wakes.far,
                     near = wakes.near,
                     "{}: wake-ups before the fault",
                     R::ID.slug()
                 );
-                e
             })?;
             if publish {
                 let stamp = proc.now_ns();
