@@ -6,7 +6,7 @@
 //! The binaries are those of this test executable's target folder (`target/<profile>/`),
 //! brought up to date once per test binary by `cargo test --workspace --no-run` (the build
 //! `cargo test --workspace` has just done, so a no-op there: every one of the five packages
-//! has an integration test, which makes cargo build its binary), so a test never runs a
+//! has an integration test, which makes cargo build its binaries: `rig`, `roles` (plant, guidance, attitude, wheels) and `wheels` (wheel-sim)), so a test never runs a
 //! stale process. Run alone (`cargo test -p e2e`) that first builds the workspace's tests.
 #![deny(missing_docs)]
 

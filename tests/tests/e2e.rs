@@ -310,7 +310,7 @@ fn alt_schema_wheels() -> &'static Path {
                 "build",
                 "--quiet",
                 "-p",
-                "wheels",
+                "roles",
                 "--bin",
                 "wheels",
                 "--features",
