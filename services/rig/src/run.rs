@@ -140,10 +140,7 @@ pub fn run(
         }
         println!("{}", serde_json::to_string(&v)?);
     } else {
-        println!(
-            "final errors: dr {:.4} km, dphi {:.3e} deg, dv_r {:.4} m/s, dv_t {:.4} m/s, dv_n {:.3e} m/s; t_f {:.4} d",
-            result.dr_km, result.dphi_deg, result.dvr_m_s, result.dvt_m_s, result.dvn_m_s, result.tf_days
-        );
+        println!("{}", result.final_errors_line());
         println!(
             "{} ticks, {} guidance intervals, tau=1 reached: {}, wall {:.2} s ({:.3} us/tick); folder {}",
             result.ticks,

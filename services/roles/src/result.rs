@@ -53,6 +53,14 @@ pub struct RunFigures {
 }
 
 impl RunResult {
+    /// The one-line summary of the final errors that `rig run` prints (both modes).
+    pub fn final_errors_line(&self) -> String {
+        format!(
+            "final errors: dr {:.4} km, dphi {:.3e} deg, dv_r {:.4} m/s, dv_t {:.4} m/s, dv_n {:.3e} m/s; t_f {:.4} d",
+            self.dr_km, self.dphi_deg, self.dvr_m_s, self.dvt_m_s, self.dvn_m_s, self.tf_days
+        )
+    }
+
     /// The final errors of `nav` against the circular orbit of radius `r_geo_m` \[m\] about
     /// μ = `mu_m3_s2` \[m³/s²\]; `None` for a non-finite final state.
     pub fn of(

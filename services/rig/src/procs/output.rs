@@ -71,10 +71,7 @@ pub(super) fn print_finished(
         }
         println!("{}", serde_json::to_string(&v)?);
     } else {
-        println!(
-            "final errors: dr {:.4} km, dphi {:.3e} deg, dv_r {:.4} m/s, dv_t {:.4} m/s, dv_n {:.3e} m/s; t_f {:.4} d",
-            result.dr_km, result.dphi_deg, result.dvr_m_s, result.dvt_m_s, result.dvn_m_s, result.tf_days
-        );
+        println!("{}", result.final_errors_line());
         println!(
             "{} ticks, {} guidance intervals, tau=1 reached: {}; four processes in {mode}: loop {:.2} s ({:.3} us/tick), total {:.2} s; folder {}",
             result.ticks,
