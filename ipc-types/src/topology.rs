@@ -830,6 +830,17 @@ pub struct Notifications {
     pub publisher_dead: u64,
 }
 
+/// True when `msg` is valid; else counts it in `rejects`.
+fn accept<T: WirePayload>(msg: &T, rejects: &mut RejectCounter) -> bool {
+    match msg.validate() {
+        Ok(()) => true,
+        Err(e) => {
+            rejects.record(&e);
+            false
+        }
+    }
+}
+
 /// Subscriber side of a topic: a subscriber and the listener that a WaitSet waits on.
 ///
 /// Pattern: attach [`Self::listener`] to a WaitSet (with a deadline, e.g. [`Self::deadline`]);
@@ -882,12 +893,32 @@ impl<T: WirePayload> TopicSubscriber<T> {
     pub fn receive(&self, rejects: &mut RejectCounter) -> Result<Option<T>, ReceiveError> {
         while let Some(sample) = self.subscriber.receive()? {
             let msg = *sample;
-            match msg.validate() {
-                Ok(()) => return Ok(Some(msg)),
-                Err(e) => rejects.record(&e),
+            if accept(&msg, rejects) {
+                return Ok(Some(msg));
             }
         }
         Ok(None)
+    }
+
+    /// As [`Self::receive`], copying the next valid sample into `out` (true) or finding
+    /// none (false; `out` may then hold a rejected sample). For large payloads
+    /// (`GuidanceCommand`, 8 KiB): returning `Result<Option<T>>` by value moves the whole
+    /// payload through every `?` and `map_err` on each call, also when nothing is there
+    /// (measured: the largest user-space cost of the plant and wheels per lockstep tick).
+    /// The sample is copied out of shared memory before it is validated, as in
+    /// [`Self::receive`], so a publisher cannot change it after the check.
+    pub fn receive_into(
+        &self,
+        out: &mut T,
+        rejects: &mut RejectCounter,
+    ) -> Result<bool, ReceiveError> {
+        while let Some(sample) = self.subscriber.receive()? {
+            *out = *sample;
+            if accept(out, rejects) {
+                return Ok(true);
+            }
+        }
+        Ok(false)
     }
 
     /// The raw iceoryx2 subscriber.

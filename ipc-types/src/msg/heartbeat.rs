@@ -47,6 +47,9 @@ wire_struct! {
         pub missed_deadlines: u64,
         /// [-] messages lost on the process's inputs since start (gaps in `header.seq`).
         pub lost_messages: u64,
+        /// [ns] CPU time (user + system, all threads: `CLOCK_PROCESS_CPUTIME_ID`) the process
+        /// used since it took the Start (0 before): the honest cost of a wait strategy.
+        pub cpu_ns: u64,
         /// [-] messages rejected since start, per [`crate::Reason`] (index = `Reason as usize`),
         /// from the process's [`crate::RejectCounter`].
         pub rejected: [u64; REJECT_REASON_COUNT],
@@ -84,6 +87,7 @@ impl Heartbeat {
             counter: 7,
             missed_deadlines: 0,
             lost_messages: 0,
+            cpu_ns: 0,
             rejected: [0; REJECT_REASON_COUNT],
             pid: 1234,
             role: Role::Attitude.to_wire(),

@@ -38,6 +38,10 @@ pub struct RunSection {
     /// Run folder (absolute): `records.csv` and `result.json` (plant), `guidance.csv`
     /// (guidance) are appended there.
     pub run_dir: PathBuf,
+    /// How the lockstep waits for an input pass the time (scenario `run.wait`, `rig run
+    /// --wait`); absent in a role file: the default strategy.
+    #[serde(default)]
+    pub wait: crate::wait::WaitStrategy,
 }
 
 /// A loaded role file: its path, its hash and its parsed table.
@@ -146,6 +150,7 @@ mod tests {
             mu_m3_s2: 398600.4e9,
             r_geo_m: 42164169.6,
             run_dir: PathBuf::from("/tmp/x"),
+            wait: crate::wait::WaitStrategy::Backoff,
         }
     }
 

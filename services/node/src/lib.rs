@@ -58,4 +58,4 @@ pub use process::{Health, Process, Started, StopReason};
 pub use role::{CommandUse, InputUse, Role, RunEnd, Tick};
 /// The `timing` crate, re-exported for the role binaries (pacer, monitors, statistics).
 pub use timing;
-pub use wait::{WaitOutcome, Waiter, Wakeable};
+pub use wait::{WaitOutcome, WaitStrategy, Waiter, Wakeable};

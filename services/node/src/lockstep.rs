@@ -59,6 +59,45 @@ pub const DEFAULT_INPUT_DEADLINE_S: f64 = 1.0;
 /// rig's Abort (or a signal) before it exits on its own.
 pub const FAULT_LINGER: Duration = Duration::from_secs(5);
 
+/// The command in force, and the buffer the next one is received into: a new command is
+/// copied into the scratch buffer, checked, then swapped in, so no 8 KiB command is copied
+/// per tick and nothing is allocated after the first command.
+#[derive(Debug)]
+pub struct CommandSlot {
+    cmd: Option<Box<GuidanceCommand>>,
+    scratch: Box<GuidanceCommand>,
+}
+
+impl CommandSlot {
+    /// A slot holding `cmd` (a segment's command in force, or none).
+    pub fn new(cmd: Option<Box<GuidanceCommand>>) -> Self {
+        Self {
+            cmd,
+            scratch: Box::new(GuidanceCommand::ZERO),
+        }
+    }
+    /// The command in force.
+    pub fn get(&self) -> Option<&GuidanceCommand> {
+        self.cmd.as_deref()
+    }
+    /// The buffer to receive the next command into.
+    pub fn scratch(&mut self) -> &mut GuidanceCommand {
+        &mut self.scratch
+    }
+    /// Puts the scratch buffer's command in force.
+    pub fn install(&mut self) {
+        match &mut self.cmd {
+            Some(c) => std::mem::swap(c, &mut self.scratch),
+            None => {
+                self.cmd = Some(std::mem::replace(
+                    &mut self.scratch,
+                    Box::new(GuidanceCommand::ZERO),
+                ))
+            }
+        }
+    }
+}
+
 /// Brings the command in force up to date for tick `tick`: drains `sub` (invalid messages
 /// rejected and counted in `rejects`), keeps the newest command in `cmd` and consumes the
 /// notifications when something arrived. Plant and wheels read the command this way
@@ -69,30 +108,30 @@ pub const FAULT_LINGER: Duration = Duration::from_secs(5);
 pub fn refresh_command(
     sub: &ipc_types::TopicSubscriber<GuidanceCommand>,
     rejects: &mut ipc_types::RejectCounter,
-    cmd: &mut Option<Box<GuidanceCommand>>,
+    cmd: &mut CommandSlot,
     tick: u64,
     doing: &str,
 ) -> Result<Option<crate::NodeError>, crate::NodeError> {
     use crate::NodeError;
     let mut got = false;
-    while let Some(c) = sub
-        .receive(rejects)
+    while sub
+        .receive_into(cmd.scratch(), rejects)
         .map_err(|e| NodeError::ipc("receiving commands", e))?
     {
-        if c.header.tick > tick {
+        let t = cmd.scratch().header.tick;
+        if t > tick {
             return Ok(Some(NodeError::Protocol(format!(
-                "command for tick {} while {doing} tick {tick}",
-                c.header.tick
+                "command for tick {t} while {doing} tick {tick}"
             ))));
         }
-        **cmd.get_or_insert_with(|| Box::new(GuidanceCommand::ZERO)) = c;
+        cmd.install();
         got = true;
     }
     if got {
         sub.take_notifications()
             .map_err(|e| NodeError::ipc("consuming notifications", e))?;
     }
-    if cmd.is_none() {
+    if cmd.get().is_none() {
         return Ok(Some(NodeError::Protocol(format!(
             "no guidance command in force at tick {tick}"
         ))));

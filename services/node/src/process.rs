@@ -83,6 +83,8 @@ pub struct Health {
     pub lost_messages: u64,
     counter: u64,
     last_beat_ns: Option<u64>,
+    /// \[ns\] the process's CPU time when it took the Start ([`Health::mark_start`]).
+    cpu_at_start_ns: Option<u64>,
 }
 
 impl Default for Health {
@@ -96,11 +98,38 @@ impl Default for Health {
             lost_messages: 0,
             counter: 0,
             last_beat_ns: None,
+            cpu_at_start_ns: None,
         }
     }
 }
 
+/// \[ns\] CPU time (user + system, all threads) this process has used
+/// (`CLOCK_PROCESS_CPUTIME_ID`; a system call, not vDSO: read it per heartbeat, not per tick).
+pub fn process_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant the kernel knows.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    (ts.tv_sec as u64).saturating_mul(1_000_000_000) + ts.tv_nsec as u64
+}
+
 impl Health {
+    /// Marks the Start: the heartbeats' `cpu_ns` counts from here.
+    pub fn mark_start(&mut self) {
+        self.cpu_at_start_ns = Some(process_cpu_ns());
+    }
+
+    /// \[ns\] CPU time used since [`Self::mark_start`] (0 before it).
+    pub fn cpu_since_start_ns(&self) -> u64 {
+        self.cpu_at_start_ns
+            .map_or(0, |s| process_cpu_ns().saturating_sub(s))
+    }
+
     /// Counts the messages lost before a message with sequence number `seq` when `expected`
     /// was due next, and returns the next expected number. `rejected_between` messages of
     /// the same stream were received but rejected since the previous valid one: they are
@@ -175,6 +204,7 @@ impl Process {
             counter: h.counter,
             missed_deadlines: h.missed_deadlines,
             lost_messages: h.lost_messages,
+            cpu_ns: h.cpu_since_start_ns(),
             rejected: h.rejects.as_array(),
             pid: self.pid,
             role: self.role.to_wire(),

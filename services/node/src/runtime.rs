@@ -31,7 +31,7 @@ use timing::{Clock, DeadlineMonitor, MonotonicClock, OverrunPolicy, Pacer};
 
 use crate::config::{RoleFile, RunSection};
 use crate::error::{exit, NodeError};
-use crate::lockstep::{command_due, refresh_command, tick_time_s, HEARTBEAT_PERIOD};
+use crate::lockstep::{command_due, refresh_command, tick_time_s, CommandSlot, HEARTBEAT_PERIOD};
 use crate::process::{Health, Process, Started, StopReason};
 use crate::realtime::{prepare_thread, wait_inputs_until, RealtimeSection, RtRecorder};
 use crate::role::{CommandUse, InputUse, Role, RunEnd, Tick};
@@ -206,8 +206,9 @@ fn serve_inner<R: Role>(
         Err(e) => return Ok(r.fault(&mut h, &e)),
     };
     h.state = ProcessState::Running;
+    h.mark_start();
     proc.beat(&mut h)?;
-    let mut cmd = segment.and_then(|s| s.cmd);
+    let mut cmd = CommandSlot::new(segment.and_then(|s| s.cmd));
     let code = match (R::INPUT, rt) {
         (InputUse::WhenDue, rt) => when_due(&r, &mut role, &mut h, rt.as_ref()),
         (InputUse::EveryTick, None) => lockstep(&r, &mut role, &mut h, &mut cmd),
@@ -222,7 +223,7 @@ fn lockstep<R: Role>(
     r: &Run<'_, R>,
     role: &mut R,
     h: &mut Health,
-    cmd: &mut Option<Box<GuidanceCommand>>,
+    cmd: &mut CommandSlot,
 ) -> Result<u8, NodeError> {
     let (proc, ports, run_id) = (r.proc, r.ports, r.run_id);
     let dt = r.run.control_period_s;
@@ -231,7 +232,8 @@ fn lockstep<R: Role>(
     let waiter = match (&ports.command, awaits_cmd) {
         (Some(c), true) => Waiter::new(&ws, &[&ports.input, c, proc.control()])?,
         _ => Waiter::new(&ws, &[&ports.input, proc.control()])?,
-    };
+    }
+    .with_strategy(r.run.wait);
     let control = if awaits_cmd { 2 } else { 1 };
     let mut input = Input::new(&ports.input, 0, publisher_of(R::INPUT_TOPIC));
     let mut cmd_in = ports
@@ -283,8 +285,9 @@ fn lockstep<R: Role>(
             (CommandUse::AwaitWhenDue, Some(c)) => {
                 // A command still buffered for another tick was published after that tick
                 // was answered: guidance and attitude disagree on the sampling times.
-                let due = command_due(cmd.as_deref(), t);
-                if let Some(got) = c.try_take(h)? {
+                let due = command_due(cmd.get(), t);
+                if c.take_into(h, cmd.scratch())? {
+                    let got = cmd.scratch();
                     if got.header.tick != tick || !due {
                         return Err(NodeError::Protocol(format!(
                             "guidance command for tick {} (interval {}) at tick {tick}, where {}",
@@ -297,18 +300,19 @@ fn lockstep<R: Role>(
                             }
                         )));
                     }
-                    **cmd.get_or_insert_with(|| Box::new(GuidanceCommand::ZERO)) = got;
+                    cmd.install();
                 } else if due {
                     let d = Some(r.started.deadline);
                     match c.await_tick(proc, h, &waiter, control, run_id, tick, d)? {
                         Awaited::Got(got) => {
-                            **cmd.get_or_insert_with(|| Box::new(GuidanceCommand::ZERO)) = got;
+                            *cmd.scratch() = got;
+                            cmd.install();
                         }
                         Awaited::Stopped(s) => return Ok(r.stopped(h, s)),
                         Awaited::UpstreamGone => return Ok(proc.wait_for_stop(run_id, h)),
                     }
                 }
-                if cmd.is_none() {
+                if cmd.get().is_none() {
                     return Err(NodeError::Protocol(format!(
                         "no guidance command in force at tick {tick}"
                     )));
@@ -316,8 +320,8 @@ fn lockstep<R: Role>(
             }
             _ => {}
         }
-        let tk = Tick::new(tick, t, dt, r.tick_end, cmd.as_deref());
-        if role.step(&tk, &m, cmd.as_deref(), &mut out)? {
+        let tk = Tick::new(tick, t, dt, r.tick_end, cmd.get());
+        if role.step(&tk, &m, cmd.get(), &mut out)? {
             r.publish(role, &tk, &mut out, &mut seq, proc.now_ns())?;
         }
         h.tick = tick;
@@ -390,7 +394,7 @@ fn realtime<R: Role>(
     r: &Run<'_, R>,
     role: &mut R,
     h: &mut Health,
-    cmd: &mut Option<Box<GuidanceCommand>>,
+    cmd: &mut CommandSlot,
     rt: &RealtimeSection,
 ) -> Result<u8, NodeError> {
     let (proc, ports, run_id) = (r.proc, r.ports, r.run_id);
@@ -535,26 +539,26 @@ fn realtime<R: Role>(
                 if let Some(e) =
                     refresh_command(c.subscriber(), &mut h.rejects, cmd, tick, "answering")?
                 {
-                    if cmd.is_some() {
+                    if cmd.get().is_some() {
                         return Err(e);
                     }
                     n.no_cmd += 1; // no command yet: full steps
                 }
             }
             (CommandUse::AwaitWhenDue, Some(c)) => {
-                let mut take = |h: &mut Health, cmd: &mut Option<Box<GuidanceCommand>>| {
-                    while let Some(got) = c.try_take(h)? {
-                        **cmd.get_or_insert_with(|| Box::new(GuidanceCommand::ZERO)) = got;
+                let mut take = |h: &mut Health, cmd: &mut CommandSlot| {
+                    while c.take_into(h, cmd.scratch())? {
+                        cmd.install();
                         n.command_updates += 1;
                     }
                     Ok::<(), NodeError>(())
                 };
                 take(h, cmd)?;
-                if command_due(cmd.as_deref(), t) {
+                if command_due(cmd.get(), t) {
                     let until = in_stamp.saturating_add(cmd_wait_ns);
                     loop {
                         let now = clock.now_ns();
-                        if !command_due(cmd.as_deref(), t) || now >= until {
+                        if !command_due(cmd.get(), t) || now >= until {
                             break;
                         }
                         if let Some(s) = ports.command.as_ref() {
@@ -563,12 +567,12 @@ fn realtime<R: Role>(
                         waited_ns += clock.now_ns().saturating_sub(now);
                         take(h, cmd)?;
                     }
-                    if command_due(cmd.as_deref(), t) {
+                    if command_due(cmd.get(), t) {
                         n.command_misses += 1;
                         rec.stats.record_miss();
                     }
                 }
-                if cmd.is_none() {
+                if cmd.get().is_none() {
                     n.no_cmd += 1;
                     rec.stats.record_miss();
                     continue;
@@ -576,8 +580,8 @@ fn realtime<R: Role>(
             }
             _ => {}
         }
-        let tk = Tick::new(tick, t, dt, r.tick_end, cmd.as_deref());
-        let publish = role.step(&tk, &held, cmd.as_deref(), &mut out)?;
+        let tk = Tick::new(tick, t, dt, r.tick_end, cmd.get());
+        let publish = role.step(&tk, &held, cmd.get(), &mut out)?;
         let stamp = clock.now_ns();
         if publish {
             r.publish(role, &tk, &mut out, &mut seq, stamp)?;

@@ -20,6 +20,111 @@ use ipc_types::{Notifications, TopicSubscriber, WirePayload};
 
 use crate::error::NodeError;
 
+/// How a lockstep wait passes the time until its input is there (`[run] wait`, `rig run
+/// --wait`). The measured costs on this project's 2-core VM are in docs/iceoryx2.md §2(iv).
+///
+/// Every strategy detects the same things within the same deadline: a missed input deadline
+/// (the clock is read on every poll), the rig's Stop/Abort and a dead or closed upstream (the
+/// WaitSet is checked, without blocking, at least every [`CHECK_EVERY`] polls), SIGTERM/SIGINT.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum WaitStrategy {
+    /// Block on the WaitSet at once: one event wake-up (a system call on each side) per hop.
+    Block,
+    /// `sched_yield` between polls, never block (LMAX Disruptor's yielding strategy). With
+    /// the chain on one CPU a yield hands the CPU to the process that has work; it keeps the
+    /// CPU busy while the chain waits elsewhere (guidance's sampling, a slow neighbour).
+    #[default]
+    Yield,
+    /// Spin [`BACKOFF_SPINS`] polls, yield [`BACKOFF_YIELDS`] times, then block (the shape
+    /// of Agrona's backoff idle strategy).
+    Backoff,
+}
+
+impl WaitStrategy {
+    /// Every strategy, in the order `rig bench-ipc` measures them.
+    pub const ALL: [WaitStrategy; 3] = [Self::Block, Self::Yield, Self::Backoff];
+
+    /// The name used in scenarios and on the command line.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Block => "block",
+            Self::Yield => "yield",
+            Self::Backoff => "backoff",
+        }
+    }
+}
+
+impl core::fmt::Display for WaitStrategy {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// [`WaitStrategy::Backoff`]: busy polls before yielding (Agrona's default: 10).
+pub const BACKOFF_SPINS: u32 = 10;
+/// [`WaitStrategy::Backoff`]: yields before blocking (Agrona's default: 5).
+pub const BACKOFF_YIELDS: u32 = 5;
+/// Polls between two non-blocking checks of the WaitSet while not blocking.
+pub const CHECK_EVERY: u32 = 64;
+
+/// What to do after a poll that found nothing ([`Idle::next`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IdleStep {
+    /// The idle step was taken (a spin or a yield): poll again.
+    Poll,
+    /// Check the WaitSet without blocking (control, lifecycle events, signals), then poll.
+    Check,
+    /// Block on the WaitSet until something fires or the timeout passes.
+    Block,
+}
+
+/// The idle state of one wait under a [`WaitStrategy`]: a new one per wait.
+#[derive(Debug, Clone, Copy)]
+pub struct Idle {
+    strategy: WaitStrategy,
+    polls: u32,
+}
+
+impl Idle {
+    /// A fresh wait.
+    pub const fn new(strategy: WaitStrategy) -> Self {
+        Self { strategy, polls: 0 }
+    }
+
+    /// Takes one idle step after an empty poll (a spin hint or a `sched_yield`, per the
+    /// strategy) and says what the caller does next. Allocation-free, no logging.
+    pub fn next(&mut self) -> IdleStep {
+        let n = self.polls;
+        self.polls = self.polls.saturating_add(1);
+        match self.strategy {
+            WaitStrategy::Block => IdleStep::Block,
+            WaitStrategy::Backoff if n >= BACKOFF_SPINS + BACKOFF_YIELDS => IdleStep::Block,
+            WaitStrategy::Backoff if n < BACKOFF_SPINS => {
+                core::hint::spin_loop();
+                IdleStep::Poll
+            }
+            WaitStrategy::Backoff | WaitStrategy::Yield => {
+                if n % CHECK_EVERY == CHECK_EVERY - 1 {
+                    return IdleStep::Check;
+                }
+                std::thread::yield_now();
+                IdleStep::Poll
+            }
+        }
+    }
+}
+
 /// Largest number of inputs one [`Waiter`] serves.
 pub const MAX_INPUTS: usize = 6;
 
@@ -72,6 +177,7 @@ pub struct Waiter<'w, 'a> {
     ws: &'w WaitSet<ipc::Service>,
     guards: Vec<WaitSetGuard<'w, 'a, ipc::Service>>,
     inputs: Vec<&'a dyn Wakeable>,
+    strategy: WaitStrategy,
 }
 
 impl<'w, 'a> Waiter<'w, 'a> {
@@ -97,7 +203,41 @@ impl<'w, 'a> Waiter<'w, 'a> {
             ws,
             guards,
             inputs: inputs.to_vec(),
+            strategy: WaitStrategy::Block,
         })
+    }
+
+    /// The same waiter, with [`Input::await_tick`] waiting under `strategy` (default
+    /// [`WaitStrategy::Block`]).
+    pub fn with_strategy(mut self, strategy: WaitStrategy) -> Self {
+        self.strategy = strategy;
+        self
+    }
+
+    /// The strategy of [`Input::await_tick`] on this waiter.
+    pub const fn strategy(&self) -> WaitStrategy {
+        self.strategy
+    }
+
+    /// A fresh idle state for one wait under this waiter's strategy.
+    pub const fn idle(&self) -> Idle {
+        Idle::new(self.strategy)
+    }
+
+    /// One idle step of a wait after an empty poll: `None` after a spin or a yield (poll
+    /// again), else what the WaitSet showed, checked without blocking or after blocking for
+    /// up to `timeout`. The one place where a strategy meets the WaitSet (the lockstep
+    /// inputs and `rig bench-ipc`'s raw ring both wait through it). Allocation-free.
+    pub fn pause(
+        &self,
+        idle: &mut Idle,
+        timeout: Duration,
+    ) -> Result<Option<WaitOutcome>, NodeError> {
+        match idle.next() {
+            IdleStep::Poll => Ok(None),
+            IdleStep::Check => self.wait(Duration::ZERO).map(Some),
+            IdleStep::Block => self.wait(timeout).map(Some),
+        }
     }
 
     /// Blocks until an input fires, `timeout` passes or a signal arrives; consumes the
@@ -192,12 +332,34 @@ impl<'s, T: WirePayload> Input<'s, T> {
             .sub
             .receive(&mut h.rejects)
             .map_err(|e| NodeError::ipc("receiving", e))?;
+        self.account(h, before, m.as_ref());
+        Ok(m)
+    }
+
+    /// As [`Self::try_take`], into `out` (true: `out` holds the message; false: nothing
+    /// valid was buffered, `out` may hold a rejected one): for large payloads, see
+    /// `TopicSubscriber::receive_into`.
+    pub fn take_into(
+        &mut self,
+        h: &mut crate::process::Health,
+        out: &mut T,
+    ) -> Result<bool, NodeError> {
+        let before = h.rejects.total();
+        let got = self
+            .sub
+            .receive_into(out, &mut h.rejects)
+            .map_err(|e| NodeError::ipc("receiving", e))?;
+        self.account(h, before, got.then_some(&*out));
+        Ok(got)
+    }
+
+    /// The sequence bookkeeping after a receive that started with `before` rejects.
+    fn account(&mut self, h: &mut crate::process::Health, before: u64, got: Option<&T>) {
         self.rejected_since_valid += h.rejects.total() - before;
-        if let Some(m) = &m {
+        if let Some(m) = got {
             let rejected = std::mem::take(&mut self.rejected_since_valid);
             self.next_seq = Some(h.account_seq(self.next_seq, m.header().seq, rejected));
         }
-        Ok(m)
     }
 
     /// Waits for the message of tick `tick`: drains the subscriber (invalid messages are
@@ -220,6 +382,7 @@ impl<'s, T: WirePayload> Input<'s, T> {
         let topic = self.sub.topic().service_name();
         // The clock is read only when a wait is needed (not when the message is there).
         let mut t0: Option<u64> = None;
+        let mut idle = waiter.idle();
         loop {
             while let Some(m) = self.try_take(h)? {
                 let hd = *m.header();
@@ -254,7 +417,9 @@ impl<'s, T: WirePayload> Input<'s, T> {
                 Some(d) => (d - waited).min(crate::lockstep::HEARTBEAT_PERIOD),
                 None => crate::lockstep::HEARTBEAT_PERIOD,
             };
-            let out = waiter.wait(timeout)?;
+            let Some(out) = waiter.pause(&mut idle, timeout)? else {
+                continue;
+            };
             if out.signal {
                 return Ok(Awaited::Stopped(crate::process::StopReason::Signal));
             }

@@ -25,13 +25,14 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use iceoryx2::prelude::CallbackProgression;
 use ipc_types::{
     create_node, open_plant_state, open_torque_command, open_wheel_telemetry, rig_config,
     PlantState, RejectCounter, TopicPublisher, TopicSubscriber, TorqueCommand, WheelTelemetry,
     WirePayload,
 };
 use node::cli::Cpu;
+use node::wait::{waitset, Waiter};
+use node::WaitStrategy;
 use serde::Serialize;
 
 use crate::closed_loop::{self, NullSink};
@@ -70,6 +71,9 @@ pub struct BenchArgs {
     /// Validate every ring message as the rig does (the raw baseline does not).
     #[arg(long)]
     pub ring_validate: bool,
+    /// Wait strategies to measure (comma-separated; default: all, `block,yield,backoff`).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub strategies: Vec<WaitStrategy>,
     /// Also print one JSON object with the figures.
     #[arg(long)]
     pub json: bool,
@@ -90,9 +94,34 @@ pub struct HopArgs {
     /// Validate every message.
     #[arg(long)]
     pub validate: bool,
+    /// Wait strategy of the hop.
+    #[arg(long, value_enum, default_value = "block")]
+    pub wait: WaitStrategy,
 }
 
-/// The figures of one `rig bench-ipc`.
+/// The figures of one wait strategy in one `rig bench-ipc`.
+#[derive(Debug, Clone, Serialize)]
+pub struct StrategyFigures {
+    /// `block`, `yield` or `backoff`.
+    pub strategy: String,
+    /// \[µs\] per tick, four processes in lockstep (median).
+    pub lockstep_us_per_tick: f64,
+    /// \[µs\] CPU time (user + system) of the four processes per tick (median), from their
+    /// heartbeats (`CLOCK_PROCESS_CPUTIME_ID` since the Start).
+    pub cpu_us_per_tick: f64,
+    /// \[µs\] per raw ring cycle with the same strategy (median).
+    pub ring_us_per_cycle: f64,
+    /// \[µs\] CPU time of the ring's three processes per cycle (median; warm-up and the hops'
+    /// start-up included).
+    pub ring_cpu_us_per_cycle: f64,
+    /// \[-\] lockstep tick / same-strategy ring cycle (issue 13 target ≤ 1.3).
+    pub lockstep_ratio_to_ring: f64,
+    /// Every lockstep run of this strategy bit-identical to in process.
+    pub bit_identical: bool,
+}
+
+/// The figures of one `rig bench-ipc`. The top-level lockstep and ring keys are those of
+/// the default strategy (`default_strategy`); `strategies` has one entry per strategy run.
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchReport {
     /// Ticks per run of the closed loop.
@@ -107,25 +136,45 @@ pub struct BenchReport {
     pub inprocess_us_per_tick: f64,
     /// \[µs\] per tick in lockstep.
     pub lockstep_us_per_tick: f64,
+    /// \[µs\] CPU time of the four processes per tick in lockstep.
+    pub cpu_us_per_tick: f64,
     /// \[µs\] per ring cycle.
     pub ring_us_per_cycle: f64,
     /// \[µs\] lockstep − in process per tick.
     pub overhead_us_per_tick: f64,
-    /// \[-\] overhead / ring cycle (target ≤ 1.3).
+    /// \[-\] overhead / ring cycle (issue 4 target ≤ 1.3).
     pub overhead_ratio_to_ring: f64,
     /// \[-\] lockstep tick / ring cycle.
     pub lockstep_ratio_to_ring: f64,
+    /// The strategy of the keys above (the rig's default).
+    pub default_strategy: String,
+    /// \[µs\] the blocking ring's cycle in this run (when `block` was measured).
+    pub ring_block_us_per_cycle: Option<f64>,
+    /// \[-\] lockstep tick (default strategy) / blocking ring cycle (issue 13 target ≤ 0.4).
+    pub lockstep_ratio_to_block_ring: Option<f64>,
     /// Ring hops validated.
     pub ring_validate: bool,
     /// CPU of the processes.
     pub cpu: String,
-    /// Lockstep results bit-identical to in process (final polar state compared by bits).
+    /// Every lockstep run bit-identical to in process (final polar state compared by bits).
     pub bit_identical: bool,
+    /// One entry per strategy measured.
+    pub strategies: Vec<StrategyFigures>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
+}
+
+/// The samples of one strategy, collected over the interleaved runs.
+#[derive(Default)]
+struct Samples {
+    lockstep_ticks_per_s: Vec<f64>,
+    cpu_us_per_tick: Vec<f64>,
+    ring_cycles_per_s: Vec<f64>,
+    ring_cpu_us_per_cycle: Vec<f64>,
+    bit_identical: bool,
 }
 
 /// Runs the benchmark and prints its figures.
@@ -135,6 +184,11 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
             crate::UsageError("--days, --runs and --ring-cycles must be > 0".into()).into(),
         );
     }
+    let strategies: Vec<WaitStrategy> = if a.strategies.is_empty() {
+        WaitStrategy::ALL.to_vec()
+    } else {
+        a.strategies.clone()
+    };
     let mut sc = Scenario::load(&a.scenario)?;
     sc.run.stop_after_days = a.days;
     sc.run.checkpoint_at_tau = 0.0;
@@ -155,75 +209,137 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
     let inprocess = median(ip);
     tracing::info!("bench-ipc: in process {inprocess:.0} ticks/s ({ticks} ticks)");
 
-    // Four processes and the raw ring, interleaved (each lockstep run followed by a ring
-    // measurement), so both see the same machine.
-    let mut ls = Vec::new();
-    let mut rings = Vec::new();
-    let mut identical = true;
+    // Per run, every strategy: the four processes, then the raw ring with the same
+    // strategy (interleaved, so every figure sees the same machine).
+    let mut samples: Vec<Samples> = strategies
+        .iter()
+        .map(|_| Samples {
+            bit_identical: true,
+            ..Samples::default()
+        })
+        .collect();
     for i in 0..a.runs {
-        let dir = PathBuf::from("runs").join(format!("bench-ipc-{}-{i}", std::process::id()));
-        let args = LockstepArgs {
-            cpu: a.cpu,
-            ..LockstepArgs::default()
-        };
-        let r = run_lockstep(&sc, cache, &dir, &args, Instant::now())?;
-        if r.result.ticks != ticks {
-            bail!("lockstep ran {} ticks, in process {ticks}", r.result.ticks);
+        for (s, w) in samples.iter_mut().zip(&strategies) {
+            let dir =
+                PathBuf::from("runs").join(format!("bench-ipc-{}-{i}-{w}", std::process::id()));
+            let args = LockstepArgs {
+                cpu: a.cpu,
+                wait: Some(*w),
+                ..LockstepArgs::default()
+            };
+            let r = run_lockstep(&sc, cache, &dir, &args, Instant::now())?;
+            if r.result.ticks != ticks {
+                bail!(
+                    "lockstep ({w}) ran {} ticks, in process {ticks}",
+                    r.result.ticks
+                );
+            }
+            s.bit_identical &= r
+                .result
+                .final_polar
+                .iter()
+                .zip(&polar_ip)
+                .all(|(x, y)| x.to_bits() == y.to_bits());
+            s.lockstep_ticks_per_s
+                .push(r.result.ticks as f64 / r.result.wall_s);
+            s.cpu_us_per_tick.push(r.cpu_us_per_tick());
+            let _ = std::fs::remove_dir_all(&dir);
+            let (rate, cpu) = ring(a, *w)?;
+            s.ring_cycles_per_s.push(rate);
+            s.ring_cpu_us_per_cycle.push(cpu);
+            tracing::info!(
+                "bench-ipc: run {i} ({w}): lockstep {:.0} ticks/s (cpu {:.2} us/tick), raw ring {rate:.0} cycles/s",
+                s.lockstep_ticks_per_s[i],
+                s.cpu_us_per_tick[i],
+            );
         }
-        identical &= r
-            .result
-            .final_polar
-            .iter()
-            .zip(&polar_ip)
-            .all(|(x, y)| x.to_bits() == y.to_bits());
-        ls.push(r.result.ticks as f64 / r.result.wall_s);
-        let _ = std::fs::remove_dir_all(&dir);
-        rings.push(ring(a)?);
-        tracing::info!(
-            "bench-ipc: run {i}: lockstep {:.0} ticks/s, raw ring {:.0} cycles/s",
-            ls[i],
-            rings[i]
-        );
     }
-    let lockstep = median(ls);
-    let ring = median(rings);
-
-    let (ip_us, ls_us, ring_us) = (1e6 / inprocess, 1e6 / lockstep, 1e6 / ring);
+    let figures: Vec<StrategyFigures> = samples
+        .into_iter()
+        .zip(&strategies)
+        .map(|(s, w)| {
+            let ls_us = 1e6 / median(s.lockstep_ticks_per_s);
+            let ring_us = 1e6 / median(s.ring_cycles_per_s);
+            StrategyFigures {
+                strategy: w.to_string(),
+                lockstep_us_per_tick: ls_us,
+                cpu_us_per_tick: median(s.cpu_us_per_tick),
+                ring_us_per_cycle: ring_us,
+                ring_cpu_us_per_cycle: median(s.ring_cpu_us_per_cycle),
+                lockstep_ratio_to_ring: ls_us / ring_us,
+                bit_identical: s.bit_identical,
+            }
+        })
+        .collect();
+    let default = WaitStrategy::default();
+    let main = figures
+        .iter()
+        .find(|f| f.strategy == default.name())
+        .unwrap_or(&figures[0]);
+    let block_ring = figures
+        .iter()
+        .find(|f| f.strategy == WaitStrategy::Block.name())
+        .map(|f| f.ring_us_per_cycle);
+    let (ip_us, ls_us, ring_us) = (
+        1e6 / inprocess,
+        main.lockstep_us_per_tick,
+        main.ring_us_per_cycle,
+    );
     let report = BenchReport {
         ticks,
         inprocess_ticks_per_s: inprocess,
-        lockstep_ticks_per_s: lockstep,
-        ring_cycles_per_s: ring,
+        lockstep_ticks_per_s: 1e6 / ls_us,
+        ring_cycles_per_s: 1e6 / ring_us,
         inprocess_us_per_tick: ip_us,
         lockstep_us_per_tick: ls_us,
+        cpu_us_per_tick: main.cpu_us_per_tick,
         ring_us_per_cycle: ring_us,
         overhead_us_per_tick: ls_us - ip_us,
         overhead_ratio_to_ring: (ls_us - ip_us) / ring_us,
         lockstep_ratio_to_ring: ls_us / ring_us,
+        default_strategy: main.strategy.clone(),
+        ring_block_us_per_cycle: block_ring,
+        lockstep_ratio_to_block_ring: block_ring.map(|b| ls_us / b),
         ring_validate: a.ring_validate,
         cpu: a.cpu.to_string(),
-        bit_identical: identical,
+        bit_identical: figures.iter().all(|f| f.bit_identical),
+        strategies: figures.clone(),
     };
     println!(
         "in process     {:>10.0} ticks/s  {:>8.3} us/tick   ({} ticks, median of {})",
         inprocess, ip_us, ticks, a.runs
     );
     println!(
-        "lockstep (4 p) {:>10.0} ticks/s  {:>8.3} us/tick   (cpu {}, bit-identical final state: {})",
-        lockstep, ls_us, a.cpu, identical
-    );
-    println!(
-        "raw 3-hop ring {:>10.0} cycles/s {:>8.3} us/cycle  (payloads {} B -> {} B -> {} B, validate {})",
-        ring,
-        ring_us,
+        "payloads {} B -> {} B -> {} B, ring validate {}, cpu {}",
         size_of::<PlantState>(),
         size_of::<TorqueCommand>(),
         size_of::<WheelTelemetry>(),
-        a.ring_validate
+        a.ring_validate,
+        a.cpu
     );
+    println!("strategy  lockstep us/tick  cpu us/tick  ring us/cycle  ring cpu us/cycle  lockstep/ring  bit-identical");
+    for f in &figures {
+        println!(
+            "{:<8}  {:>16.3}  {:>11.3}  {:>13.3}  {:>17.3}  {:>13.3}  {}",
+            f.strategy,
+            f.lockstep_us_per_tick,
+            f.cpu_us_per_tick,
+            f.ring_us_per_cycle,
+            f.ring_cpu_us_per_cycle,
+            f.lockstep_ratio_to_ring,
+            f.bit_identical
+        );
+    }
     println!(
-        "rig overhead per tick {:.3} us = {:.3} x the raw ring cycle (target <= 1.3); lockstep tick = {:.3} x ring cycle",
-        report.overhead_us_per_tick, report.overhead_ratio_to_ring, report.lockstep_ratio_to_ring
+        "default ({}): rig overhead per tick {:.3} us = {:.3} x the same-strategy ring cycle; lockstep tick = {:.3} x ring cycle{}",
+        report.default_strategy,
+        report.overhead_us_per_tick,
+        report.overhead_ratio_to_ring,
+        report.lockstep_ratio_to_ring,
+        match report.lockstep_ratio_to_block_ring {
+            Some(r) => format!(" = {r:.3} x the blocking ring cycle (target <= 0.4)"),
+            None => String::new(),
+        }
     );
     if a.json {
         println!("{}", serde_json::to_string(&report)?);
@@ -269,7 +385,7 @@ pub fn hop_main(a: &HopArgs) -> anyhow::Result<()> {
             let input = open_plant_state(&node)?.subscriber()?;
             let output = open_torque_command(&node)?.publisher()?;
             let mut m = TorqueCommand::example();
-            forward(&input, &output, a.validate, |s: &PlantState| {
+            forward(&input, &output, a.validate, a.wait, |s: &PlantState| {
                 m.header = s.header;
                 m
             })
@@ -278,7 +394,7 @@ pub fn hop_main(a: &HopArgs) -> anyhow::Result<()> {
             let input = open_torque_command(&node)?.subscriber()?;
             let output = open_wheel_telemetry(&node)?.publisher()?;
             let mut m = WheelTelemetry::example();
-            forward(&input, &output, a.validate, |c: &TorqueCommand| {
+            forward(&input, &output, a.validate, a.wait, |c: &TorqueCommand| {
                 m.header = c.header;
                 m.cmd_tick = c.header.tick;
                 m
@@ -288,71 +404,103 @@ pub fn hop_main(a: &HopArgs) -> anyhow::Result<()> {
     }
 }
 
+/// Waits for the next message on `input` under `waiter`'s strategy, as the rig's lockstep
+/// inputs do (`Waiter::pause`; the clock read on every poll for the watchdog). `None`: a
+/// signal ended the wait.
+fn next<T: WirePayload>(
+    input: &TopicSubscriber<T>,
+    waiter: &Waiter,
+    validate: bool,
+    rejects: &mut RejectCounter,
+    resend: Option<Duration>,
+) -> anyhow::Result<Next<T>> {
+    let mut idle = waiter.idle();
+    let t0 = Instant::now();
+    loop {
+        if let Some(m) = recv(input, validate, rejects)? {
+            return Ok(Next::Got(m));
+        }
+        let waited = t0.elapsed();
+        if let Some(r) = resend {
+            if waited >= r {
+                return Ok(Next::Resend);
+            }
+        }
+        if waited >= WATCHDOG {
+            bail!("watchdog: {} silent", input.topic().service_name());
+        }
+        let timeout = resend.unwrap_or(WATCHDOG).saturating_sub(waited);
+        if let Some(o) = waiter.pause(&mut idle, timeout)? {
+            if o.signal {
+                bail!("interrupted");
+            }
+        }
+    }
+}
+
+/// What [`next`] returns.
+enum Next<T> {
+    Got(T),
+    Resend,
+}
+
 fn forward<In: WirePayload, Out: WirePayload>(
     input: &TopicSubscriber<In>,
     output: &TopicPublisher<Out>,
     validate: bool,
+    wait: WaitStrategy,
     mut make: impl FnMut(&In) -> Out,
 ) -> anyhow::Result<()> {
-    let ws = node::wait::waitset()?;
-    let g = ws
-        .attach_deadline(input.listener(), WATCHDOG)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let ws = waitset()?;
+    let waiter = Waiter::new(&ws, &[input])?.with_strategy(wait);
     let mut rejects = RejectCounter::new();
-    let mut failure = None;
-    let mut stop = false;
-    ws.wait_and_process(|id| {
-        if id.has_missed_deadline(&g) {
-            failure = Some(anyhow::anyhow!("watchdog: input silent"));
-            return CallbackProgression::Stop;
-        }
-        let mut step = || -> anyhow::Result<bool> {
-            let _ = input.take_notifications();
-            while let Some(m) = recv(input, validate, &mut rejects)? {
-                send(output, &make(&m), validate)?;
-                if m.header().tick == STOP_TICK {
-                    return Ok(true);
-                }
+    loop {
+        if let Next::Got(m) = next(input, &waiter, validate, &mut rejects, None)? {
+            send(output, &make(&m), validate)?;
+            if m.header().tick == STOP_TICK {
+                return Ok(());
             }
-            Ok(false)
-        };
-        match step() {
-            Ok(true) => stop = true,
-            Ok(false) => {}
-            Err(e) => failure = Some(e),
         }
-        if stop || failure.is_some() {
-            CallbackProgression::Stop
-        } else {
-            CallbackProgression::Continue
-        }
-    })
-    .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    match failure {
-        Some(e) => Err(e),
-        None if stop => Ok(()),
-        None => bail!("interrupted"),
     }
 }
 
-/// \[cycles/s\] one ring measurement (three fresh processes, warm-up, `ring_cycles` cycles).
-fn ring(a: &BenchArgs) -> anyhow::Result<f64> {
+/// \[s\] CPU time (user + system) of this process's reaped children.
+fn children_cpu_s() -> f64 {
+    rusage_s(libc::RUSAGE_CHILDREN)
+}
+
+fn rusage_s(who: libc::c_int) -> f64 {
+    // SAFETY: an all-zero rusage is a valid value; getrusage writes into it.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `u` is a valid, writable rusage.
+    if unsafe { libc::getrusage(who, &mut u) } != 0 {
+        return 0.0;
+    }
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(u.ru_utime) + tv(u.ru_stime)
+}
+
+/// One ring measurement (three fresh processes, warm-up, `ring_cycles` cycles, all waits
+/// under `wait`): \[cycles/s\] and \[µs\] CPU time of the three processes per cycle.
+fn ring(a: &BenchArgs, wait: WaitStrategy) -> anyhow::Result<(f64, f64)> {
     let prefix = format!("ring{}_", std::process::id());
     let exe = std::env::current_exe()?;
+    let cpu_children0 = children_cpu_s();
     let mut children: Vec<Child> = Vec::new();
     for role in ["ctrl", "wheel"] {
         let mut cmd = Command::new(&exe);
         cmd.args(["ring-hop", "--role", role, "--prefix", &prefix, "--cpu"])
             .arg(a.cpu.to_string())
+            .args(["--wait", wait.name()])
             .stdin(Stdio::null());
         if a.ring_validate {
             cmd.arg("--validate");
         }
         children.push(cmd.spawn().context("starting a ring hop")?);
     }
-    let (cpu, validate, cycles, runs) = (a.cpu, a.ring_validate, a.ring_cycles, 1);
+    let (cpu, validate, cycles) = (a.cpu, a.ring_validate, a.ring_cycles);
     let p = prefix.clone();
-    let result = std::thread::spawn(move || ring_driver(&p, cpu, validate, cycles, runs))
+    let result = std::thread::spawn(move || ring_driver(&p, cpu, validate, cycles, wait))
         .join()
         .map_err(|_| anyhow::anyhow!("ring driver panicked"))?;
     for mut c in children {
@@ -361,6 +509,7 @@ fn ring(a: &BenchArgs) -> anyhow::Result<f64> {
         }
         let _ = c.wait();
     }
+    let hops_cpu_s = children_cpu_s() - cpu_children0;
     if let Ok(entries) = std::fs::read_dir("/dev/shm") {
         for e in entries.flatten() {
             if e.file_name().to_string_lossy().starts_with(&prefix) {
@@ -368,75 +517,77 @@ fn ring(a: &BenchArgs) -> anyhow::Result<f64> {
             }
         }
     }
-    result
+    let (rate, driver_cpu_s) = result?;
+    let all_cycles = (RING_WARMUP + cycles) as f64;
+    Ok((rate, (hops_cpu_s + driver_cpu_s) * 1e6 / all_cycles))
 }
 
+/// The ring's plant side (a thread of `rig`): \[cycles/s\] and its own CPU time \[s\].
 fn ring_driver(
     prefix: &str,
     cpu: Cpu,
     validate: bool,
     cycles: usize,
-    runs: usize,
-) -> anyhow::Result<f64> {
+    wait: WaitStrategy,
+) -> anyhow::Result<(f64, f64)> {
     node::sched::place(cpu.0)?;
     let node = node_for(prefix, "ring-plant")?;
     let state = open_plant_state(&node)?.publisher()?;
     let tm = open_wheel_telemetry(&node)?.subscriber()?;
-    let ws = node::wait::waitset()?;
-    let g = ws
-        .attach_notification(tm.listener())
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let ws = waitset()?;
     let mut rejects = RejectCounter::new();
     let mut msg = PlantState::example();
-    let mut cycle = |tick: u64, resend: Option<Duration>| -> anyhow::Result<()> {
+    // The start-up handshake blocks (history 0: resend until the sample comes around).
+    let handshake = Waiter::new(&ws, &[&tm])?;
+    msg.header.tick = 0;
+    send(&state, &msg, validate)?;
+    let t0 = Instant::now();
+    loop {
+        match next(
+            &tm,
+            &handshake,
+            validate,
+            &mut rejects,
+            Some(HANDSHAKE_RESEND),
+        )? {
+            Next::Got(t) if t.header.tick == 0 => break,
+            Next::Got(_) => {}
+            Next::Resend => send(&state, &msg, validate)?,
+        }
+        if t0.elapsed() > WATCHDOG {
+            bail!("ring watchdog in the handshake");
+        }
+    }
+    drop(handshake);
+    let cpu0 = rusage_s(libc::RUSAGE_THREAD);
+    let waiter = Waiter::new(&ws, &[&tm])?.with_strategy(wait);
+    let mut cycle = |tick: u64| -> anyhow::Result<()> {
         msg.header.tick = tick;
         msg.header.seq = tick;
         send(&state, &msg, validate)?;
-        let t0 = Instant::now();
         loop {
-            let mut got = false;
-            ws.wait_and_process_once_with_timeout(
-                |id| {
-                    if id.has_event_from(&g) {
-                        let _ = tm.take_notifications();
-                    }
-                    CallbackProgression::Continue
-                },
-                resend.unwrap_or(WATCHDOG),
-            )
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            while let Some(t) = recv(&tm, validate, &mut rejects)? {
-                got |= t.header.tick == tick;
-            }
-            if got {
-                return Ok(());
-            }
-            if t0.elapsed() > WATCHDOG {
-                bail!("ring watchdog at tick {tick}");
-            }
-            if resend.is_some() {
-                send(&state, &msg, validate)?;
+            if let Next::Got(t) = next(&tm, &waiter, validate, &mut rejects, None)? {
+                if t.header.tick == tick {
+                    return Ok(());
+                }
             }
         }
     };
-    cycle(0, Some(HANDSHAKE_RESEND))?;
     let mut tick = 0;
     for _ in 0..RING_WARMUP {
         tick += 1;
-        cycle(tick, None)?;
+        cycle(tick)?;
     }
-    let mut rates = Vec::new();
-    for _ in 0..runs {
-        let t0 = Instant::now();
-        for _ in 0..cycles {
-            tick += 1;
-            cycle(tick, None)?;
-        }
-        rates.push(cycles as f64 / t0.elapsed().as_secs_f64());
+    let t0 = Instant::now();
+    for _ in 0..cycles {
+        tick += 1;
+        cycle(tick)?;
     }
-    cycle(STOP_TICK, None)?;
+    let rate = cycles as f64 / t0.elapsed().as_secs_f64();
+    cycle(STOP_TICK)?;
+    let cpu_s = rusage_s(libc::RUSAGE_THREAD) - cpu0;
     if rejects.total() > 0 {
         bail!("{} ring messages rejected", rejects.total());
     }
-    Ok(median(rates))
+    Ok((rate, cpu_s))
 }

@@ -89,6 +89,7 @@ pub fn sections(sc: &Scenario, tables: &GuidanceTables, run_dir: &Path) -> Secti
             mu_m3_s2: sc.mission.mu_m3_s2,
             r_geo_m: sc.mission.r_geo_m,
             run_dir: run_dir.to_path_buf(),
+            wait: sc.run.wait,
         },
         plant: PlantSection {
             config: plant_config(sc, tables),

@@ -177,6 +177,10 @@ pub struct RunConfig {
     pub checkpoint_at_tau: f64,
     /// `"lockstep"` (default) or `"realtime"`.
     pub mode: RunModeConfig,
+    /// How a process of the lockstep chain waits for its input: `"yield"` (default),
+    /// `"block"` or `"backoff"` (docs/architecture.md, "Wait strategies"); `rig run --wait`
+    /// overrides it. No effect in process.
+    pub wait: node::WaitStrategy,
     /// [-] simulation seconds per wall second in real-time mode, in (0, 1e6] and, in
     /// real-time mode, at most `control_period_s / 1e-4 s` (default 1: 1×); the plant ticks
     /// every `control_period_s / time_scale` of wall time.
@@ -192,6 +196,7 @@ impl Default for RunConfig {
             stop_after_days: 0.0,
             checkpoint_at_tau: 0.0,
             mode: RunModeConfig::Lockstep,
+            wait: node::WaitStrategy::default(),
             time_scale: 1.0,
         }
     }

@@ -20,6 +20,10 @@ pub struct LockstepArgs {
     /// CPU every lockstep process is pinned to, or `none`.
     #[arg(long, default_value = "0")]
     pub cpu: node::cli::Cpu,
+    /// How the lockstep processes wait for their inputs (overrides the scenario's `[run]
+    /// wait`): `yield`, `block` or `backoff`.
+    #[arg(long, value_enum)]
+    pub wait: Option<node::WaitStrategy>,
     /// Input deadline of every lockstep wait, in seconds, in (0, 10000]; a miss is a fault.
     #[arg(long, default_value_t = DEFAULT_INPUT_DEADLINE_S, value_parser = crate::options::parse_deadline_s, allow_negative_numbers = true)]
     pub deadline_s: f64,
@@ -43,6 +47,7 @@ impl Default for LockstepArgs {
             external: Vec::new(),
             prefix: None,
             cpu: node::cli::Cpu(Some(0)),
+            wait: None,
             deadline_s: DEFAULT_INPUT_DEADLINE_S,
             start_timeout_s: 120.0,
             inject_nan_at_tick: None,

@@ -120,6 +120,24 @@ pub struct LockstepRun {
     pub tick_start: u64,
 }
 
+impl LockstepRun {
+    /// \[tick\] ticks flown by this run (a segment's from its checkpoint tick).
+    pub fn ticks_flown(&self) -> u64 {
+        self.result.ticks.saturating_sub(self.tick_start).max(1)
+    }
+
+    /// \[s\] CPU time (user + system) of every role since the Start, from their last
+    /// heartbeats (external roles included; the rig's own monitor not).
+    pub fn cpu_s(&self) -> f64 {
+        self.health.values().map(|h| h.cpu_s).sum()
+    }
+
+    /// \[µs\] CPU time of all roles per tick flown, beside `wall_s` per tick.
+    pub fn cpu_us_per_tick(&self) -> f64 {
+        self.cpu_s() * 1e6 / self.ticks_flown() as f64
+    }
+}
+
 /// Runs `file` through the four processes (see the [module docs](self)) into `out` (or the
 /// default run folder) and prints the result (`--json`: one object).
 pub fn run(
@@ -172,6 +190,16 @@ pub fn run_processes(
     t_total: Instant,
 ) -> anyhow::Result<LockstepRun> {
     check_args(sc, args)?;
+    let with_wait;
+    let sc = match args.wait {
+        Some(w) if w != sc.run.wait => {
+            let mut s = sc.clone();
+            s.run.wait = w;
+            with_wait = s;
+            &with_wait
+        }
+        _ => sc,
+    };
     let bin_dir = spawn::role_binaries(args)?;
     let plan = Plan::prepare(sc, cache, dir, from, args)?;
     let prefix = args

@@ -27,6 +27,8 @@ pub struct RoleHealth {
     pub rejected: BTreeMap<String, u64>,
     /// \[tick\] its last tick.
     pub tick: u64,
+    /// \[s\] CPU time (user + system) it used since the Start, from its last heartbeat.
+    pub cpu_s: f64,
 }
 
 /// A role's health from its heartbeat.
@@ -41,6 +43,7 @@ pub(super) fn health_of(h: &Heartbeat) -> RoleHealth {
             .map(|r| (r.name().to_string(), h.rejected[*r as usize]))
             .collect(),
         tick: h.header.tick,
+        cpu_s: h.cpu_ns as f64 * 1e-9,
     }
 }
 
@@ -66,6 +69,8 @@ pub(super) fn print_finished(
             o.insert("prefix".into(), r.prefix.clone().into());
             o.insert("wall_total_s".into(), r.wall_total_s.into());
             o.insert("wall_supervised_s".into(), r.wall_supervised_s.into());
+            o.insert("cpu_s".into(), r.cpu_s().into());
+            o.insert("cpu_us_per_tick".into(), r.cpu_us_per_tick().into());
             o.insert("health".into(), serde_json::to_value(&r.health)?);
             wheel_json(sc, &r.run_dir, o)?;
         }
@@ -73,12 +78,13 @@ pub(super) fn print_finished(
     } else {
         println!("{}", result.final_errors_line());
         println!(
-            "{} ticks, {} guidance intervals, tau=1 reached: {}; four processes in {mode}: loop {:.2} s ({:.3} us/tick), total {:.2} s; folder {}",
+            "{} ticks, {} guidance intervals, tau=1 reached: {}; four processes in {mode}: loop {:.2} s ({:.3} us/tick, cpu {:.3} us/tick of all roles), total {:.2} s; folder {}",
             result.ticks,
             result.guidance_intervals,
             result.reached_tau1,
             result.wall_s,
-            result.wall_s * 1e6 / result.ticks.saturating_sub(r.tick_start).max(1) as f64,
+            result.wall_s * 1e6 / r.ticks_flown() as f64,
+            r.cpu_us_per_tick(),
             r.wall_total_s,
             r.run_dir.display()
         );
