@@ -216,6 +216,9 @@ pub trait Validate {
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct RejectCounter {
     counts: [u64; REJECT_REASON_COUNT],
+    /// Sum of `counts` (saturating), kept so [`Self::total`] is one load: every lockstep
+    /// poll reads it twice.
+    total: u64,
     last: Option<InvalidField>,
 }
 
@@ -224,6 +227,7 @@ impl RejectCounter {
     pub const fn new() -> Self {
         Self {
             counts: [0; REJECT_REASON_COUNT],
+            total: 0,
             last: None,
         }
     }
@@ -239,14 +243,15 @@ impl RejectCounter {
     fn bump(&mut self, reason: Reason) {
         let slot = &mut self.counts[reason as usize];
         *slot = slot.saturating_add(1);
+        self.total = self.total.saturating_add(1);
     }
     /// The count for one reason.
     pub const fn get(&self, reason: Reason) -> u64 {
         self.counts[reason as usize]
     }
     /// Sum over all reasons.
-    pub fn total(&self) -> u64 {
-        self.counts.iter().fold(0u64, |a, &c| a.saturating_add(c))
+    pub const fn total(&self) -> u64 {
+        self.total
     }
     /// The counters indexed by `Reason as usize` (the layout of `Heartbeat::rejected`).
     pub const fn as_array(&self) -> [u64; REJECT_REASON_COUNT] {

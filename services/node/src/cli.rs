@@ -66,6 +66,81 @@ impl core::fmt::Display for Cpu {
     }
 }
 
+/// Where the lockstep processes of a rig run (`rig run --cpu`, `rig bench-ipc --cpu`).
+///
+/// Measured on this project's 2-core VM (docs/iceoryx2.md §2(iv)): blocking waits are
+/// fastest with the whole chain on one CPU (no cross-CPU wake-ups); yielding waits are
+/// fastest with the chain split over two CPUs, where two of the three hops of a tick find
+/// their reader already polling on the other CPU and only one needs a context switch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Placement {
+    /// Every process on one CPU, or unpinned (`none`).
+    All(Cpu),
+    /// `A,B`: plant and wheels on CPU A, attitude and guidance on CPU B (the chain plant →
+    /// attitude → wheels → plant alternates between the two).
+    Split(usize, usize),
+}
+
+impl Placement {
+    /// The default for waits under `wait`: split over CPUs 0 and 1 for yielding waits on a
+    /// machine with two CPUs or more, else everything on CPU 0.
+    pub fn default_for(wait: crate::wait::WaitStrategy) -> Self {
+        if wait == crate::wait::WaitStrategy::Yield && online_cpus() >= 2 {
+            Self::Split(0, 1)
+        } else {
+            Self::All(Cpu(Some(0)))
+        }
+    }
+
+    /// The CPU of `role`'s process.
+    pub fn cpu_of(self, role: ipc_types::Role) -> Cpu {
+        match self {
+            Self::All(c) => c,
+            Self::Split(a, b) => match role {
+                ipc_types::Role::Attitude | ipc_types::Role::Guidance => Cpu(Some(b)),
+                _ => Cpu(Some(a)),
+            },
+        }
+    }
+
+    /// Every CPU the placement pins to (empty for `none`).
+    pub fn cpus(self) -> Vec<usize> {
+        match self {
+            Self::All(Cpu(c)) => c.into_iter().collect(),
+            Self::Split(a, b) => vec![a, b],
+        }
+    }
+}
+
+impl core::str::FromStr for Placement {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.split_once(',') {
+            None => parse_cpu(s).map(|c| Self::All(Cpu(c))),
+            Some((a, b)) => {
+                let cpu = |x: &str| match parse_cpu(x)? {
+                    Some(c) => Ok(c),
+                    None => Err(format!("`{s}`: a split placement names two CPU indices")),
+                };
+                let (a, b) = (cpu(a)?, cpu(b)?);
+                if a == b {
+                    return Err(format!("`{s}`: the two CPUs of a split placement must differ"));
+                }
+                Ok(Self::Split(a, b))
+            }
+        }
+    }
+}
+
+impl core::fmt::Display for Placement {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::All(c) => write!(f, "{c}"),
+            Self::Split(a, b) => write!(f, "{a},{b}"),
+        }
+    }
+}
+
 /// Number of online CPUs (`sysconf(_SC_NPROCESSORS_ONLN)`, at least 1).
 pub fn online_cpus() -> usize {
     // SAFETY: sysconf reads a system constant; no memory is passed.
@@ -160,6 +235,31 @@ mod tests {
         let e = parse_cpu(&online_cpus().to_string()).unwrap_err();
         assert!(e.contains(&format!("[0, {last}]")), "{e}");
         assert!(parse_cpu("99999").is_err());
+    }
+
+    #[test]
+    fn a_placement_parses_one_cpu_none_or_two_different_cpus_and_maps_the_chain() {
+        use ipc_types::Role;
+        assert_eq!("none".parse(), Ok(Placement::All(Cpu(None))));
+        assert_eq!("0".parse(), Ok(Placement::All(Cpu(Some(0)))));
+        if online_cpus() >= 2 {
+            let p: Placement = "1,0".parse().expect("split");
+            assert_eq!(p, Placement::Split(1, 0));
+            assert_eq!(p.to_string(), "1,0");
+            assert_eq!(p.to_string().parse(), Ok(p));
+            // Plant and wheels on the first CPU, attitude and guidance on the second: the
+            // chain plant -> attitude -> wheels -> plant alternates.
+            assert_eq!(p.cpu_of(Role::Plant), Cpu(Some(1)));
+            assert_eq!(p.cpu_of(Role::Wheels), Cpu(Some(1)));
+            assert_eq!(p.cpu_of(Role::Attitude), Cpu(Some(0)));
+            assert_eq!(p.cpu_of(Role::Guidance), Cpu(Some(0)));
+            assert_eq!(p.cpus(), vec![1, 0]);
+        }
+        for bad in ["0,0", "0,none", "0,x", &format!("0,{}", online_cpus())] {
+            let e = bad.parse::<Placement>().unwrap_err();
+            assert!(!e.is_empty(), "{bad}");
+        }
+        assert!("0,0".parse::<Placement>().unwrap_err().contains("differ"));
     }
 
     #[test]

@@ -50,7 +50,7 @@ pub mod segment;
 pub mod stale;
 pub mod wait;
 
-pub use cli::NodeArgs;
+pub use cli::{NodeArgs, Placement};
 pub use config::{RoleFile, RunSection, ROLE_FILE_NAME};
 pub use error::{exit, NodeError};
 pub use lockstep::{command_due, tick_time_s};

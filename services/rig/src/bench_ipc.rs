@@ -32,7 +32,8 @@ use ipc_types::{
 };
 use node::cli::Cpu;
 use node::wait::{waitset, Waiter};
-use node::WaitStrategy;
+use node::{Placement, WaitStrategy};
+use ipc_types::Role;
 use serde::Serialize;
 
 use crate::closed_loop::{self, NullSink};
@@ -65,9 +66,11 @@ pub struct BenchArgs {
     /// Cycles per measured ring run.
     #[arg(long, default_value_t = 50_000)]
     pub ring_cycles: usize,
-    /// CPU of every process (rig's lockstep default: 0), or `none`.
-    #[arg(long, default_value = "0")]
-    pub cpu: Cpu,
+    /// Placement of every process, as `rig run --cpu` (default: each strategy's default,
+    /// `0,1` for yield on two CPUs or more, else `0`); the ring's hops follow the same
+    /// placement (its plant side as the plant, ctrl as attitude, wheel as the wheels).
+    #[arg(long)]
+    pub cpu: Option<Placement>,
     /// Validate every ring message as the rig does (the raw baseline does not).
     #[arg(long)]
     pub ring_validate: bool,
@@ -104,6 +107,8 @@ pub struct HopArgs {
 pub struct StrategyFigures {
     /// `block`, `yield` or `backoff`.
     pub strategy: String,
+    /// The placement of the processes (`rig run --cpu`).
+    pub placement: String,
     /// \[µs\] per tick, four processes in lockstep (median).
     pub lockstep_us_per_tick: f64,
     /// \[µs\] CPU time (user + system) of the four processes per tick (median), from their
@@ -154,12 +159,17 @@ pub struct BenchReport {
     pub lockstep_ratio_to_block_ring: Option<f64>,
     /// Ring hops validated.
     pub ring_validate: bool,
-    /// CPU of the processes.
+    /// The placement of the default strategy's processes.
     pub cpu: String,
     /// Every lockstep run bit-identical to in process (final polar state compared by bits).
     pub bit_identical: bool,
     /// One entry per strategy measured.
     pub strategies: Vec<StrategyFigures>,
+}
+
+/// The placement of strategy `w`'s runs: `--cpu`, else the strategy's default.
+fn placement_of(a: &BenchArgs, w: WaitStrategy) -> Placement {
+    a.cpu.unwrap_or_else(|| Placement::default_for(w))
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -223,7 +233,7 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
             let dir =
                 PathBuf::from("runs").join(format!("bench-ipc-{}-{i}-{w}", std::process::id()));
             let args = LockstepArgs {
-                cpu: a.cpu,
+                cpu: Some(placement_of(a, *w)),
                 wait: Some(*w),
                 ..LockstepArgs::default()
             };
@@ -262,6 +272,7 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
             let ring_us = 1e6 / median(s.ring_cycles_per_s);
             StrategyFigures {
                 strategy: w.to_string(),
+                placement: placement_of(a, *w).to_string(),
                 lockstep_us_per_tick: ls_us,
                 cpu_us_per_tick: median(s.cpu_us_per_tick),
                 ring_us_per_cycle: ring_us,
@@ -301,7 +312,7 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
         ring_block_us_per_cycle: block_ring,
         lockstep_ratio_to_block_ring: block_ring.map(|b| ls_us / b),
         ring_validate: a.ring_validate,
-        cpu: a.cpu.to_string(),
+        cpu: main.placement.clone(),
         bit_identical: figures.iter().all(|f| f.bit_identical),
         strategies: figures.clone(),
     };
@@ -310,18 +321,18 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
         inprocess, ip_us, ticks, a.runs
     );
     println!(
-        "payloads {} B -> {} B -> {} B, ring validate {}, cpu {}",
+        "payloads {} B -> {} B -> {} B, ring validate {}",
         size_of::<PlantState>(),
         size_of::<TorqueCommand>(),
         size_of::<WheelTelemetry>(),
         a.ring_validate,
-        a.cpu
     );
-    println!("strategy  lockstep us/tick  cpu us/tick  ring us/cycle  ring cpu us/cycle  lockstep/ring  bit-identical");
+    println!("strategy  cpus  lockstep us/tick  cpu us/tick  ring us/cycle  ring cpu us/cycle  lockstep/ring  bit-identical");
     for f in &figures {
         println!(
-            "{:<8}  {:>16.3}  {:>11.3}  {:>13.3}  {:>17.3}  {:>13.3}  {}",
+            "{:<8}  {:<4}  {:>16.3}  {:>11.3}  {:>13.3}  {:>17.3}  {:>13.3}  {}",
             f.strategy,
+            f.placement,
             f.lockstep_us_per_tick,
             f.cpu_us_per_tick,
             f.ring_us_per_cycle,
@@ -487,10 +498,11 @@ fn ring(a: &BenchArgs, wait: WaitStrategy) -> anyhow::Result<(f64, f64)> {
     let exe = std::env::current_exe()?;
     let cpu_children0 = children_cpu_s();
     let mut children: Vec<Child> = Vec::new();
-    for role in ["ctrl", "wheel"] {
+    let placement = placement_of(a, wait);
+    for (role, as_role) in [("ctrl", Role::Attitude), ("wheel", Role::Wheels)] {
         let mut cmd = Command::new(&exe);
         cmd.args(["ring-hop", "--role", role, "--prefix", &prefix, "--cpu"])
-            .arg(a.cpu.to_string())
+            .arg(placement.cpu_of(as_role).to_string())
             .args(["--wait", wait.name()])
             .stdin(Stdio::null());
         if a.ring_validate {
@@ -498,7 +510,7 @@ fn ring(a: &BenchArgs, wait: WaitStrategy) -> anyhow::Result<(f64, f64)> {
         }
         children.push(cmd.spawn().context("starting a ring hop")?);
     }
-    let (cpu, validate, cycles) = (a.cpu, a.ring_validate, a.ring_cycles);
+    let (cpu, validate, cycles) = (placement.cpu_of(Role::Plant), a.ring_validate, a.ring_cycles);
     let p = prefix.clone();
     let result = std::thread::spawn(move || ring_driver(&p, cpu, validate, cycles, wait))
         .join()

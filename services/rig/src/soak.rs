@@ -221,7 +221,7 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
                 .cpu_affinity
                 .as_ref()
                 .and_then(|v| v.first().copied())
-                .or(a.procs.cpu.0);
+                .or(a.procs.placement(node::WaitStrategy::Block, true).cpu_of(ipc_types::Role::Plant).0);
             if !a.json {
                 tracing::info!(
                     "rig soak: baseline: cyclictest {} ({} s)",

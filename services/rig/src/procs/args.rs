@@ -17,9 +17,11 @@ pub struct LockstepArgs {
     /// side by side without cross-talk.
     #[arg(long)]
     pub prefix: Option<String>,
-    /// CPU every lockstep process is pinned to, or `none`.
-    #[arg(long, default_value = "0")]
-    pub cpu: node::cli::Cpu,
+    /// Where the processes run: a CPU for all of them, `none` (unpinned), or `A,B` (plant
+    /// and wheels on A, attitude and guidance on B). Default: `0,1` for the yield strategy
+    /// in lockstep on two CPUs or more, else `0`.
+    #[arg(long)]
+    pub cpu: Option<node::Placement>,
     /// How the lockstep processes wait for their inputs (overrides the scenario's `[run]
     /// wait`): `yield`, `block` or `backoff`.
     #[arg(long, value_enum)]
@@ -46,7 +48,7 @@ impl Default for LockstepArgs {
         Self {
             external: Vec::new(),
             prefix: None,
-            cpu: node::cli::Cpu(Some(0)),
+            cpu: None,
             wait: None,
             deadline_s: DEFAULT_INPUT_DEADLINE_S,
             start_timeout_s: 120.0,
@@ -54,6 +56,20 @@ impl Default for LockstepArgs {
             inject_delay_us: 0,
             inject_delay_every: 1,
         }
+    }
+}
+
+impl LockstepArgs {
+    /// The placement of a run whose lockstep waits are `wait` (`realtime`: a real-time run,
+    /// whose waits are paced and whose default is everything on CPU 0).
+    pub fn placement(&self, wait: node::WaitStrategy, realtime: bool) -> node::Placement {
+        self.cpu.unwrap_or_else(|| {
+            if realtime {
+                node::Placement::All(node::cli::Cpu(Some(0)))
+            } else {
+                node::Placement::default_for(wait)
+            }
+        })
     }
 }
 

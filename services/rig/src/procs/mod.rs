@@ -200,6 +200,13 @@ pub fn run_processes(
         }
         _ => sc,
     };
+    // The placement, resolved once: every later use reads `args.cpu`.
+    let realtime = sc.run.mode == RunModeConfig::Realtime;
+    let resolved = LockstepArgs {
+        cpu: Some(args.placement(sc.run.wait, realtime)),
+        ..args.clone()
+    };
+    let args = &resolved;
     let bin_dir = spawn::role_binaries(args)?;
     let plan = Plan::prepare(sc, cache, dir, from, args)?;
     let prefix = args
@@ -225,7 +232,7 @@ pub fn run_processes(
         args,
     }
     .start_members(&rig_node)?;
-    supervise::keep_monitor_off_chain(plan.roles.realtime.as_ref(), args.cpu);
+    supervise::keep_monitor_off_chain(plan.roles.realtime.as_ref(), args.placement(sc.run.wait, realtime));
     spawn::write_processes_json(&plan.dir, &prefix, run_id, &members)?;
 
     let mut rig = Rig {

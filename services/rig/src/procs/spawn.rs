@@ -119,7 +119,8 @@ impl Launch<'_> {
             prefix: self.prefix.to_string(),
             config: self.role_path.to_path_buf(),
             run_id: Some(self.run_id),
-            cpu: args.cpu,
+            // Resolved by `run_processes` (never `None` here).
+            cpu: args.placement(node::WaitStrategy::Block, false).cpu_of(role),
             start_timeout_s: args.start_timeout_s,
             log_level: None, // the children inherit RUST_LOG
         };

@@ -133,12 +133,12 @@ fn run_control(p: &RunParams, command: RunCommand, seq: u64) -> RunControl {
 /// would preempt the chain); the children have pinned themselves already.
 pub(super) fn keep_monitor_off_chain(
     realtime: Option<&node::realtime::RealtimeSection>,
-    cpu: node::cli::Cpu,
+    placement: node::Placement,
 ) {
     let mut chain_cpus: Vec<usize> = Vec::new();
     for r in ROLES {
         let own = realtime.and_then(|rt| rt.config.settings(r).cpu_affinity.clone());
-        match (own, cpu.0) {
+        match (own, placement.cpu_of(r).0) {
             (Some(v), _) => chain_cpus.extend(v),
             (None, Some(c)) => chain_cpus.push(c),
             (None, None) => {}
