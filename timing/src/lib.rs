@@ -57,6 +57,7 @@ pub mod deadline;
 pub mod pacer;
 pub mod rt;
 pub mod stats;
+pub mod steal;
 
 pub use baseline::{
     cyclictest_available, run_cyclictest, BaselineRatios, CyclictestOptions, CyclictestResult,
@@ -68,6 +69,7 @@ pub use rt::{pin_current_thread_to_core, RtSetting, RtSettings, RtWarning};
 pub use stats::{
     IntervalLog, LoopStats, LoopStatsConfig, Metric, MetricSummary, MonitorSummary, TimingReport,
 };
+pub use steal::{attribute, Attribution, MissEvent, StealSampler, StealSeries};
 
 /// Nanoseconds per microsecond, for converting the internal `*_ns` values to reported `*_us`.
 pub const NS_PER_US: f64 = 1_000.0;

@@ -124,7 +124,9 @@ impl core::str::FromStr for Placement {
                 };
                 let (a, b) = (cpu(a)?, cpu(b)?);
                 if a == b {
-                    return Err(format!("`{s}`: the two CPUs of a split placement must differ"));
+                    return Err(format!(
+                        "`{s}`: the two CPUs of a split placement must differ"
+                    ));
                 }
                 Ok(Self::Split(a, b))
             }

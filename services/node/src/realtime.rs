@@ -290,7 +290,17 @@ pub struct RoleTiming {
     /// Role-specific counters (`zoh_ticks`, `late_telemetry`, `skipped_states`,
     /// `command_misses`, `late_commands`, ...).
     pub counters: std::collections::BTreeMap<String, u64>,
+    /// The misses the role logged with their time (the plant: every ZOH tick), at most
+    /// [`MISS_LOG_CAPACITY`]; `rig soak` attributes them to host steal.
+    #[serde(default)]
+    pub miss_events: Vec<timing::MissEvent>,
+    /// Misses beyond [`MISS_LOG_CAPACITY`], counted but not logged.
+    #[serde(default)]
+    pub miss_events_dropped: u64,
 }
+
+/// Misses one role logs with their time (allocated before the loop; 16 bytes each).
+pub const MISS_LOG_CAPACITY: usize = 65_536;
 
 /// File name of a role's timing report inside the run folder.
 pub fn timing_file_name(role: ipc_types::Role) -> String {
@@ -317,6 +327,8 @@ pub struct RtRecorder {
     dir: PathBuf,
     interval_ns: u64,
     next_flush_ns: u64,
+    misses: Vec<timing::MissEvent>,
+    misses_dropped: u64,
 }
 
 impl RtRecorder {
@@ -354,7 +366,19 @@ impl RtRecorder {
             dir: dir.to_path_buf(),
             interval_ns,
             next_flush_ns: start_ns.saturating_add(interval_ns),
+            misses: Vec::with_capacity(MISS_LOG_CAPACITY),
+            misses_dropped: 0,
         })
+    }
+
+    /// Logs a miss at `t_ns` (allocation-free: beyond [`MISS_LOG_CAPACITY`] it is only
+    /// counted). `late_wakeup`: the role woke only after its budget had run out.
+    pub fn log_miss(&mut self, t_ns: u64, late_wakeup: bool) {
+        if self.misses.len() < MISS_LOG_CAPACITY {
+            self.misses.push(timing::MissEvent { t_ns, late_wakeup });
+        } else {
+            self.misses_dropped += 1;
+        }
     }
 
     /// Closes the interval and appends it to the log file when `interval_log_s` has passed
@@ -398,6 +422,8 @@ impl RtRecorder {
                 .iter()
                 .map(|(k, v)| ((*k).to_string(), *v))
                 .collect(),
+            miss_events: std::mem::take(&mut self.misses),
+            miss_events_dropped: self.misses_dropped,
         };
         let p = self.dir.join(timing_file_name(self.role));
         let text = serde_json::to_string_pretty(&t)

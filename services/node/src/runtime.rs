@@ -503,6 +503,7 @@ fn realtime<R: Role>(
                 n.zoh += 1;
                 n.zoh_after_late_wake += u64::from(woke_late);
                 rec.stats.record_miss();
+                rec.log_miss(applied_ns, woke_late);
             }
             (t, tk.woke_ns, waited, stamp)
         } else {

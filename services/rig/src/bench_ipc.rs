@@ -3,19 +3,29 @@
 //! per-tick overhead of the rig relative to the ring.
 //!
 //! ```text
-//! rig bench-ipc [--scenario FILE] [--days D] [--runs R] [--ring-cycles N] [--cpu C|none]
-//!               [--ring-validate] [--json]
+//! rig bench-ipc [--scenario FILE] [--days D] [--runs R] [--ring-cycles N] [--cpu C|none|A,B]
+//!               [--strategies block,yield,backoff] [--ring-validate] [--json]
 //! ```
+//! Every figure below is measured once per wait strategy (`node::WaitStrategy`, all three
+//! by default), each with its default placement unless `--cpu` is given; per run, the
+//! strategies follow each other, so they all see the same machine. The top-level JSON keys
+//! are the default strategy's; `strategies` lists them all, and `lockstep_ratio_to_block_ring`
+//! compares the default's tick with the blocking ring's cycle of the same run.
 //! - **in process**: `ClosedLoop` over `D` simulated days (`[run] stop_after_days = D`),
 //!   records dropped, median of `R` runs.
 //! - **lockstep**: the same scenario through `rig run`'s four processes (a run folder under
 //!   `runs/`), the plant's loop time; median of `R` runs.
-//! - **raw ring**: plant → ctrl → wheel → plant, three processes on the same CPU, with the
-//!   rig's topics, QoS and payloads (`PlantState` 264 B, `TorqueCommand` 64 B,
-//!   `WheelTelemetry` 144 B), WaitSet wake-ups; each hop copies the header forward and does
+//! - **raw ring**: plant → ctrl → wheel → plant, three processes placed as plant, attitude
+//!   and wheels, with the rig's topics, QoS and payloads (`PlantState` 264 B, `TorqueCommand`
+//!   64 B, `WheelTelemetry` 144 B), waiting under the same strategy through the same
+//!   `Waiter::pause` as the rig; each hop copies the header forward and does
 //!   nothing else (no validation unless `--ring-validate`); `N` cycles after a warm-up (the
 //!   same design as `ipc-types/benches/ring.rs`), measured after each lockstep run (the two
 //!   interleaved, so both see the same machine); median of `R`.
+//!
+//! - **CPU time**: the lockstep roles' from their heartbeats (`CLOCK_PROCESS_CPUTIME_ID`
+//!   since the Start), the ring's from `getrusage` (its hops as reaped children, its plant
+//!   side as a thread), per tick or cycle.
 //!
 //! Overhead per tick = lockstep µs/tick − in-process µs/tick (what the rig adds to the
 //! models' own cost); ratio = overhead / ring µs/cycle (issue 4 target ≤ 1.3).
@@ -25,6 +35,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+use ipc_types::Role;
 use ipc_types::{
     create_node, open_plant_state, open_torque_command, open_wheel_telemetry, rig_config,
     PlantState, RejectCounter, TopicPublisher, TopicSubscriber, TorqueCommand, WheelTelemetry,
@@ -33,7 +44,6 @@ use ipc_types::{
 use node::cli::Cpu;
 use node::wait::{waitset, Waiter};
 use node::{Placement, WaitStrategy};
-use ipc_types::Role;
 use serde::Serialize;
 
 use crate::closed_loop::{self, NullSink};
@@ -510,7 +520,11 @@ fn ring(a: &BenchArgs, wait: WaitStrategy) -> anyhow::Result<(f64, f64)> {
         }
         children.push(cmd.spawn().context("starting a ring hop")?);
     }
-    let (cpu, validate, cycles) = (placement.cpu_of(Role::Plant), a.ring_validate, a.ring_cycles);
+    let (cpu, validate, cycles) = (
+        placement.cpu_of(Role::Plant),
+        a.ring_validate,
+        a.ring_cycles,
+    );
     let p = prefix.clone();
     let result = std::thread::spawn(move || ring_driver(&p, cpu, validate, cycles, wait))
         .join()

@@ -1,4 +1,4 @@
-//! `rig soak FILE --duration D [--rate HZ] [--json] [--baseline]`: a real-time run of the
+//! `rig soak FILE --duration D [--rate HZ] [--json] [--baseline [sequential|concurrent]]`: a real-time run of the
 //! four processes for a fixed wall time (the scenario forced to `mode = "realtime"`, the
 //! time scale set from the rate, the stop time from the duration), its timing table, and
 //! with `--baseline` a `cyclictest` run (package rt-tests) at the same rate, SCHED_FIFO
@@ -12,6 +12,15 @@
 //! `rss_kb` (per role `start`/`end`), `misses_by_role`, `baseline_command`.
 //! `lateness`, `e2e` and `misses` are the plant's: wake-up lateness on its absolute grid,
 //! state published → telemetry applied, ticks flown on held (ZOH) telemetry.
+//!
+//! **Steal.** During the soak a thread reads every CPU's steal time from `/proc/stat` once a
+//! second (`timing::StealSampler`). The plant logs each miss with its time and whether it
+//! woke up only after its budget; each is attributed (`timing::attribute`) to "with steal"
+//! (the plant's CPU had steal in that second) or "without steal", and to "late wake-up" or
+//! "chain late": `steal_ms`, `steal_ms_by_cpu`, `misses_with_steal`, `misses_without_steal`,
+//! `late_wakeup_with_steal`, `late_wakeup_without_steal`, `chain_late`. Issue 5's misses
+//! target is judged on `misses_without_steal`; with `--baseline concurrent`, its p99 target
+//! on `ratios_concurrent`.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -43,9 +52,11 @@ pub struct SoakCli {
     #[arg(long)]
     pub json: bool,
     /// Also run cyclictest at the same rate, priority, CPU and mlockall for the same time,
-    /// and print the ratios rig / cyclictest.
-    #[arg(long)]
-    pub baseline: bool,
+    /// and print the ratios rig / cyclictest: `sequential` (the default of a bare
+    /// `--baseline`) after the soak; `concurrent` also during it, on the plant's CPU at one
+    /// priority above the plant, and reports both.
+    #[arg(long, value_enum, num_args = 0..=1, default_missing_value = "sequential")]
+    pub baseline: Option<BaselineMode>,
     /// Run folder (default runs/<scenario>-<time>-<pid>).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -53,6 +64,18 @@ pub struct SoakCli {
     #[command(flatten)]
     pub procs: LockstepArgs,
 }
+
+/// When `rig soak --baseline` runs cyclictest.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BaselineMode {
+    /// After the soak, for the same time.
+    Sequential,
+    /// During the soak (same CPU, one priority higher), then after it as well.
+    Concurrent,
+}
+
+/// How often the soak samples every CPU's steal time (`/proc/stat`).
+pub const STEAL_PERIOD: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// Parses `600`, `600s`, `10m`, `1h`, `1.5m` into seconds.
 pub fn parse_duration_s(s: &str) -> Result<f64, String> {
@@ -164,6 +187,26 @@ pub struct SoakResult {
     pub missed_slots: u64,
     /// VmRSS per role at start and end (kB).
     pub rss_kb: BTreeMap<String, crate::procs::RssKb>,
+    /// cyclictest's lateness while the soak ran (`--baseline concurrent`), µs.
+    pub baseline_concurrent_lateness_us: Option<Pcts>,
+    /// Rig / concurrent cyclictest lateness ratios (the one issue 5's p99 target is judged
+    /// on).
+    pub ratios_concurrent: Option<Ratios>,
+    /// The concurrent cyclictest command line, or why there is none.
+    pub baseline_concurrent_command: String,
+    /// The plant's CPU, whose steal the misses are attributed to (`None`: unpinned, the
+    /// steal of every CPU is summed).
+    pub plant_cpu: Option<usize>,
+    /// \[ms\] steal of the plant's CPU during the soak (`/proc/stat`, 10 ms resolution).
+    pub steal_ms: f64,
+    /// \[ms\] steal of each CPU during the soak.
+    pub steal_ms_by_cpu: Vec<f64>,
+    /// The plant's misses by cause: with steal in their 1-s sample interval or without,
+    /// late wake-up or chain late.
+    #[serde(flatten)]
+    pub attribution: timing::Attribution,
+    /// Misses the plant counted beyond its miss log (not attributed).
+    pub misses_not_logged: u64,
     /// Run folder.
     pub run_dir: String,
 }
@@ -199,7 +242,52 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
             dir.display()
         );
     }
-    let r = run_processes(&sc, cache, &dir, None, &a.procs, t0)?;
+    let settings = &sc.realtime.plant;
+    let plant_cpu = settings
+        .cpu_affinity
+        .as_ref()
+        .and_then(|v| v.first().copied())
+        .or(a
+            .procs
+            .placement(node::WaitStrategy::Block, true)
+            .cpu_of(ipc_types::Role::Plant)
+            .0);
+    let cyclictest = timing::cyclictest_available();
+    let options = || {
+        let mut o = CyclictestOptions::new(rate.round() as u32, a.duration);
+        o.loops = ticks;
+        o.sched_fifo_priority = settings.sched_fifo_priority;
+        o.mlockall = settings.mlockall;
+        o.cpu = plant_cpu;
+        o
+    };
+    let mut concurrent_command = "no --baseline concurrent".to_string();
+    let concurrent = match a.baseline {
+        Some(BaselineMode::Concurrent) if cyclictest => {
+            let mut o = options();
+            o.sched_fifo_priority = settings
+                .sched_fifo_priority
+                .map(|p| p.saturating_add(1).min(99));
+            concurrent_command = format!("cyclictest {}", o.args()?.join(" "));
+            Some(std::thread::spawn(move || timing::run_cyclictest(&o)))
+        }
+        Some(BaselineMode::Concurrent) => {
+            concurrent_command = "cyclictest not found: install rt-tests (apt-get install -y rt-tests) for the baseline".into();
+            None
+        }
+        _ => None,
+    };
+    let steal = timing::StealSampler::start(STEAL_PERIOD);
+    let run = run_processes(&sc, cache, &dir, None, &a.procs, t0);
+    let steal = steal.stop();
+    let concurrent = concurrent
+        .map(|h| {
+            h.join()
+                .map_err(|_| anyhow::anyhow!("the concurrent cyclictest thread panicked"))
+        })
+        .transpose()?
+        .transpose()?;
+    let r = run?;
     let timing = r
         .timing
         .clone()
@@ -208,20 +296,11 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
         .roles
         .get("plant")
         .context("no plant timing report")?;
-    let settings = &sc.realtime.plant;
     let mut baseline = None;
     let mut baseline_command = "no --baseline".to_string();
-    if a.baseline {
-        if timing::cyclictest_available() {
-            let mut o = CyclictestOptions::new(rate.round() as u32, a.duration);
-            o.loops = ticks;
-            o.sched_fifo_priority = settings.sched_fifo_priority;
-            o.mlockall = settings.mlockall;
-            o.cpu = settings
-                .cpu_affinity
-                .as_ref()
-                .and_then(|v| v.first().copied())
-                .or(a.procs.placement(node::WaitStrategy::Block, true).cpu_of(ipc_types::Role::Plant).0);
+    if a.baseline.is_some() {
+        if cyclictest {
+            let o = options();
             if !a.json {
                 tracing::info!(
                     "rig soak: baseline: cyclictest {} ({} s)",
@@ -239,7 +318,7 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
     }
     let late = &plant.report.lateness_us;
     let base_sum = baseline.as_ref().map(|c| c.summary());
-    let ratios = base_sum.as_ref().map(|b| {
+    let ratios_to = |b: &MetricSummary| {
         let q = BaselineRatios::new(late, b);
         Ratios {
             p50: q.p50,
@@ -248,7 +327,12 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
             p999: q.p999,
             max: q.max,
         }
-    });
+    };
+    let ratios = base_sum.as_ref().map(ratios_to);
+    let conc_sum = concurrent.as_ref().map(|c| c.summary());
+    let steal_ms_by_cpu: Vec<f64> = (0..steal.cpus())
+        .map(|c| steal.total_ns(Some(c)) as f64 * 1e-6)
+        .collect();
     let period_ns = 1e9 / rate;
     let budget_ns = (sc.realtime.e2e_budget_fraction * period_ns) as u64;
     let counter = |k: &str| plant.counters.get(k).copied().unwrap_or(0);
@@ -278,6 +362,14 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
             .collect(),
         missed_slots: plant.report.missed_slots,
         rss_kb: timing.rss_kb.clone(),
+        baseline_concurrent_lateness_us: conc_sum.as_ref().map(Pcts::from),
+        ratios_concurrent: conc_sum.as_ref().map(ratios_to),
+        baseline_concurrent_command: concurrent_command,
+        plant_cpu,
+        steal_ms: steal.total_ns(plant_cpu) as f64 * 1e-6,
+        steal_ms_by_cpu,
+        attribution: timing::attribute(&plant.miss_events, &steal, plant_cpu),
+        misses_not_logged: plant.miss_events_dropped,
         run_dir: r.run_dir.display().to_string(),
     };
     std::fs::write(
@@ -307,6 +399,21 @@ pub fn soak_text(s: &SoakResult, t: &RunTiming, base: Option<&MetricSummary>) ->
         s.baseline_wakeups_after_budget
             .map_or("(no baseline)".to_string(), |n| n.to_string())
     ));
+    o.push_str(&format!(
+        "steal on the plant's CPU {:.0} ms; misses with steal {} (late wake-up {}), without steal {} (late wake-up {}); chain late {}\n",
+        s.steal_ms,
+        s.attribution.misses_with_steal,
+        s.attribution.late_wakeup_with_steal,
+        s.attribution.misses_without_steal,
+        s.attribution.late_wakeup_without_steal,
+        s.attribution.chain_late
+    ));
+    if let Some(r) = &s.ratios_concurrent {
+        o.push_str(&format!(
+            "concurrent baseline: {}; ratios p50 {:.2} p99 {:.2} p99.9 {:.2} max {:.2}\n",
+            s.baseline_concurrent_command, r.p50, r.p99, r.p999, r.max
+        ));
+    }
     match base {
         Some(b) => {
             o.push_str(&format!("baseline: {}\n", s.baseline_command));

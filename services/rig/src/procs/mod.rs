@@ -232,7 +232,10 @@ pub fn run_processes(
         args,
     }
     .start_members(&rig_node)?;
-    supervise::keep_monitor_off_chain(plan.roles.realtime.as_ref(), args.placement(sc.run.wait, realtime));
+    supervise::keep_monitor_off_chain(
+        plan.roles.realtime.as_ref(),
+        args.placement(sc.run.wait, realtime),
+    );
     spawn::write_processes_json(&plan.dir, &prefix, run_id, &members)?;
 
     let mut rig = Rig {

@@ -120,7 +120,9 @@ impl Launch<'_> {
             config: self.role_path.to_path_buf(),
             run_id: Some(self.run_id),
             // Resolved by `run_processes` (never `None` here).
-            cpu: args.placement(node::WaitStrategy::Block, false).cpu_of(role),
+            cpu: args
+                .placement(node::WaitStrategy::Block, false)
+                .cpu_of(role),
             start_timeout_s: args.start_timeout_s,
             log_level: None, // the children inherit RUST_LOG
         };
