@@ -376,6 +376,40 @@ fn a_slow_controller_produces_misses_that_are_counted_and_reported() {
         u(&t["roles"]["plant"]["counters"]["zoh_ticks"])
     );
     assert_eq!(u(&v["misses_by_role"]["plant"]), u(&v["misses"]));
+    // Every miss is logged and attributed exactly once (issue 13): with or without steal,
+    // and late wake-up or chain late. The injected ones woke in time (the delay is the
+    // controller's), so at least those 20 are chain late.
+    let misses = u(&v["misses"]);
+    assert_eq!(u(&v["misses_not_logged"]), 0, "{v}");
+    assert_eq!(
+        u(&v["misses_with_steal"]) + u(&v["misses_without_steal"]),
+        misses,
+        "{v}"
+    );
+    assert!(
+        u(&v["late_wakeup_with_steal"]) <= u(&v["misses_with_steal"]),
+        "{v}"
+    );
+    assert!(
+        u(&v["late_wakeup_without_steal"]) <= u(&v["misses_without_steal"]),
+        "{v}"
+    );
+    assert_eq!(
+        u(&v["chain_late"]) + u(&v["late_wakeup_with_steal"]) + u(&v["late_wakeup_without_steal"]),
+        misses,
+        "{v}"
+    );
+    assert!(u(&v["chain_late"]) >= 20, "{v}");
+    assert_eq!(
+        t["roles"]["plant"]["miss_events"].as_array().map(Vec::len),
+        Some(misses as usize),
+        "{t}"
+    );
+    assert!(v["steal_ms"].as_f64().is_some_and(|x| x >= 0.0), "{v}");
+    assert!(
+        v["ratios_concurrent"].is_null(),
+        "no --baseline concurrent: {v}"
+    );
     // The late answers arrived after the plant had moved on: counted, not applied.
     assert!(
         u(&t["roles"]["plant"]["counters"]["late_telemetry"]) >= 1,
