@@ -193,3 +193,45 @@ fn bad_cpu_and_start_timeout_of_a_role_process_exit_2_naming_the_range() {
         }
     }
 }
+
+/// Issue 12 item 6: `rig run --out DIR` on a folder that is not empty is refused naming it
+/// (in process and through the processes, before anything runs, the folder untouched);
+/// with `--force` it is emptied first, so nothing of the old run stays beside the new one.
+/// Truth: the old files, the exact line, the exit status.
+#[test]
+fn out_on_a_non_empty_folder_is_refused_naming_it_unless_force_empties_it() {
+    prepare_tables();
+    let sb = Sandbox::new("bad_input_out");
+    let short = sb.scenario("short", "gp.toml", 0.1, &[]);
+    let out = sb.path("old run");
+    std::fs::create_dir_all(out.join("plots")).expect("old run folder");
+    std::fs::write(out.join("fault.json"), "{\"role\": \"old\"}").expect("old fault");
+    std::fs::write(out.join("result.json"), "old").expect("old result");
+    let line = format!(
+        "rig: error: --out {}: the folder is not empty (3 entries: fault.json, plots, result.json); choose another folder, or add --force to empty it first",
+        out.display()
+    );
+    for (name, extra) in [("inprocess", vec!["--inprocess"]), ("processes", vec![])] {
+        let mut args = vec!["run", s(&short), "--out", s(&out)];
+        args.extend(extra);
+        assert_eq!(rig_refused(&sb, name, &args), line, "{name}");
+        assert_eq!(read(&out.join("result.json")), "old", "{name}");
+    }
+    for (name, extra) in [("inprocess-force", vec!["--inprocess"]), ("processes-force", vec![])] {
+        std::fs::write(out.join("fault.json"), "{\"role\": \"old\"}").expect("old fault");
+        let mut c = rig();
+        c.args(["run", s(&short), "--out", s(&out), "--force"])
+            .args(extra)
+            .current_dir(&sb.dir)
+            .stdout(Stdio::null())
+            .stderr(File::create(sb.path(&format!("{name}.stderr"))).expect("stderr file"));
+        let mut child = c.spawn().expect("spawn");
+        let st = wait_exit(&mut child, name);
+        let err = read(&sb.path(&format!("{name}.stderr")));
+        assert!(st.success(), "{name}: {st}\n{err}");
+        assert!(!out.join("fault.json").exists(), "{name}: the old fault.json stayed");
+        assert!(!out.join("plots").exists(), "{name}: the old plots/ stayed");
+        let r = json(&out.join("result.json"));
+        assert!(r["ticks"].as_u64().is_some_and(|t| t > 0), "{name}: {r}");
+    }
+}

@@ -56,9 +56,13 @@ enum Command {
         /// Print one JSON object with the final errors.
         #[arg(long)]
         json: bool,
-        /// Run folder (default runs/<scenario>-<time>-<pid>).
+        /// Run folder (default runs/<scenario>-<time>-<pid>); a folder that is not empty
+        /// is refused (it would mix two runs) unless --force.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// With --out: empty a folder that is not empty before the run.
+        #[arg(long)]
+        force: bool,
         /// Start from a checkpoint written by an earlier run of this scenario
         /// (`[run] checkpoint_at_tau`).
         #[arg(long)]
@@ -129,23 +133,19 @@ fn main() -> ExitCode {
             inprocess,
             json,
             out,
+            force,
             from_checkpoint,
             lockstep,
         } => {
+            let out = out.as_deref().map(|dir| run::OutDir { dir, force: *force });
             if *inprocess {
-                run::run(
-                    file,
-                    &cache,
-                    *json,
-                    out.as_deref(),
-                    from_checkpoint.as_deref(),
-                )
+                run::run(file, &cache, *json, out, from_checkpoint.as_deref())
             } else {
                 rig::procs::run(
                     file,
                     &cache,
                     *json,
-                    out.as_deref(),
+                    out,
                     from_checkpoint.as_deref(),
                     lockstep,
                 )

@@ -103,6 +103,67 @@ pub fn default_run_dir(scenario: &Path) -> PathBuf {
     PathBuf::from("runs").join(format!("{stem}-{secs}-{}", std::process::id()))
 }
 
+/// `rig run --out DIR [--force]`: the run folder the user chose.
+#[derive(Debug, Clone, Copy)]
+pub struct OutDir<'a> {
+    /// The folder.
+    pub dir: &'a Path,
+    /// Empty it first when it is not empty (else such a folder is refused).
+    pub force: bool,
+}
+
+impl OutDir<'_> {
+    /// Makes the folder fit for a new run: a folder that does not exist or is empty is
+    /// used as it is; one with entries is refused naming it (a usage error: the files of
+    /// two runs would mix, e.g. an old `fault.json` beside new records), or with `force`
+    /// emptied. Called once the scenario has loaded, so a bad scenario empties nothing.
+    pub fn prepare(&self) -> anyhow::Result<PathBuf> {
+        let dir = self.dir;
+        let entries: Vec<_> = match fs::read_dir(dir) {
+            Ok(rd) => rd.collect::<Result<_, _>>().with_context(|| dir.display().to_string())?,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
+            Err(e) => return Err(e).with_context(|| format!("--out {}", dir.display())),
+        };
+        if entries.is_empty() {
+            return Ok(dir.to_path_buf());
+        }
+        if !self.force {
+            let mut names: Vec<String> = entries
+                .iter()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect();
+            names.sort();
+            let shown = names.iter().take(3).cloned().collect::<Vec<_>>().join(", ");
+            let more = if names.len() > 3 { ", ..." } else { "" };
+            return Err(crate::UsageError(format!(
+                "--out {}: the folder is not empty ({} entries: {shown}{more}); choose another folder, or add --force to empty it first",
+                dir.display(),
+                names.len()
+            ))
+            .into());
+        }
+        for e in entries {
+            let p = e.path();
+            let r = if e.file_type().is_ok_and(|t| t.is_dir()) {
+                fs::remove_dir_all(&p)
+            } else {
+                fs::remove_file(&p)
+            };
+            r.with_context(|| format!("--force: emptying {}: {}", dir.display(), p.display()))?;
+        }
+        Ok(dir.to_path_buf())
+    }
+}
+
+/// The run folder of `rig run FILE [--out DIR [--force]]`: `out` made ready
+/// ([`OutDir::prepare`]), or a new default folder.
+pub fn run_dir(file: &Path, out: Option<OutDir<'_>>) -> anyhow::Result<PathBuf> {
+    match out {
+        Some(o) => o.prepare(),
+        None => Ok(default_run_dir(file)),
+    }
+}
+
 /// Loads (or computes) the tables a scenario needs.
 pub fn tables_for(sc: &Scenario, cache: &Path) -> anyhow::Result<Arc<GuidanceTables>> {
     let (t, outcome, _) = tables::load_or_compute(cache, &sc.mission, &sc.tables)?;
@@ -118,14 +179,12 @@ pub fn run(
     file: &Path,
     cache: &Path,
     json: bool,
-    out: Option<&Path>,
+    out: Option<OutDir<'_>>,
     from: Option<&Path>,
 ) -> anyhow::Result<()> {
     let sc = Scenario::load(file)?;
+    let dir = run_dir(file, out)?;
     let tables = tables_for(&sc, cache)?;
-    let dir = out
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| default_run_dir(file));
     let mut sink = FolderSink::create(&dir, &sc)?;
     let mut lp = match from {
         Some(p) => closed_loop::closed_loop_restored(&sc, tables, &LoopCheckpoint::read(p)?)?,

@@ -68,7 +68,7 @@ use timing::MonotonicClock;
 use tracing::warn;
 
 use crate::closed_loop::{LoopCheckpoint, RunResult};
-use crate::run::{default_run_dir, tables_for, FolderSink};
+use crate::run::{run_dir, tables_for, FolderSink, OutDir};
 use crate::scenario::{RunModeConfig, Scenario};
 use crate::serial_rig::WheelSimProcess;
 use crate::UsageError;
@@ -126,15 +126,13 @@ pub fn run(
     file: &Path,
     cache: &Path,
     json: bool,
-    out: Option<&Path>,
+    out: Option<OutDir<'_>>,
     from: Option<&Path>,
     args: &LockstepArgs,
 ) -> anyhow::Result<()> {
     let t_total = Instant::now();
     let sc = Scenario::load(file)?;
-    let dir = out
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| default_run_dir(file));
+    let dir = run_dir(file, out)?;
     let mode = match sc.run.mode {
         RunModeConfig::Lockstep => "lockstep",
         RunModeConfig::Realtime => "realtime",
