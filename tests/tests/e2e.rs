@@ -434,8 +434,9 @@ fn two_rigs_with_different_prefixes_run_side_by_side_without_cross_talk() {
 }
 
 /// Starts a rig on `sc` (with `extra` arguments), waits until it is under way, then crashes
-/// it and its four processes with SIGKILL (the rig first, so nobody cleans up); returns the
-/// crashed run's prefix.
+/// it and its four processes with SIGKILL so that nobody cleans up: the rig is stopped
+/// (SIGSTOP) first, its processes are killed, then the rig (a process whose rig dies stops
+/// and cleans up by itself); returns the crashed run's prefix.
 fn crash_a_rig(sb: &Sandbox, name: &str, sc: &Path, extra: &[&str]) -> String {
     let dir = sb.path(name);
     let mut args = vec!["run", path_str(sc), "--json", "--out", path_str(&dir)];
@@ -444,8 +445,7 @@ fn crash_a_rig(sb: &Sandbox, name: &str, sc: &Path, extra: &[&str]) -> String {
     wait_until("the run is under way", || {
         (read(&dir.join("records.csv")).lines().count() > ROWS_BEFORE_KILL).then_some(())
     });
-    kill(r.child.id(), libc::SIGKILL);
-    let _ = r.wait("killed rig");
+    kill(r.child.id(), libc::SIGSTOP);
     let procs = json(&dir.join("processes.json"));
     let pids: Vec<u32> = procs["pids"]
         .as_object()
@@ -461,6 +461,8 @@ fn crash_a_rig(sb: &Sandbox, name: &str, sc: &Path, extra: &[&str]) -> String {
     for &p in &pids {
         wait_until("the killed process is gone", || (!alive(p)).then_some(()));
     }
+    kill(r.child.id(), libc::SIGKILL);
+    let _ = r.wait("killed rig");
     let prefix = procs["prefix"].as_str().expect("prefix").to_string();
     assert!(
         !shm_files(&prefix).is_empty(),
@@ -563,4 +565,199 @@ fn mc_processes_records_each_childs_result_json_and_matches_the_in_process_campa
             e["index"]
         );
     }
+}
+
+/// A process of `lockstep` (`processes.json`), by role.
+fn pids_of(run_dir: &Path) -> Vec<(String, u32)> {
+    json(&run_dir.join("processes.json"))["pids"]
+        .as_object()
+        .expect("pids")
+        .iter()
+        .filter_map(|(r, p)| p.as_u64().map(|p| (r.clone(), p as u32)))
+        .collect()
+}
+
+/// Issue 12 item 1: SIGSTOP of `role` mid-run (the process still exists, its node is not
+/// dead, it only stops answering) is named as that role, not as the neighbour whose input
+/// deadline expired first. Truth: the role the test stopped.
+fn stop_case(role: &str) {
+    prepare_tables();
+    let sb = Sandbox::new(&format!("sigstop_{role}"));
+    let sc = sb.scenario("gp", "gp.toml", 5.0, &[]);
+    let ls = sb.path("lockstep");
+    let deadline = DEADLINE_S.to_string();
+    let args = [
+        "run",
+        path_str(&sc),
+        "--out",
+        path_str(&ls),
+        "--deadline-s",
+        &deadline,
+    ];
+    let mut r = Rig::spawn(&sb, "lockstep", &args);
+    wait_until("the run is under way", || {
+        (read(&ls.join("records.csv")).lines().count() > ROWS_BEFORE_KILL).then_some(())
+    });
+    let pids = pids_of(&ls);
+    let pid = pids.iter().find(|(r, _)| r == role).expect("pid").1;
+    let stopped_ns = monotonic_ns();
+    kill(pid, libc::SIGSTOP);
+    let st = r.wait("rig after a SIGSTOP");
+    if alive(pid) {
+        kill(pid, libc::SIGKILL); // the rig kills it; never leave a stopped process
+    }
+    let err = r.stderr();
+    assert_eq!(st.code(), Some(1), "{err}");
+    let f = json(&ls.join("fault.json"));
+    assert_eq!(f["role"], role, "the stopped role is named: {f}\n{err}");
+    assert_eq!(f["pid"].as_u64(), Some(u64::from(pid)), "{f}");
+    assert_eq!(f["kind"], "silent", "{f}");
+    let detail = f["detail"].as_str().expect("detail");
+    assert!(
+        detail.contains("stopped answering") && detail.contains(&format!("for {role}")),
+        "{f}"
+    );
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("rig: error: fault:"))
+        .unwrap_or_else(|| panic!("no fault line:\n{err}"));
+    assert!(
+        line.starts_with(&format!("rig: error: fault: {role} (pid {pid}) silent: stopped answering")),
+        "{line}"
+    );
+    let latency_s = f["detected_monotonic_ns"]
+        .as_u64()
+        .expect("stamp")
+        .saturating_sub(stopped_ns) as f64
+        * 1e-9;
+    println!("sigstop {role}: named {latency_s:.3} s after the stop: {line}");
+    for (r2, p) in &pids {
+        wait_until("the processes are gone", || (!alive(*p)).then_some(()));
+        let _ = r2;
+    }
+    let prefix = json(&ls.join("processes.json"))["prefix"]
+        .as_str()
+        .expect("prefix")
+        .to_string();
+    assert!(shm_files(&prefix).is_empty(), "{:?}", shm_files(&prefix));
+}
+
+#[test]
+fn sigstop_of_the_plant_names_the_plant() {
+    stop_case("plant");
+}
+
+#[test]
+fn sigstop_of_guidance_names_guidance() {
+    stop_case("guidance");
+}
+
+#[test]
+fn sigstop_of_attitude_names_attitude() {
+    stop_case("attitude");
+}
+
+#[test]
+fn sigstop_of_the_wheels_names_the_wheels() {
+    stop_case("wheels");
+}
+
+/// Issue 12 item 2: after a kill -9 of the rig, every process it started stops by itself
+/// (parent-death signal) and so does an external one (it watches `--rig-pid` in its
+/// waits, exit 5); the last of them removes what the rig left, so nothing of the prefix
+/// stays in `/dev/shm`. Truth: the processes' existence and exit status, the prefix's files.
+#[test]
+fn a_killed_rig_takes_its_processes_and_its_shared_memory_with_it() {
+    prepare_tables();
+    let sb = Sandbox::new("rig_killed");
+    let sc = sb.scenario("gp", "gp.toml", 5.0, &[]);
+    let ls = sb.path("lockstep");
+    let prefix = format!("e2eK{}_", std::process::id());
+    let args = [
+        "run",
+        path_str(&sc),
+        "--out",
+        path_str(&ls),
+        "--prefix",
+        &prefix,
+        "--external",
+        "wheels",
+    ];
+    let mut r = Rig::spawn(&sb, "lockstep", &args);
+    let cmd = wait_until("the rig prints the external command", || {
+        external_command(&r.stderr(), "wheels")
+    });
+    assert!(cmd.iter().any(|a| a == "--rig-pid"), "{cmd:?}");
+    let mut ext = Command::new(&cmd[0])
+        .args(&cmd[1..])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(File::create(sb.path("external.stderr")).expect("stderr file"))
+        .spawn()
+        .expect("starting the external wheels");
+    wait_until("the run is under way", || {
+        (read(&ls.join("records.csv")).lines().count() > ROWS_BEFORE_KILL).then_some(())
+    });
+    let pids = pids_of(&ls);
+    assert_eq!(pids.len(), 3, "{pids:?}");
+    let killed_ns = monotonic_ns();
+    kill(r.child.id(), libc::SIGKILL);
+    let _ = r.wait("the killed rig");
+    for (role, p) in &pids {
+        wait_until(&format!("{role} (pid {p}) stops without its rig"), || {
+            (!alive(*p)).then_some(())
+        });
+    }
+    let st = wait_exit(&mut ext, "the external wheels without its rig");
+    let gone_s = monotonic_ns().saturating_sub(killed_ns) as f64 * 1e-9;
+    println!("rig killed: its processes were gone {gone_s:.3} s later");
+    let ext_err = read(&sb.path("external.stderr"));
+    // 5: it saw the rig gone (`--rig-pid`), or the rig's control port found dead.
+    assert_eq!(st.code(), Some(5), "external wheels: {st}\n{ext_err}");
+    wait_until("the prefix's shared memory is removed", || {
+        shm_files(&prefix).is_empty().then_some(())
+    });
+}
+
+/// Issue 12 item 8: an `--external` role nobody starts is named when the rig's start
+/// timeout expires; the processes the rig started wait longer than the rig, so none of
+/// them is blamed first. Truth: the role left external.
+#[test]
+fn a_missing_external_role_is_named_not_the_plant() {
+    prepare_tables();
+    let sb = Sandbox::new("external_missing");
+    let sc = sb.scenario("gp", "gp.toml", 0.1, &[]);
+    let ls = sb.path("lockstep");
+    let args = [
+        "run",
+        path_str(&sc),
+        "--out",
+        path_str(&ls),
+        "--external",
+        "wheels",
+        "--start-timeout-s",
+        "3",
+    ];
+    let mut r = Rig::spawn(&sb, "lockstep", &args);
+    let st = r.wait("rig waiting for a missing external role");
+    let err = r.stderr();
+    assert_eq!(st.code(), Some(1), "{err}");
+    let f = json(&ls.join("fault.json"));
+    assert_eq!(f["role"], "wheels", "{f}\n{err}");
+    assert_eq!(f["kind"], "silent", "{f}");
+    assert!(
+        err.lines().any(|l| l.starts_with(
+            "rig: error: fault: wheels silent: no heartbeat within 3 s (wheels: start the external process"
+        )),
+        "{err}"
+    );
+    for (role, p) in pids_of(&ls) {
+        assert!(role != "wheels");
+        wait_until("the started processes are gone", || (!alive(p)).then_some(()));
+    }
+    let prefix = json(&ls.join("processes.json"))["prefix"]
+        .as_str()
+        .expect("prefix")
+        .to_string();
+    assert!(shm_files(&prefix).is_empty(), "{:?}", shm_files(&prefix));
 }

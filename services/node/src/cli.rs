@@ -9,7 +9,20 @@ use std::path::PathBuf;
 use ipc_types::range::Range;
 
 /// \[s\] allowed `--start-timeout-s`: finite, > 0, at most a day.
-pub const START_TIMEOUT_RANGE: Range = Range::open_closed(0.0, 86_400.0).unit("s");
+pub const START_TIMEOUT_RANGE: Range = Range::open_closed(0.0, START_TIMEOUT_MAX_S).unit("s");
+/// \[s\] the longest `--start-timeout-s`: a day.
+pub const START_TIMEOUT_MAX_S: f64 = 86_400.0;
+
+/// \[s\] how much longer than the rig's own `--start-timeout-s` the processes it starts
+/// wait for its Start: when a role is missing, the rig (which knows which one) decides
+/// first, and the processes it did start do not time out before it.
+pub const CHILD_START_MARGIN_S: f64 = 10.0;
+
+/// The `--start-timeout-s` of the processes a rig with start timeout `rig_s` starts:
+/// [`CHILD_START_MARGIN_S`] longer, within [`START_TIMEOUT_RANGE`].
+pub fn child_start_timeout_s(rig_s: f64) -> f64 {
+    (rig_s + CHILD_START_MARGIN_S).min(START_TIMEOUT_MAX_S)
+}
 
 /// Parses a `--start-timeout-s` value (seconds in [`START_TIMEOUT_RANGE`]).
 pub fn parse_start_timeout_s(s: &str) -> Result<f64, String> {
@@ -44,6 +57,11 @@ pub struct NodeArgs {
     /// else warnings and this workspace's info lines.
     #[arg(long, value_parser = crate::log::check_filter)]
     pub log_level: Option<String>,
+    /// Process id of the rig that supervises this process (`rig run` passes its own): the
+    /// process stops (exit 5) within a heartbeat period once that process is gone, and
+    /// removes what the rig left on the prefix. Not watched when omitted.
+    #[arg(long)]
+    pub rig_pid: Option<u32>,
 }
 
 /// A `--cpu` value: a CPU index, or `none` (leave the affinity alone).
@@ -113,6 +131,10 @@ impl NodeArgs {
             v.push("--log-level".into());
             v.push(l.clone());
         }
+        if let Some(p) = self.rig_pid {
+            v.push("--rig-pid".into());
+            v.push(p.to_string());
+        }
         v
     }
 }
@@ -139,6 +161,7 @@ mod tests {
                     run_id,
                     cpu,
                     start_timeout_s: 2.5,
+                    rig_pid: run_id.map(|_| 4711),
                 };
                 let mut argv = vec!["x".to_string()];
                 argv.extend(a.to_args());

@@ -18,7 +18,8 @@ pub mod exit {
     /// Refused to join: another schema (built from another ipc-types), other QoS, another
     /// run id or role file than the rig's Start, or an unusable configuration.
     pub const REFUSED: u8 = 4;
-    /// Stopped by the rig's Abort (a fault elsewhere).
+    /// Stopped by the rig's Abort (a fault elsewhere), or because the rig is gone
+    /// (`--rig-pid`).
     pub const ABORTED: u8 = 5;
     /// Stopped by SIGTERM or SIGINT (128 + 15, the shell convention for SIGTERM; iceoryx2's
     /// WaitSet reports both signals alike).
@@ -109,6 +110,12 @@ pub enum NodeError {
     /// CPU placement failed.
     #[error("placing the process: {0}")]
     Sched(#[from] timing::TimingError),
+    /// The rig that supervises this process (`--rig-pid`) is gone: nobody will send Stop.
+    #[error("the rig (pid {pid}) is gone: stopping")]
+    RigGone {
+        /// Its process id.
+        pid: u32,
+    },
 }
 
 impl NodeError {
@@ -124,6 +131,7 @@ impl NodeError {
             )
             | NodeError::StartMismatch(_)
             | NodeError::Config { .. } => exit::REFUSED,
+            NodeError::RigGone { .. } => exit::ABORTED,
             _ => exit::FAILURE,
         }
     }

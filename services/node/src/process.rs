@@ -126,6 +126,35 @@ pub struct Process {
     control: TopicSubscriber<RunControl>,
     clock: MonotonicClock,
     pid: u32,
+    rig_pid: Option<u32>,
+}
+
+/// True while process `pid` exists (`kill(pid, 0)`; EPERM: it exists, as another user's).
+/// Allocation-free.
+pub fn process_alive(pid: u32) -> bool {
+    let Ok(p) = libc::pid_t::try_from(pid) else {
+        return false;
+    };
+    // SAFETY: signal 0 only checks that the process exists.
+    let rc = unsafe { libc::kill(p, 0) };
+    rc == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
+/// For a child about to `exec` (`CommandExt::pre_exec`): SIGTERM when the parent `parent`
+/// (the thread of it that forked) dies (`PR_SET_PDEATHSIG`), and an error when it has died
+/// already, i.e. before the `prctl` took effect (the child was re-parented: `getppid()` is
+/// no longer `parent`). Async-signal-safe: two system calls, no allocation.
+pub fn die_with_parent(parent: u32) -> std::io::Result<()> {
+    // SAFETY: prctl(PR_SET_PDEATHSIG) and getppid take no pointers.
+    unsafe {
+        if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        if u32::try_from(libc::getppid()).ok() != Some(parent) {
+            return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+        }
+    }
+    Ok(())
 }
 
 impl Process {
@@ -147,7 +176,14 @@ impl Process {
             control,
             clock,
             pid: std::process::id(),
+            rig_pid: args.rig_pid,
         })
+    }
+
+    /// The rig is gone (`--rig-pid` given and that process no longer exists).
+    pub fn rig_gone(&self) -> Option<NodeError> {
+        let pid = self.rig_pid?;
+        (!process_alive(pid)).then_some(NodeError::RigGone { pid })
     }
 
     /// The role.
@@ -167,8 +203,13 @@ impl Process {
         self.clock.now_ns()
     }
 
-    /// Publishes a heartbeat with `h`'s counters now.
+    /// Publishes a heartbeat with `h`'s counters now. Every wait of the process beats at
+    /// least every [`HEARTBEAT_PERIOD`], so this is also where it looks whether the rig is
+    /// still there: [`NodeError::RigGone`] when it is not (one `kill(pid, 0)`).
     pub fn beat(&self, h: &mut Health) -> Result<(), NodeError> {
+        if let Some(e) = self.rig_gone() {
+            return Err(e);
+        }
         let now = self.clock.now_ns();
         let hb = Heartbeat {
             header: Header::new(h.tick, h.t_s, now, h.counter),
@@ -338,8 +379,11 @@ impl Process {
         };
         let t0 = self.clock.now_ns();
         loop {
-            if self.beat(h).is_err() {
-                return crate::exit::FAILURE;
+            if let Err(e) = self.beat(h) {
+                return match e {
+                    NodeError::RigGone { .. } => e.exit_code(),
+                    _ => crate::exit::FAILURE,
+                };
             }
             match self.poll_control(run_id, h) {
                 Ok(Some(r)) => return r.exit_code(),
@@ -366,6 +410,10 @@ impl Process {
     /// stops the process (or [`crate::lockstep::FAULT_LINGER`]), and returns the exit code
     /// of the error.
     pub fn fault(&self, run_id: u64, h: &mut Health, err: &NodeError) -> u8 {
+        if let NodeError::RigGone { .. } = err {
+            eprintln!("{}: at tick {}: {err}", self.role.slug(), h.tick);
+            return err.exit_code();
+        }
         eprintln!("{}: fault at tick {}: {err}", self.role.slug(), h.tick);
         self.linger_faulted(run_id, h, crate::lockstep::FAULT_LINGER);
         err.exit_code()

@@ -101,6 +101,17 @@ pub struct RunEnd {
 /// Role-specific counters for the timing report (name, value).
 pub type Counter = (&'static str, u64);
 
+/// The roles whose output a process of role `R` waits for tick by tick: its input's
+/// publisher, and guidance when it awaits the command when due. A missed input deadline of
+/// `R` is one of these not answering (or one further up the chain).
+pub fn awaited_roles<R: Role>() -> Vec<ipc_types::Role> {
+    let mut v = vec![crate::runtime::publisher_of(R::INPUT_TOPIC)];
+    if R::COMMAND == CommandUse::AwaitWhenDue {
+        v.push(ipc_types::Role::Guidance);
+    }
+    v
+}
+
 /// The model-facing contract of a rig process (see the [module docs](self)).
 pub trait Role {
     /// Which process this is.

@@ -73,6 +73,21 @@ pub fn serve<R: Role>(
             e.exit_code()
         }
     };
+    // The ports and the node are closed now. Without the rig nobody removes what it left
+    // (its dead node, the prefix's files): the last process of the run to get here does.
+    if args
+        .rig_pid
+        .is_some_and(|p| !crate::process::process_alive(p))
+    {
+        if let Some(s) = crate::stale::remove_prefix_leftovers(&args.prefix) {
+            tracing::info!(
+                "{}: the rig is gone; removed what it left on prefix {} ({} dead node(s))",
+                R::ID.slug(),
+                args.prefix,
+                s.removed.len()
+            );
+        }
+    }
     crate::log::flush();
     std::process::ExitCode::from(code)
 }

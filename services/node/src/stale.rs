@@ -45,6 +45,27 @@ fn info(details: &Option<iceoryx2::node::NodeDetails>) -> NodeInfo {
     )
 }
 
+/// Removes what is left of prefix `prefix` once no node of it is alive: the dead nodes'
+/// resources ([`sweep`]), then the prefix's files in `/dev/shm` (the per-prefix
+/// node-management file iceoryx2 keeps once every node is gone). Returns the sweep, or
+/// `None` when the prefix is unusable or a node is still alive (nothing removed then but
+/// the dead nodes' resources).
+pub fn remove_prefix_leftovers(prefix: &str) -> Option<Sweep> {
+    let config = ipc_types::rig_config(prefix).ok()?;
+    let s = sweep(&config).ok()?;
+    if !s.alive.is_empty() {
+        return None;
+    }
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for e in entries.flatten() {
+            if e.file_name().to_string_lossy().starts_with(prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+    Some(s)
+}
+
 /// Lists the nodes of the rig whose iceoryx2 config is `config` and removes the stale
 /// resources of the dead ones.
 pub fn sweep(config: &Config) -> Result<Sweep, NodeError> {

@@ -56,6 +56,7 @@ fn args(prefix: &str) -> NodeArgs {
         cpu: Cpu(None),
         start_timeout_s: 1.0,
         log_level: None,
+        rig_pid: None,
     }
 }
 

@@ -30,6 +30,19 @@ pub use record::{NullSink, Sink, TickRecord};
 pub use result::RunResult;
 pub use sections::{GuidanceSection, PlantSection, Sections};
 
+/// The roles whose output `role`'s process waits for tick by tick
+/// ([`node::role::awaited_roles`] of its [`node::Role`]); none for the rig.
+pub fn awaited_roles(role: ipc_types::Role) -> Vec<ipc_types::Role> {
+    use node::role::awaited_roles as of;
+    match role {
+        ipc_types::Role::Plant => of::<plant::PlantRole>(),
+        ipc_types::Role::Guidance => of::<guidance::GuidanceRole>(),
+        ipc_types::Role::Attitude => of::<attitude::AttitudeRole>(),
+        ipc_types::Role::Wheels => of::<wheels::WheelsRole<::wheels::Wheels>>(),
+        ipc_types::Role::Rig => Vec::new(),
+    }
+}
+
 /// A model error as a node error (the runtime reports it as the role's fault).
 pub(crate) fn model_err(what: impl std::fmt::Display) -> node::NodeError {
     node::NodeError::Model(what.to_string())

@@ -43,37 +43,11 @@ pub fn crashed_default_prefixes() -> Vec<String> {
 pub fn clean_crashed_default_prefixes() -> Vec<(String, usize)> {
     let mut cleaned = Vec::new();
     for prefix in crashed_default_prefixes() {
-        let Ok(config) = rig_config(&prefix) else {
-            continue;
-        };
-        let Ok(s) = node::stale::sweep(&config) else {
-            continue;
-        };
-        if s.alive.is_empty() {
-            remove_prefix_files(&prefix);
+        if let Some(s) = node::stale::remove_prefix_leftovers(&prefix) {
             cleaned.push((prefix, s.removed.len()));
         }
     }
     cleaned
-}
-
-/// Removes the per-prefix node-management file iceoryx2 leaves in `/dev/shm` once every
-/// node of the prefix is gone.
-pub(super) fn remove_prefix_files(prefix: &str) {
-    let Ok(config) = rig_config(prefix) else {
-        return;
-    };
-    match node::stale::sweep(&config) {
-        Ok(s) if s.alive.is_empty() => {}
-        _ => return,
-    }
-    if let Ok(entries) = fs::read_dir("/dev/shm") {
-        for e in entries.flatten() {
-            if e.file_name().to_string_lossy().starts_with(prefix) {
-                let _ = fs::remove_file(e.path());
-            }
-        }
-    }
 }
 
 /// Step 2 of a run: cleans what crashed runs left (every crashed default prefix, then this

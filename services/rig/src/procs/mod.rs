@@ -84,7 +84,6 @@ pub use role_file::{
 pub use spawn::{binary_dir, shell_quote};
 pub use supervise::{heartbeat_timeout, Fault, RunFault};
 
-use cleanup::remove_prefix_files;
 use spawn::{absolute, Launch};
 use supervise::{Outcome, Rig, RunParams};
 
@@ -208,19 +207,24 @@ pub fn run_processes(
         deadline_s: plan.deadline_s,
         seq: 0,
         rss: BTreeMap::new(),
+        reported: None,
     };
-    let outcome = match rig.supervise(args.start_timeout_s) {
-        Ok(o) => o,
-        Err(e) => {
-            rig.stop_all(RunCommand::Abort);
-            return Err(e);
-        }
-    };
-    let end = End {
+    let outcome = rig.supervise(args.start_timeout_s);
+    let mut end = End {
         rig,
         rig_node,
         plan,
         prefix,
+    };
+    let outcome = match outcome {
+        Ok(o) => o,
+        Err(e) => {
+            // The processes stop, and the prefix is left clean, on an error too.
+            end.rig.stop_all(RunCommand::Abort);
+            spawn::stop_wheel_sim(&mut wheel_sim);
+            end.release();
+            return Err(e);
+        }
     };
     match outcome {
         Outcome::Finished { loop_wall_s } => end.finished(&mut wheel_sim, loop_wall_s, t_total),
@@ -361,22 +365,24 @@ impl End {
     ) -> anyhow::Result<LockstepRun> {
         let dir = &self.plan.dir;
         let p = dir.join("result.json");
-        let text = fs::read_to_string(&p).with_context(|| p.display().to_string())?;
-        let result: RunResult =
-            serde_json::from_str(&text).with_context(|| p.display().to_string())?;
+        let result = fs::read_to_string(&p)
+            .map_err(anyhow::Error::from)
+            .and_then(|text| Ok(serde_json::from_str::<RunResult>(&text)?))
+            .with_context(|| p.display().to_string());
         self.rig.stop_all(RunCommand::Stop);
         spawn::stop_wheel_sim(wheel_sim);
-        let health = self.write_health()?;
+        let health = self.write_health();
         let timing = match &self.plan.roles.realtime {
-            Some(r) => {
-                let t = RunTiming::collect(dir, r.time_scale, &self.rig.rss_kb())?;
+            Some(r) => RunTiming::collect(dir, r.time_scale, &self.rig.rss_kb()).and_then(|t| {
                 fs::write(dir.join("timing.json"), serde_json::to_string_pretty(&t)?)?;
                 fs::write(dir.join("timing.txt"), t.text())?;
-                Some(t)
-            }
-            None => None,
+                Ok(Some(t))
+            }),
+            None => Ok(None),
         };
+        // Everything is stopped: the prefix is left clean whatever failed above.
         let (dir, prefix, tick_start) = self.release();
+        let (result, health, timing) = (result?, health?, timing?);
         Ok(LockstepRun {
             result,
             health,
@@ -393,16 +399,20 @@ impl End {
     fn faulted(
         mut self,
         wheel_sim: &mut Option<WheelSimProcess>,
-        f: Fault,
+        mut f: Fault,
     ) -> anyhow::Result<LockstepRun> {
         self.rig.stop_all(RunCommand::Abort);
+        // The heartbeats seen at detection lag the chain by up to a heartbeat period; the
+        // last ones (after the Abort) carry the tick each role really reached.
+        f.tick = f.tick.max(self.rig.newest_tick());
         spawn::stop_wheel_sim(wheel_sim);
-        let health = self.write_health()?;
-        fs::write(
-            self.plan.dir.join("fault.json"),
-            serde_json::to_string_pretty(&f)?,
-        )?;
+        let health = self.write_health();
+        let written = serde_json::to_string_pretty(&f)
+            .map_err(anyhow::Error::from)
+            .and_then(|text| Ok(fs::write(self.plan.dir.join("fault.json"), text)?));
         let (dir, prefix, _) = self.release();
+        let health = health?;
+        written?;
         Err(RunFault {
             fault: f,
             run_dir: dir,
@@ -440,7 +450,7 @@ impl End {
         } = self;
         drop(rig);
         drop(rig_node);
-        remove_prefix_files(&prefix);
+        let _ = node::stale::remove_prefix_leftovers(&prefix);
         (plan.dir, prefix, plan.tick_start)
     }
 }

@@ -5,6 +5,7 @@
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
+use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::Instant;
 
@@ -120,8 +121,11 @@ impl Launch<'_> {
             config: self.role_path.to_path_buf(),
             run_id: Some(self.run_id),
             cpu: args.cpu,
-            start_timeout_s: args.start_timeout_s,
+            // Longer than the rig's own: the rig names a missing role before a child
+            // gives up waiting.
+            start_timeout_s: node::cli::child_start_timeout_s(args.start_timeout_s),
             log_level: None, // the children inherit RUST_LOG
+            rig_pid: Some(std::process::id()),
         };
         let mut argv = node_args.to_args();
         if role == Role::Guidance {
@@ -173,13 +177,19 @@ impl Launch<'_> {
                 );
                 None
             } else {
+                let mut cmd = Command::new(&program);
+                cmd.args(&argv)
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::inherit());
+                let rig = std::process::id();
+                // SAFETY: the closure runs in the forked child before exec and only makes
+                // two async-signal-safe system calls (node::process::die_with_parent).
+                unsafe {
+                    cmd.pre_exec(move || node::process::die_with_parent(rig));
+                }
                 Some(
-                    Command::new(&program)
-                        .args(&argv)
-                        .stdin(Stdio::null())
-                        .stdout(Stdio::null())
-                        .stderr(Stdio::inherit())
-                        .spawn()
+                    cmd.spawn()
                         .with_context(|| format!("starting {}", program.display()))?,
                 )
             };

@@ -14,6 +14,7 @@ use ipc_types::{
     Header, ProcessState, RejectCounter, Role, RunCommand, RunControl, RunMode, TopicPublisher,
 };
 use serde::Serialize;
+use node::lockstep::HEARTBEAT_PERIOD;
 use timing::{Clock, MonotonicClock};
 
 use super::output::{health_of, RoleHealth};
@@ -25,6 +26,15 @@ use super::{KILL_GRACE, MONITOR_PERIOD, ROLES, SWEEP_PERIOD};
 /// at least one second.
 pub fn heartbeat_timeout(deadline_s: f64) -> Duration {
     Duration::from_secs_f64((2.0 * deadline_s).max(1.0))
+}
+
+/// Silence after which a role is taken to have stopped answering when another role reports
+/// a missed input deadline waiting for it (directly or further down the chain): half an
+/// input deadline, at least three heartbeat periods. A live process beats every
+/// [`HEARTBEAT_PERIOD`] while it waits; the one that stopped has been quiet for about a
+/// whole deadline when the first wait downstream of it expires.
+pub fn stopped_after(deadline_s: f64) -> Duration {
+    Duration::from_secs_f64((0.5 * deadline_s).max(3.0 * HEARTBEAT_PERIOD.as_secs_f64()))
 }
 
 /// A fault of the run, as `fault.json` and the error line give it.
@@ -39,7 +49,9 @@ pub struct Fault {
     pub kind: String,
     /// One line of detail.
     pub detail: String,
-    /// \[tick\] the plant's last reported tick.
+    /// \[tick\] the last tick of the run: the newest tick in the roles' last heartbeats
+    /// (each carries the last tick its role handled, i.e. of the last data message it
+    /// answered).
     pub tick: u64,
     /// \[ns\] CLOCK_MONOTONIC when the rig detected it.
     pub detected_monotonic_ns: u64,
@@ -55,7 +67,7 @@ impl std::fmt::Display for Fault {
         }
         write!(
             f,
-            " {}: {} (plant at tick {})",
+            " {}: {} (run at tick {})",
             self.kind, self.detail, self.tick
         )
     }
@@ -183,6 +195,8 @@ pub(super) struct Rig {
     pub(super) seq: u64,
     /// Per role: the VmRSS samples \[kB\].
     pub(super) rss: BTreeMap<String, RssTrack>,
+    /// The first role that reported a fault, and when the rig saw it.
+    pub(super) reported: Option<(usize, Instant)>,
 }
 
 impl Rig {
@@ -193,12 +207,13 @@ impl Rig {
         Ok(())
     }
 
-    fn plant_tick(&self) -> u64 {
+    /// The newest tick in the roles' last heartbeats.
+    pub(super) fn newest_tick(&self) -> u64 {
         self.members
             .iter()
-            .find(|m| m.role == Role::Plant)
-            .and_then(|m| m.last)
-            .map_or(0, |h| h.header.tick)
+            .filter_map(|m| m.last.map(|h| h.header.tick))
+            .max()
+            .unwrap_or(0)
     }
 
     fn fault(&self, m: &Member, kind: &str, detail: String, start: Option<Instant>) -> Fault {
@@ -207,7 +222,7 @@ impl Rig {
             pid: m.pid(),
             kind: kind.to_string(),
             detail,
-            tick: self.plant_tick(),
+            tick: self.newest_tick(),
             detected_monotonic_ns: self.clock.now_ns(),
             detected_after_start_s: start.map_or(0.0, |s| s.elapsed().as_secs_f64()),
         }
@@ -338,6 +353,9 @@ impl Rig {
             }
         }
         self.rejects = rejects;
+        if let (Some(i), None) = (reporter, self.reported) {
+            self.reported = Some((i, Instant::now()));
+        }
         // A reported fault is usually a symptom (an input went silent): look for a dead
         // node first, so the fault names the cause.
         if reporter.is_some() || last_sweep.elapsed() >= SWEEP_PERIOD {
@@ -346,14 +364,95 @@ impl Rig {
                 return Ok(Some(f));
             }
         }
-        Ok(reporter.map(|i| {
-            self.fault(
-                &self.members[i],
-                "faulted",
-                "reported a fault (its line above names the input and the tick)".into(),
-                started,
-            )
-        }))
+        let Some((i, at)) = self.reported else {
+            return Ok(None);
+        };
+        // A missed input deadline: the role that stopped answering is up the chain of
+        // waits, silent; the reporter is only its first victim.
+        if self.members[i]
+            .last
+            .is_some_and(|h| h.missed_deadlines > 0)
+        {
+            let threshold = stopped_after(self.deadline_s);
+            if let Some(f) = self.stopped_upstream(i, threshold, started) {
+                return Ok(Some(f));
+            }
+            if at.elapsed() < threshold {
+                return Ok(None); // its silence may not be long enough yet
+            }
+        }
+        Ok(Some(self.fault(
+            &self.members[i],
+            "faulted",
+            "reported a fault (its line above names the input and the tick)".into(),
+            started,
+        )))
+    }
+
+    /// The role that stopped answering behind `reporter`'s missed input deadline: going up
+    /// the chain of waits from `reporter` ([`roles::awaited_roles`]: whose output each role
+    /// waits for), the first running role silent for at least `threshold`, as a `silent`
+    /// fault naming the waits that led to it.
+    fn stopped_upstream(
+        &self,
+        reporter: usize,
+        threshold: Duration,
+        started: Option<Instant>,
+    ) -> Option<Fault> {
+        let start = self.members[reporter].role;
+        // (role, the role that waited for it)
+        let mut queue: std::collections::VecDeque<(Role, Role)> = roles::awaited_roles(start)
+            .into_iter()
+            .map(|r| (r, start))
+            .collect();
+        let mut waited_by: Vec<(Role, Role)> = Vec::new();
+        while let Some((r, by)) = queue.pop_front() {
+            if r == start || waited_by.iter().any(|(x, _)| *x == r) {
+                continue;
+            }
+            waited_by.push((r, by));
+            let Some(m) = self.members.iter().find(|m| m.role == r) else {
+                continue;
+            };
+            let answering = m.status.is_some()
+                || m.last.and_then(|h| h.state()).is_some_and(|st| {
+                    matches!(st, ProcessState::Stopping | ProcessState::Faulted)
+                });
+            let quiet = m.last_at.map_or(Duration::ZERO, |t| t.elapsed());
+            if !answering && quiet >= threshold {
+                // The waits from the reporter to `r`, in order.
+                let (mut chain, mut cur) = (vec![r], r);
+                while cur != start {
+                    let Some(&(_, by)) = waited_by.iter().find(|(x, _)| *x == cur) else {
+                        break;
+                    };
+                    chain.push(by);
+                    cur = by;
+                }
+                chain.reverse();
+                // "a waiting for b, b for c, ..."
+                let waits: Vec<String> = chain
+                    .windows(2)
+                    .enumerate()
+                    .map(|(k, w)| {
+                        let how = if k == 0 { " waiting" } else { "" };
+                        format!("{}{how} for {}", w[0].slug(), w[1].slug())
+                    })
+                    .collect();
+                return Some(self.fault(
+                    m,
+                    "silent",
+                    format!(
+                        "stopped answering: no heartbeat for {:.2} s and its output is missing ({} missed its input deadline)",
+                        quiet.as_secs_f64(),
+                        waits.join(", ")
+                    ),
+                    started,
+                ));
+            }
+            queue.extend(roles::awaited_roles(r).into_iter().map(|u| (u, r)));
+        }
+        None
     }
 
     /// Before the Start: sends it once every role has sent a heartbeat (and sets
