@@ -235,3 +235,61 @@ fn out_on_a_non_empty_folder_is_refused_naming_it_unless_force_empties_it() {
         assert!(r["ticks"].as_u64().is_some_and(|t| t > 0), "{name}: {r}");
     }
 }
+
+/// Issue 12 item 5: a checkpoint is refused when one byte of it is flipped (its FNV-1a
+/// checksum) and when the scenario does not continue the run that wrote it (a 1 s-step
+/// checkpoint for a 0.5 s-step scenario), in process and through the processes: one line
+/// naming the file and what differs with both values, exit status 2. Truth: the bytes the
+/// test wrote and their FNV-1a (`ipc_types::schema::fnv1a64`), the two steps.
+#[test]
+fn a_damaged_or_foreign_checkpoint_is_refused_naming_what_differs() {
+    use ipc_types::schema::{fnv1a64, FNV_OFFSET_BASIS};
+    prepare_tables();
+    let sb = Sandbox::new("bad_input_checkpoint");
+    let sc = sb.scenario("gp-ck", "gp.toml", 0.1, &[("run", "checkpoint_at_tau", 0.001)]);
+    let dir = sb.path("full");
+    let mut child = rig()
+        .args(["run", s(&sc), "--inprocess", "--out", s(&dir)])
+        .stdout(Stdio::null())
+        .stderr(File::create(sb.path("full.stderr")).expect("stderr file"))
+        .spawn()
+        .expect("spawn");
+    let st = wait_exit(&mut child, "the run writing the checkpoint");
+    assert!(st.success(), "{}", read(&sb.path("full.stderr")));
+    let ck = dir.join("checkpoint.bin");
+    let mut bytes = std::fs::read(&ck).expect("checkpoint.bin");
+    // One byte in the middle flipped: the stored checksum (the last 8 bytes) no longer
+    // matches the content.
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x5a;
+    let flipped = sb.path("flipped.bin");
+    std::fs::write(&flipped, &bytes).expect("flipped checkpoint");
+    let (body, tail) = bytes.split_at(bytes.len() - 8);
+    let stored = u64::from_le_bytes(tail.try_into().expect("8 bytes"));
+    let damaged = format!(
+        "rig: error: checkpoint {}: checksum {stored:016x}, its content hashes to {:016x}: the file is damaged",
+        flipped.display(),
+        fnv1a64(FNV_OFFSET_BASIS, body)
+    );
+    // The scenarios that read it write no checkpoint of their own (a run through the
+    // processes would note that it cannot).
+    let plain = sb.scenario("gp", "gp.toml", 0.1, &[]);
+    let half = sb.scenario("gp-half", "gp.toml", 0.1, &[("run", "control_period_s", 0.5)]);
+    let foreign = format!(
+        "rig: error: checkpoint {}: written by a run this scenario does not continue: run.control_period_s: checkpoint 1, scenario 0.5",
+        ck.display()
+    );
+    for (name, file, from, line) in [
+        ("flipped", &plain, &flipped, &damaged),
+        ("foreign", &half, &ck, &foreign),
+    ] {
+        for (mode, extra) in [("inprocess", Some("--inprocess")), ("processes", None)] {
+            let out = sb.path(&format!("{name}-{mode}"));
+            let mut args = vec!["run", s(file), "--from-checkpoint", s(from), "--out", s(&out)];
+            args.extend(extra);
+            let got = rig_refused(&sb, &format!("{name}-{mode}"), &args);
+            assert_eq!(&got, line, "{name} {mode}");
+            assert!(!out.join("records.csv").is_file() || read(&out.join("records.csv")).lines().count() <= 1);
+        }
+    }
+}

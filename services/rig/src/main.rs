@@ -156,7 +156,8 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             let usage = e.downcast_ref::<UsageError>().is_some()
-                || e.downcast_ref::<scenario::ScenarioError>().is_some();
+                || e.downcast_ref::<scenario::ScenarioError>().is_some()
+                || e.downcast_ref::<roles::CheckpointError>().is_some();
             eprintln!("rig: error: {e:#}");
             ExitCode::from(if usage { 2 } else { 1 })
         }

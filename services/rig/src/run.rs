@@ -187,7 +187,8 @@ pub fn run(
     let tables = tables_for(&sc, cache)?;
     let mut sink = FolderSink::create(&dir, &sc)?;
     let mut lp = match from {
-        Some(p) => closed_loop::closed_loop_restored(&sc, tables, &LoopCheckpoint::read(p)?)?,
+        Some(p) => closed_loop::closed_loop_restored(&sc, tables, &LoopCheckpoint::read(p)?)
+            .with_context(|| format!("checkpoint {}", p.display()))?,
         None => closed_loop::closed_loop(&sc, tables)?,
     };
     let result = lp.run(&mut sink)?;

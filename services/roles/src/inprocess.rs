@@ -17,10 +17,11 @@
 
 use std::sync::Arc;
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use attitude::ControllerSnapshot;
 use guidance::online::GuidanceSnapshot;
 use guidance::tables::GuidanceTables;
+use ipc_types::schema::{fnv1a64, FNV_OFFSET_BASIS};
 use ipc_types::{GuidanceCommand, Header, PlantState, TorqueCommand, WheelTelemetry};
 use node::role::{Role, RunEnd, Tick};
 use node::segment::CommandSnapshot;
@@ -36,8 +37,86 @@ use crate::result::RunResult;
 use crate::sections::Sections;
 use crate::wheels::WheelsRole;
 
-/// Version of [`LoopCheckpoint`]'s layout.
-pub const CHECKPOINT_VERSION: u32 = 1;
+/// Version of [`LoopCheckpoint`]'s layout. 2: the run's [`CheckpointBasis`], and the
+/// file ends with a checksum.
+pub const CHECKPOINT_VERSION: u32 = 2;
+
+/// A checkpoint that cannot be used: unreadable, damaged (its checksum), of another layout,
+/// or written by a run the scenario does not continue (naming what differs, with both
+/// values). Bad input: `rig run` exits with 2.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CheckpointError(pub String);
+
+impl std::fmt::Display for CheckpointError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for CheckpointError {}
+
+/// What a run continued from a checkpoint must share with the run that wrote it (the
+/// tables are checked by their key): the step, the mission and the plant configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointBasis {
+    /// \[s\] `[run] control_period_s`.
+    pub control_period_s: f64,
+    /// `[mission]`.
+    pub mission: guidance::mission::MissionParams,
+    /// The plant's resolved configuration (`[plant]` of the role file).
+    pub plant: plant::PlantConfig,
+}
+
+impl CheckpointBasis {
+    /// The basis of a run of `s`.
+    pub fn of(s: &Sections) -> Self {
+        Self {
+            control_period_s: s.run.control_period_s,
+            mission: s.guidance.mission,
+            plant: s.plant.config.clone(),
+        }
+    }
+
+    /// Every value that differs between `self` (the checkpoint's) and `other` (the
+    /// scenario's), as `key: checkpoint A, scenario B` with the scenario's key names
+    /// (`run.control_period_s`, `mission.*`, `plant.*`).
+    pub fn differences(&self, other: &Self) -> Vec<String> {
+        let mut out = Vec::new();
+        if self.control_period_s.to_bits() != other.control_period_s.to_bits() {
+            out.push(format!(
+                "run.control_period_s: checkpoint {}, scenario {}",
+                self.control_period_s, other.control_period_s
+            ));
+        }
+        diff("mission", &as_value(&self.mission), &as_value(&other.mission), &mut out);
+        diff("plant", &as_value(&self.plant), &as_value(&other.plant), &mut out);
+        out
+    }
+}
+
+/// A configuration as a JSON value (every field a number, flag, string or table).
+fn as_value<T: Serialize>(v: &T) -> serde_json::Value {
+    serde_json::to_value(v).unwrap_or_else(|e| serde_json::Value::String(format!("<{e}>")))
+}
+
+/// Pushes `path: checkpoint a, scenario b` for every leaf where `a` and `b` differ.
+fn diff(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+    use serde_json::Value as V;
+    match (a, b) {
+        (V::Object(x), V::Object(y)) => {
+            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            let none = V::String("(none)".into());
+            for k in keys {
+                let (va, vb) = (x.get(k).unwrap_or(&none), y.get(k).unwrap_or(&none));
+                diff(&format!("{path}.{k}"), va, vb, out);
+            }
+        }
+        (x, y) if x == y => {}
+        (x, y) => out.push(format!("{path}: checkpoint {x}, scenario {y}")),
+    }
+}
 
 /// Everything a run needs to continue bit for bit from the start of a tick: every role's
 /// snapshot and the command in force.
@@ -47,6 +126,8 @@ pub struct LoopCheckpoint {
     pub version: u32,
     /// Key of the guidance tables the run used (a checkpoint is refused with other tables).
     pub tables_key: u64,
+    /// What the continuing run must share with this one.
+    pub basis: CheckpointBasis,
     /// Next tick index.
     pub tick: u64,
     /// Truth plant.
@@ -62,38 +143,69 @@ pub struct LoopCheckpoint {
 }
 
 impl LoopCheckpoint {
-    /// Writes the checkpoint (bincode, exact bits).
+    /// Writes the checkpoint: bincode (exact bits), then the FNV-1a checksum of those
+    /// bytes (`ipc_types::schema::fnv1a64`, little endian).
     pub fn write(&self, path: &std::path::Path) -> anyhow::Result<()> {
-        let bytes = bincode::serialize(self)?;
+        let mut bytes = bincode::serialize(self)?;
+        let sum = fnv1a64(FNV_OFFSET_BASIS, &bytes);
+        bytes.extend_from_slice(&sum.to_le_bytes());
         std::fs::write(path, bytes).with_context(|| format!("{}", path.display()))
     }
 
-    /// Reads a checkpoint written by [`Self::write`].
+    /// Reads a checkpoint written by [`Self::write`]: its layout version, then its
+    /// checksum, then its content; each refusal is a [`CheckpointError`] naming the file.
     pub fn read(path: &std::path::Path) -> anyhow::Result<Self> {
-        let bytes =
-            std::fs::read(path).with_context(|| format!("checkpoint {}", path.display()))?;
-        let c: Self = bincode::deserialize(&bytes)
-            .with_context(|| format!("checkpoint {}: not a checkpoint file", path.display()))?;
-        if c.version != CHECKPOINT_VERSION {
-            bail!(
-                "checkpoint {}: version {} (this build reads {CHECKPOINT_VERSION})",
-                path.display(),
-                c.version
-            );
-        }
-        Ok(c)
+        let refuse = |m: String| CheckpointError(format!("checkpoint {}: {m}", path.display()));
+        let bytes = std::fs::read(path).map_err(|e| refuse(e.to_string()))?;
+        Ok(Self::from_bytes(&bytes).map_err(refuse)?)
     }
 
-    /// Refuses a checkpoint written with other tables than `tables`.
-    pub fn check_tables(&self, tables: &GuidanceTables) -> anyhow::Result<()> {
-        let key = guidance::tables::cache_key(&tables.params, &tables.options);
-        if self.tables_key != key {
-            bail!(
-                "checkpoint was written with guidance tables {:016x}, this scenario uses {key:016x}",
-                self.tables_key
-            );
+    /// [`Self::read`] of a file's bytes.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, String> {
+        const SUM: usize = std::mem::size_of::<u64>();
+        if bytes.len() < 4 + SUM {
+            return Err(format!("{} bytes: not a checkpoint file", bytes.len()));
         }
-        Ok(())
+        let version = u32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]);
+        if version != CHECKPOINT_VERSION {
+            return Err(format!(
+                "layout version {version} (this build reads {CHECKPOINT_VERSION}): write it again with this build"
+            ));
+        }
+        let (body, tail) = bytes.split_at(bytes.len() - SUM);
+        let mut stored = [0u8; SUM];
+        stored.copy_from_slice(tail);
+        let (stored, computed) = (u64::from_le_bytes(stored), fnv1a64(FNV_OFFSET_BASIS, body));
+        if stored != computed {
+            return Err(format!(
+                "checksum {stored:016x}, its content hashes to {computed:016x}: the file is damaged"
+            ));
+        }
+        bincode::deserialize(body).map_err(|e| format!("not a checkpoint file ({e})"))
+    }
+
+    /// Refuses the checkpoint for a run of `basis` over tables with key `tables_key` when
+    /// it was written by a run this one does not continue: names every value that differs
+    /// (step, mission, plant configuration) with both values, else the tables' keys.
+    pub fn check_fits(&self, basis: &CheckpointBasis, tables_key: u64) -> Result<(), CheckpointError> {
+        let mut d = self.basis.differences(basis);
+        if d.is_empty() && self.tables_key != tables_key {
+            d.push(format!(
+                "guidance tables: checkpoint {:016x}, scenario {tables_key:016x}",
+                self.tables_key
+            ));
+        }
+        if d.is_empty() {
+            return Ok(());
+        }
+        const SHOWN: usize = 4;
+        let more = d.len().saturating_sub(SHOWN);
+        d.truncate(SHOWN);
+        let tail = if more > 0 { format!(" (and {more} more)") } else { String::new() };
+        Err(CheckpointError(format!(
+            "written by a run this scenario does not continue: {}{tail}",
+            d.join("; ")
+        )))
     }
 }
 
@@ -116,6 +228,7 @@ pub struct InProcess {
     checkpoint_tau: f64,
     checkpoint_done: bool,
     tables_key: u64,
+    basis: CheckpointBasis,
 }
 
 impl InProcess {
@@ -135,7 +248,8 @@ impl InProcess {
         tables: Arc<GuidanceTables>,
         c: &LoopCheckpoint,
     ) -> anyhow::Result<Self> {
-        c.check_tables(&tables)?;
+        let key = guidance::tables::cache_key(&tables.params, &tables.options);
+        c.check_fits(&CheckpointBasis::of(s), key)?;
         Self::build(s, tables, 0.0, Some(c))
     }
 
@@ -168,6 +282,7 @@ impl InProcess {
             checkpoint_tau: checkpoint_at_tau,
             checkpoint_done: c.is_some(),
             tables_key,
+            basis: CheckpointBasis::of(s),
         })
     }
 
@@ -176,6 +291,7 @@ impl InProcess {
         LoopCheckpoint {
             version: CHECKPOINT_VERSION,
             tables_key: self.tables_key,
+            basis: self.basis.clone(),
             tick: self.tick,
             plant: self.plant.save(),
             guidance: self.guidance.save(),
@@ -246,5 +362,71 @@ impl InProcess {
             .result()
             .cloned()
             .context("the plant wrote no result")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn basis() -> CheckpointBasis {
+        CheckpointBasis {
+            control_period_s: 1.0,
+            mission: guidance::mission::MissionParams::default(),
+            plant: plant::PlantConfig::default(),
+        }
+    }
+
+    #[test]
+    fn a_basis_names_every_value_that_differs_with_both_values() {
+        let a = basis();
+        assert!(a.differences(&a.clone()).is_empty());
+        let mut b = basis();
+        b.control_period_s = 0.5;
+        b.mission.n0_m_s2 = 1.96e-3;
+        b.plant.thrust.exhaust_velocity_m_s = 25_000.0;
+        b.plant.gravity_gradient = true;
+        let n0 = a.mission.n0_m_s2;
+        let c = a.plant.thrust.exhaust_velocity_m_s;
+        assert_eq!(
+            a.differences(&b),
+            vec![
+                "run.control_period_s: checkpoint 1, scenario 0.5".to_string(),
+                format!("mission.n0_m_s2: checkpoint {n0}, scenario 0.00196"),
+                "plant.gravity_gradient: checkpoint false, scenario true".to_string(),
+                format!(
+                    "plant.thrust.exhaust_velocity_m_s: checkpoint {}, scenario 25000.0",
+                    serde_json::json!(c)
+                ),
+            ]
+        );
+    }
+
+    #[test]
+    fn bytes_of_another_layout_damaged_or_too_short_are_refused_naming_why() {
+        let e = LoopCheckpoint::from_bytes(&[1, 2]).unwrap_err();
+        assert_eq!(e, "2 bytes: not a checkpoint file");
+        let mut v1 = 1u32.to_le_bytes().to_vec();
+        v1.extend_from_slice(&[0; 64]);
+        let e = LoopCheckpoint::from_bytes(&v1).unwrap_err();
+        assert!(e.starts_with("layout version 1 (this build reads 2)"), "{e}");
+        // The right version, a body, and a checksum that is not the body's.
+        let mut bytes = CHECKPOINT_VERSION.to_le_bytes().to_vec();
+        bytes.extend_from_slice(&[7; 40]);
+        let sum = fnv1a64(FNV_OFFSET_BASIS, &bytes);
+        bytes.extend_from_slice(&(sum ^ 1).to_le_bytes());
+        let e = LoopCheckpoint::from_bytes(&bytes).unwrap_err();
+        assert_eq!(
+            e,
+            format!(
+                "checksum {:016x}, its content hashes to {sum:016x}: the file is damaged",
+                sum ^ 1
+            )
+        );
+        // With its own checksum the body is read (and is not a checkpoint).
+        let n = bytes.len() - 8;
+        bytes[n..].copy_from_slice(&sum.to_le_bytes());
+        let e = LoopCheckpoint::from_bytes(&bytes).unwrap_err();
+        assert!(e.starts_with("not a checkpoint file"), "{e}");
     }
 }

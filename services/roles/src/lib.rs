@@ -25,7 +25,9 @@ pub mod result;
 pub mod sections;
 pub mod wheels;
 
-pub use inprocess::{InProcess, LoopCheckpoint, CHECKPOINT_VERSION};
+pub use inprocess::{
+    CheckpointBasis, CheckpointError, InProcess, LoopCheckpoint, CHECKPOINT_VERSION,
+};
 pub use record::{NullSink, Sink, TickRecord};
 pub use result::RunResult;
 pub use sections::{GuidanceSection, PlantSection, Sections};

@@ -296,8 +296,9 @@ impl Plan {
         let mut roles = role_file(sc, &tables, &dir);
         if let Some(p) = from {
             let c = LoopCheckpoint::read(p)?;
-            roles.segment =
-                Some(SegmentOut::of(&c, &tables).with_context(|| p.display().to_string())?);
+            let seg = SegmentOut::of(&c, &roles, &tables)
+                .with_context(|| format!("checkpoint {}", p.display()))?;
+            roles.segment = Some(seg);
         }
         let role_path = dir.join(ROLE_FILE_NAME);
         let hash = write_role_file(&roles, &role_path)?;

@@ -53,19 +53,21 @@ pub struct SegmentOut {
 }
 
 impl SegmentOut {
-    /// Splits a checkpoint written by an earlier run of the scenario whose tables are
-    /// `tables` (refused with other tables, as the in-process segment does).
+    /// Splits a checkpoint written by an earlier run of the scenario of `roles` whose
+    /// tables are `tables` (refused as the in-process segment refuses it:
+    /// `LoopCheckpoint::check_fits`).
     pub fn of(
         c: &LoopCheckpoint,
+        roles: &RoleFileOut,
         tables: &guidance::tables::GuidanceTables,
     ) -> anyhow::Result<Self> {
         let key = guidance::tables::cache_key(&tables.params, &tables.options);
-        if c.tables_key != key {
-            bail!(
-                "checkpoint was written with guidance tables {:016x}, this scenario uses {key:016x}",
-                c.tables_key
-            );
-        }
+        let basis = roles::CheckpointBasis {
+            control_period_s: roles.run.control_period_s,
+            mission: roles.guidance.mission,
+            plant: roles.plant.config.clone(),
+        };
+        c.check_fits(&basis, key)?;
         Ok(Self {
             tick: c.tick,
             cmd: c.cmd.clone(),

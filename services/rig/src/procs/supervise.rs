@@ -430,12 +430,16 @@ impl Rig {
                     cur = by;
                 }
                 chain.reverse();
-                // "a waiting for b, b for c, ..."
+                // "a missed its input deadline waiting for b, b for c, ..."
                 let waits: Vec<String> = chain
                     .windows(2)
                     .enumerate()
                     .map(|(k, w)| {
-                        let how = if k == 0 { " waiting" } else { "" };
+                        let how = if k == 0 {
+                            " missed its input deadline waiting"
+                        } else {
+                            ""
+                        };
                         format!("{}{how} for {}", w[0].slug(), w[1].slug())
                     })
                     .collect();
@@ -443,7 +447,7 @@ impl Rig {
                     m,
                     "silent",
                     format!(
-                        "stopped answering: no heartbeat for {:.2} s and its output is missing ({} missed its input deadline)",
+                        "stopped answering: no heartbeat for {:.2} s and its output is missing ({})",
                         quiet.as_secs_f64(),
                         waits.join(", ")
                     ),
