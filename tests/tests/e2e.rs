@@ -631,6 +631,18 @@ fn stop_case(role: &str) {
         .saturating_sub(stopped_ns) as f64
         * 1e-9;
     println!("sigstop {role}: named {latency_s:.3} s after the stop: {line}");
+    // Issue 12 item 11: the fault's tick is the run's last tick, not a heartbeat (hundreds
+    // of ticks) behind it. Truth: the processes' own fault lines, "<role>: fault at tick N"
+    // (the last tick each handled); the last data message is of the newest such tick or of
+    // the next one (a state the plant published that was not answered).
+    let handled = err
+        .lines()
+        .filter_map(|l| l.split_once(": fault at tick ")?.1.split(':').next()?.parse::<u64>().ok())
+        .max()
+        .unwrap_or_else(|| panic!("no process fault line:\n{err}"));
+    let tick = f["tick"].as_u64().expect("tick");
+    assert!(tick == handled || tick == handled + 1, "{f}\n{err}");
+    assert!(line.contains(&format!("(run at tick {tick})")), "{line}");
     for (r2, p) in &pids {
         wait_until("the processes are gone", || (!alive(*p)).then_some(()));
         let _ = r2;
