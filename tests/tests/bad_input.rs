@@ -193,3 +193,129 @@ fn bad_cpu_and_start_timeout_of_a_role_process_exit_2_naming_the_range() {
         }
     }
 }
+
+/// Issue 12 item 6: `rig run --out DIR` on a folder that is not empty is refused naming it
+/// (in process and through the processes, before anything runs, the folder untouched);
+/// with `--force` it is emptied first, so nothing of the old run stays beside the new one.
+/// Truth: the old files, the exact line, the exit status.
+#[test]
+fn out_on_a_non_empty_folder_is_refused_naming_it_unless_force_empties_it() {
+    prepare_tables();
+    let sb = Sandbox::new("bad_input_out");
+    let short = sb.scenario("short", "gp.toml", 0.1, &[]);
+    let out = sb.path("old run");
+    std::fs::create_dir_all(out.join("plots")).expect("old run folder");
+    std::fs::write(out.join("fault.json"), "{\"role\": \"old\"}").expect("old fault");
+    std::fs::write(out.join("result.json"), "old").expect("old result");
+    let line = format!(
+        "rig: error: --out {}: the folder is not empty (3 entries: fault.json, plots, result.json); choose another folder, or add --force to empty it first",
+        out.display()
+    );
+    for (name, extra) in [("inprocess", vec!["--inprocess"]), ("processes", vec![])] {
+        let mut args = vec!["run", s(&short), "--out", s(&out)];
+        args.extend(extra);
+        assert_eq!(rig_refused(&sb, name, &args), line, "{name}");
+        assert_eq!(read(&out.join("result.json")), "old", "{name}");
+    }
+    for (name, extra) in [
+        ("inprocess-force", vec!["--inprocess"]),
+        ("processes-force", vec![]),
+    ] {
+        std::fs::write(out.join("fault.json"), "{\"role\": \"old\"}").expect("old fault");
+        let mut c = rig();
+        c.args(["run", s(&short), "--out", s(&out), "--force"])
+            .args(extra)
+            .current_dir(&sb.dir)
+            .stdout(Stdio::null())
+            .stderr(File::create(sb.path(&format!("{name}.stderr"))).expect("stderr file"));
+        let mut child = c.spawn().expect("spawn");
+        let st = wait_exit(&mut child, name);
+        let err = read(&sb.path(&format!("{name}.stderr")));
+        assert!(st.success(), "{name}: {st}\n{err}");
+        assert!(
+            !out.join("fault.json").exists(),
+            "{name}: the old fault.json stayed"
+        );
+        assert!(!out.join("plots").exists(), "{name}: the old plots/ stayed");
+        let r = json(&out.join("result.json"));
+        assert!(r["ticks"].as_u64().is_some_and(|t| t > 0), "{name}: {r}");
+    }
+}
+
+/// Issue 12 item 5: a checkpoint is refused when one byte of it is flipped (its FNV-1a
+/// checksum) and when the scenario does not continue the run that wrote it (a 1 s-step
+/// checkpoint for a 0.5 s-step scenario), in process and through the processes: one line
+/// naming the file and what differs with both values, exit status 2. Truth: the bytes the
+/// test wrote and their FNV-1a (`ipc_types::schema::fnv1a64`), the two steps.
+#[test]
+fn a_damaged_or_foreign_checkpoint_is_refused_naming_what_differs() {
+    use ipc_types::schema::{fnv1a64, FNV_OFFSET_BASIS};
+    prepare_tables();
+    let sb = Sandbox::new("bad_input_checkpoint");
+    let sc = sb.scenario(
+        "gp-ck",
+        "gp.toml",
+        0.1,
+        &[("run", "checkpoint_at_tau", 0.001)],
+    );
+    let dir = sb.path("full");
+    let mut child = rig()
+        .args(["run", s(&sc), "--inprocess", "--out", s(&dir)])
+        .stdout(Stdio::null())
+        .stderr(File::create(sb.path("full.stderr")).expect("stderr file"))
+        .spawn()
+        .expect("spawn");
+    let st = wait_exit(&mut child, "the run writing the checkpoint");
+    assert!(st.success(), "{}", read(&sb.path("full.stderr")));
+    let ck = dir.join("checkpoint.bin");
+    let mut bytes = std::fs::read(&ck).expect("checkpoint.bin");
+    // One byte in the middle flipped: the stored checksum (the last 8 bytes) no longer
+    // matches the content.
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x5a;
+    let flipped = sb.path("flipped.bin");
+    std::fs::write(&flipped, &bytes).expect("flipped checkpoint");
+    let (body, tail) = bytes.split_at(bytes.len() - 8);
+    let stored = u64::from_le_bytes(tail.try_into().expect("8 bytes"));
+    let damaged = format!(
+        "rig: error: checkpoint {}: checksum {stored:016x}, its content hashes to {:016x}: the file is damaged",
+        flipped.display(),
+        fnv1a64(FNV_OFFSET_BASIS, body)
+    );
+    // The scenarios that read it write no checkpoint of their own (a run through the
+    // processes would note that it cannot).
+    let plain = sb.scenario("gp", "gp.toml", 0.1, &[]);
+    let half = sb.scenario(
+        "gp-half",
+        "gp.toml",
+        0.1,
+        &[("run", "control_period_s", 0.5)],
+    );
+    let foreign = format!(
+        "rig: error: checkpoint {}: written by a run this scenario does not continue: run.control_period_s: checkpoint 1, scenario 0.5",
+        ck.display()
+    );
+    for (name, file, from, line) in [
+        ("flipped", &plain, &flipped, &damaged),
+        ("foreign", &half, &ck, &foreign),
+    ] {
+        for (mode, extra) in [("inprocess", Some("--inprocess")), ("processes", None)] {
+            let out = sb.path(&format!("{name}-{mode}"));
+            let mut args = vec![
+                "run",
+                s(file),
+                "--from-checkpoint",
+                s(from),
+                "--out",
+                s(&out),
+            ];
+            args.extend(extra);
+            let got = rig_refused(&sb, &format!("{name}-{mode}"), &args);
+            assert_eq!(&got, line, "{name} {mode}");
+            assert!(
+                !out.join("records.csv").is_file()
+                    || read(&out.join("records.csv")).lines().count() <= 1
+            );
+        }
+    }
+}
