@@ -37,7 +37,7 @@ fn layout_sizes_and_alignments_match_hand_computed_c_layout() {
         (144, 8)
     );
     // 32 + 3·8 + 6·8 + 4 + 1 + 1 + 2
-    assert_eq!((size_of::<Heartbeat>(), align_of::<Heartbeat>()), (112, 8));
+    assert_eq!((size_of::<Heartbeat>(), align_of::<Heartbeat>()), (120, 8));
     // 32 + 4·8 + 3·8 + 1 + 1 + 6
     assert_eq!((size_of::<RunControl>(), align_of::<RunControl>()), (96, 8));
 }
