@@ -75,7 +75,9 @@ impl core::fmt::Display for WaitStrategy {
 pub const BACKOFF_SPINS: u32 = 10;
 /// [`WaitStrategy::Backoff`]: yields before blocking (Agrona's default: 5).
 pub const BACKOFF_YIELDS: u32 = 5;
-/// Polls between two non-blocking checks of the WaitSet while not blocking.
+/// Idle steps (spins or yields) of a [`Waiter`] between two non-blocking checks of its
+/// WaitSet, counted across waits: a chain that flows never blocks, and still sees the rig's
+/// Abort within this many of its waits.
 pub const CHECK_EVERY: u32 = 64;
 
 /// What to do after a poll that found nothing ([`Idle::next`]).
@@ -83,8 +85,6 @@ pub const CHECK_EVERY: u32 = 64;
 pub enum IdleStep {
     /// The idle step was taken (a spin or a yield): poll again.
     Poll,
-    /// Check the WaitSet without blocking (control, lifecycle events, signals), then poll.
-    Check,
     /// Block on the WaitSet until something fires or the timeout passes.
     Block,
 }
@@ -115,9 +115,6 @@ impl Idle {
                 IdleStep::Poll
             }
             WaitStrategy::Backoff | WaitStrategy::Yield => {
-                if n % CHECK_EVERY == CHECK_EVERY - 1 {
-                    return IdleStep::Check;
-                }
                 std::thread::yield_now();
                 IdleStep::Poll
             }
@@ -178,6 +175,8 @@ pub struct Waiter<'w, 'a> {
     guards: Vec<WaitSetGuard<'w, 'a, ipc::Service>>,
     inputs: Vec<&'a dyn Wakeable>,
     strategy: WaitStrategy,
+    /// Idle steps since the WaitSet was last looked at (see [`CHECK_EVERY`]).
+    since_check: core::cell::Cell<u32>,
 }
 
 impl<'w, 'a> Waiter<'w, 'a> {
@@ -204,6 +203,7 @@ impl<'w, 'a> Waiter<'w, 'a> {
             guards,
             inputs: inputs.to_vec(),
             strategy: WaitStrategy::Block,
+            since_check: core::cell::Cell::new(0),
         })
     }
 
@@ -234,9 +234,19 @@ impl<'w, 'a> Waiter<'w, 'a> {
         timeout: Duration,
     ) -> Result<Option<WaitOutcome>, NodeError> {
         match idle.next() {
-            IdleStep::Poll => Ok(None),
-            IdleStep::Check => self.wait(Duration::ZERO).map(Some),
-            IdleStep::Block => self.wait(timeout).map(Some),
+            IdleStep::Block => {
+                self.since_check.set(0);
+                self.wait(timeout).map(Some)
+            }
+            IdleStep::Poll => {
+                let n = self.since_check.get() + 1;
+                if n >= CHECK_EVERY {
+                    self.since_check.set(0);
+                    return self.wait(Duration::ZERO).map(Some);
+                }
+                self.since_check.set(n);
+                Ok(None)
+            }
         }
     }
 
