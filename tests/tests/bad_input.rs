@@ -217,7 +217,10 @@ fn out_on_a_non_empty_folder_is_refused_naming_it_unless_force_empties_it() {
         assert_eq!(rig_refused(&sb, name, &args), line, "{name}");
         assert_eq!(read(&out.join("result.json")), "old", "{name}");
     }
-    for (name, extra) in [("inprocess-force", vec!["--inprocess"]), ("processes-force", vec![])] {
+    for (name, extra) in [
+        ("inprocess-force", vec!["--inprocess"]),
+        ("processes-force", vec![]),
+    ] {
         std::fs::write(out.join("fault.json"), "{\"role\": \"old\"}").expect("old fault");
         let mut c = rig();
         c.args(["run", s(&short), "--out", s(&out), "--force"])
@@ -229,7 +232,10 @@ fn out_on_a_non_empty_folder_is_refused_naming_it_unless_force_empties_it() {
         let st = wait_exit(&mut child, name);
         let err = read(&sb.path(&format!("{name}.stderr")));
         assert!(st.success(), "{name}: {st}\n{err}");
-        assert!(!out.join("fault.json").exists(), "{name}: the old fault.json stayed");
+        assert!(
+            !out.join("fault.json").exists(),
+            "{name}: the old fault.json stayed"
+        );
         assert!(!out.join("plots").exists(), "{name}: the old plots/ stayed");
         let r = json(&out.join("result.json"));
         assert!(r["ticks"].as_u64().is_some_and(|t| t > 0), "{name}: {r}");
@@ -246,7 +252,12 @@ fn a_damaged_or_foreign_checkpoint_is_refused_naming_what_differs() {
     use ipc_types::schema::{fnv1a64, FNV_OFFSET_BASIS};
     prepare_tables();
     let sb = Sandbox::new("bad_input_checkpoint");
-    let sc = sb.scenario("gp-ck", "gp.toml", 0.1, &[("run", "checkpoint_at_tau", 0.001)]);
+    let sc = sb.scenario(
+        "gp-ck",
+        "gp.toml",
+        0.1,
+        &[("run", "checkpoint_at_tau", 0.001)],
+    );
     let dir = sb.path("full");
     let mut child = rig()
         .args(["run", s(&sc), "--inprocess", "--out", s(&dir)])
@@ -274,7 +285,12 @@ fn a_damaged_or_foreign_checkpoint_is_refused_naming_what_differs() {
     // The scenarios that read it write no checkpoint of their own (a run through the
     // processes would note that it cannot).
     let plain = sb.scenario("gp", "gp.toml", 0.1, &[]);
-    let half = sb.scenario("gp-half", "gp.toml", 0.1, &[("run", "control_period_s", 0.5)]);
+    let half = sb.scenario(
+        "gp-half",
+        "gp.toml",
+        0.1,
+        &[("run", "control_period_s", 0.5)],
+    );
     let foreign = format!(
         "rig: error: checkpoint {}: written by a run this scenario does not continue: run.control_period_s: checkpoint 1, scenario 0.5",
         ck.display()
@@ -285,11 +301,21 @@ fn a_damaged_or_foreign_checkpoint_is_refused_naming_what_differs() {
     ] {
         for (mode, extra) in [("inprocess", Some("--inprocess")), ("processes", None)] {
             let out = sb.path(&format!("{name}-{mode}"));
-            let mut args = vec!["run", s(file), "--from-checkpoint", s(from), "--out", s(&out)];
+            let mut args = vec![
+                "run",
+                s(file),
+                "--from-checkpoint",
+                s(from),
+                "--out",
+                s(&out),
+            ];
             args.extend(extra);
             let got = rig_refused(&sb, &format!("{name}-{mode}"), &args);
             assert_eq!(&got, line, "{name} {mode}");
-            assert!(!out.join("records.csv").is_file() || read(&out.join("records.csv")).lines().count() <= 1);
+            assert!(
+                !out.join("records.csv").is_file()
+                    || read(&out.join("records.csv")).lines().count() <= 1
+            );
         }
     }
 }

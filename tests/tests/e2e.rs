@@ -622,7 +622,9 @@ fn stop_case(role: &str) {
         .find(|l| l.starts_with("rig: error: fault:"))
         .unwrap_or_else(|| panic!("no fault line:\n{err}"));
     assert!(
-        line.starts_with(&format!("rig: error: fault: {role} (pid {pid}) silent: stopped answering")),
+        line.starts_with(&format!(
+            "rig: error: fault: {role} (pid {pid}) silent: stopped answering"
+        )),
         "{line}"
     );
     let latency_s = f["detected_monotonic_ns"]
@@ -637,7 +639,14 @@ fn stop_case(role: &str) {
     // the next one (a state the plant published that was not answered).
     let handled = err
         .lines()
-        .filter_map(|l| l.split_once(": fault at tick ")?.1.split(':').next()?.parse::<u64>().ok())
+        .filter_map(|l| {
+            l.split_once(": fault at tick ")?
+                .1
+                .split(':')
+                .next()?
+                .parse::<u64>()
+                .ok()
+        })
         .max()
         .unwrap_or_else(|| panic!("no process fault line:\n{err}"));
     let tick = f["tick"].as_u64().expect("tick");
@@ -765,7 +774,9 @@ fn a_missing_external_role_is_named_not_the_plant() {
     );
     for (role, p) in pids_of(&ls) {
         assert!(role != "wheels");
-        wait_until("the started processes are gone", || (!alive(p)).then_some(()));
+        wait_until("the started processes are gone", || {
+            (!alive(p)).then_some(())
+        });
     }
     let prefix = json(&ls.join("processes.json"))["prefix"]
         .as_str()

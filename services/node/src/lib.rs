@@ -4,9 +4,9 @@
 //!
 //! | module | what |
 //! |---|---|
-//! | [`cli`] | the common command line (`--prefix`, `--config`, `--run-id`, `--cpu`, `--start-timeout-s`) |
+//! | [`cli`] | the common command line (`--prefix`, `--config`, `--run-id`, `--cpu`, `--start-timeout-s`, `--rig-pid`) |
 //! | [`config`] | the role file `roles.toml` the rig writes into the run folder, its hash, its `[run]` section |
-//! | [`process`] | a process's iceoryx2 node, heartbeat publisher and run-control subscriber; Start handshake, Stop/Abort, health counters |
+//! | [`process`] | a process's iceoryx2 node, heartbeat publisher and run-control subscriber; Start handshake, Stop/Abort, health counters; the rig's liveness (`--rig-pid`) and the parent-death signal of its children |
 //! | [`wait`] | a WaitSet over a process's inputs: per-input wake-ups, notifications consumed, signals (SIGTERM/SIGINT) reported |
 //! | [`log`] | logging through `tracing` (`--log-level`, `RUST_LOG`), iceoryx2's log forwarded with bursts collapsed into one counted line |
 //! | [`hooks`] | test hooks as a wrapper around a role (`--inject-delay-us`, `--inject-nan-at-tick`) |

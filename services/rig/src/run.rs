@@ -120,7 +120,9 @@ impl OutDir<'_> {
     pub fn prepare(&self) -> anyhow::Result<PathBuf> {
         let dir = self.dir;
         let entries: Vec<_> = match fs::read_dir(dir) {
-            Ok(rd) => rd.collect::<Result<_, _>>().with_context(|| dir.display().to_string())?,
+            Ok(rd) => rd
+                .collect::<Result<_, _>>()
+                .with_context(|| dir.display().to_string())?,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
             Err(e) => return Err(e).with_context(|| format!("--out {}", dir.display())),
         };

@@ -88,8 +88,18 @@ impl CheckpointBasis {
                 self.control_period_s, other.control_period_s
             ));
         }
-        diff("mission", &as_value(&self.mission), &as_value(&other.mission), &mut out);
-        diff("plant", &as_value(&self.plant), &as_value(&other.plant), &mut out);
+        diff(
+            "mission",
+            &as_value(&self.mission),
+            &as_value(&other.mission),
+            &mut out,
+        );
+        diff(
+            "plant",
+            &as_value(&self.plant),
+            &as_value(&other.plant),
+            &mut out,
+        );
         out
     }
 }
@@ -187,7 +197,11 @@ impl LoopCheckpoint {
     /// Refuses the checkpoint for a run of `basis` over tables with key `tables_key` when
     /// it was written by a run this one does not continue: names every value that differs
     /// (step, mission, plant configuration) with both values, else the tables' keys.
-    pub fn check_fits(&self, basis: &CheckpointBasis, tables_key: u64) -> Result<(), CheckpointError> {
+    pub fn check_fits(
+        &self,
+        basis: &CheckpointBasis,
+        tables_key: u64,
+    ) -> Result<(), CheckpointError> {
         let mut d = self.basis.differences(basis);
         if d.is_empty() && self.tables_key != tables_key {
             d.push(format!(
@@ -201,7 +215,11 @@ impl LoopCheckpoint {
         const SHOWN: usize = 4;
         let more = d.len().saturating_sub(SHOWN);
         d.truncate(SHOWN);
-        let tail = if more > 0 { format!(" (and {more} more)") } else { String::new() };
+        let tail = if more > 0 {
+            format!(" (and {more} more)")
+        } else {
+            String::new()
+        };
         Err(CheckpointError(format!(
             "written by a run this scenario does not continue: {}{tail}",
             d.join("; ")
@@ -409,7 +427,10 @@ mod tests {
         let mut v1 = 1u32.to_le_bytes().to_vec();
         v1.extend_from_slice(&[0; 64]);
         let e = LoopCheckpoint::from_bytes(&v1).unwrap_err();
-        assert!(e.starts_with("layout version 1 (this build reads 2)"), "{e}");
+        assert!(
+            e.starts_with("layout version 1 (this build reads 2)"),
+            "{e}"
+        );
         // The right version, a body, and a checksum that is not the body's.
         let mut bytes = CHECKPOINT_VERSION.to_le_bytes().to_vec();
         bytes.extend_from_slice(&[7; 40]);

@@ -13,8 +13,8 @@ use iceoryx2::waitset::WaitSetRunResult;
 use ipc_types::{
     Header, ProcessState, RejectCounter, Role, RunCommand, RunControl, RunMode, TopicPublisher,
 };
-use serde::Serialize;
 use node::lockstep::HEARTBEAT_PERIOD;
+use serde::Serialize;
 use timing::{Clock, MonotonicClock};
 
 use super::output::{health_of, RoleHealth};
@@ -369,10 +369,7 @@ impl Rig {
         };
         // A missed input deadline: the role that stopped answering is up the chain of
         // waits, silent; the reporter is only its first victim.
-        if self.members[i]
-            .last
-            .is_some_and(|h| h.missed_deadlines > 0)
-        {
+        if self.members[i].last.is_some_and(|h| h.missed_deadlines > 0) {
             let threshold = stopped_after(self.deadline_s);
             if let Some(f) = self.stopped_upstream(i, threshold, started) {
                 return Ok(Some(f));
@@ -415,9 +412,9 @@ impl Rig {
                 continue;
             };
             let answering = m.status.is_some()
-                || m.last.and_then(|h| h.state()).is_some_and(|st| {
-                    matches!(st, ProcessState::Stopping | ProcessState::Faulted)
-                });
+                || m.last
+                    .and_then(|h| h.state())
+                    .is_some_and(|st| matches!(st, ProcessState::Stopping | ProcessState::Faulted));
             let quiet = m.last_at.map_or(Duration::ZERO, |t| t.elapsed());
             if !answering && quiet >= threshold {
                 // The waits from the reporter to `r`, in order.
