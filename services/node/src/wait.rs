@@ -25,7 +25,8 @@ use crate::error::NodeError;
 ///
 /// Every strategy detects the same things within the same deadline: a missed input deadline
 /// (the clock is read on every poll), the rig's Stop/Abort and a dead or closed upstream (the
-/// WaitSet is checked, without blocking, at least every [`CHECK_EVERY`] polls), SIGTERM/SIGINT.
+/// WaitSet is checked, without blocking, at least every [`CHECK_EVERY`] idle steps, counted
+/// across waits), SIGTERM/SIGINT.
 #[derive(
     Debug,
     Clone,
