@@ -202,27 +202,6 @@ fn node_for(prefix: &str, name: &str) -> Result<Node<ipc::Service>, BoxError> {
     Ok(create_node(&config, name)?)
 }
 
-fn send<T: WirePayload>(p: &TopicPublisher<T>, msg: &T, validate: bool) -> Result<(), BoxError> {
-    if validate {
-        p.publish(msg)?;
-    } else {
-        p.publish_unchecked(msg)?;
-    }
-    Ok(())
-}
-
-fn recv<T: WirePayload>(
-    s: &TopicSubscriber<T>,
-    validate: bool,
-    rejects: &mut RejectCounter,
-) -> Result<Option<T>, BoxError> {
-    Ok(if validate {
-        s.receive(rejects)?
-    } else {
-        s.receive_unchecked()?
-    })
-}
-
 /// One forwarding hop: waits for `In`, answers each sample with `make(tick)` on `Out`.
 fn hop<In: WirePayload, Out: WirePayload>(
     input: &TopicSubscriber<In>,
@@ -243,8 +222,8 @@ fn hop<In: WirePayload, Out: WirePayload>(
         if id.has_event_from(&guard) {
             let mut step = || -> Result<bool, BoxError> {
                 input.take_notifications()?;
-                while let Some(msg) = recv(input, validate, &mut rejects)? {
-                    send(output, &make(&msg), validate)?;
+                while let Some(msg) = input.receive_validated_if(validate, &mut rejects)? {
+                    output.publish_validated_if(&make(&msg), validate)?;
                     if msg.header().tick == STOP_TICK {
                         return Ok(true);
                     }
@@ -326,7 +305,7 @@ fn plant_role(prefix: &str, args: &Args, cpu: Option<usize>) -> Result<(), BoxEr
     let mut cycle = |tick: u64, resend: Option<Duration>| -> Result<bool, BoxError> {
         msg.header.tick = tick;
         msg.header.seq = tick;
-        send(&state_pub, &msg, validate)?;
+        state_pub.publish_validated_if(&msg, validate)?;
         let start = Instant::now();
         let mut done = false;
         let mut failure: Option<BoxError> = None;
@@ -337,7 +316,7 @@ fn plant_role(prefix: &str, args: &Args, cpu: Option<usize>) -> Result<(), BoxEr
                         let mut step = || -> Result<bool, BoxError> {
                             tm_sub.take_notifications()?;
                             let mut got = false;
-                            while let Some(t) = recv(&tm_sub, validate, &mut rejects)? {
+                            while let Some(t) = tm_sub.receive_validated_if(validate, &mut rejects)? {
                                 got |= t.header.tick == tick;
                             }
                             Ok(got)
@@ -359,7 +338,7 @@ fn plant_role(prefix: &str, args: &Args, cpu: Option<usize>) -> Result<(), BoxEr
                     return Ok(false);
                 }
                 if resend.is_some() {
-                    send(&state_pub, &msg, validate)?;
+                    state_pub.publish_validated_if(&msg, validate)?;
                 }
             }
         }

@@ -801,6 +801,16 @@ impl<T: WirePayload> TopicPublisher<T> {
         })
     }
 
+    /// [`Self::publish`] when `validate`, else [`Self::publish_unchecked`] (the benchmark
+    /// rings measure both).
+    pub fn publish_validated_if(&self, msg: &T, validate: bool) -> Result<Delivery, PublishError> {
+        if validate {
+            self.publish(msg)
+        } else {
+            self.publish_unchecked(msg)
+        }
+    }
+
     /// Delivers the history to subscribers that connected since the last send (needed only
     /// for topics with history, when nothing is being sent).
     pub fn update_connections(&self) -> Result<(), ConnectionFailure> {
@@ -919,6 +929,20 @@ impl<T: WirePayload> TopicSubscriber<T> {
             }
         }
         Ok(false)
+    }
+
+    /// [`Self::receive`] when `validate`, else [`Self::receive_unchecked`] (the benchmark
+    /// rings measure both).
+    pub fn receive_validated_if(
+        &self,
+        validate: bool,
+        rejects: &mut RejectCounter,
+    ) -> Result<Option<T>, ReceiveError> {
+        if validate {
+            self.receive(rejects)
+        } else {
+            self.receive_unchecked()
+        }
     }
 
     /// The raw iceoryx2 subscriber.

@@ -152,6 +152,36 @@ impl Sandbox {
     }
 }
 
+/// A path as `&str` for a command line (the sandboxes are UTF-8).
+pub fn path_str(p: &Path) -> &str {
+    p.to_str().expect("UTF-8 path")
+}
+
+/// The two run folders hold the same run: records and guidance log byte for byte, the same
+/// result except the wall time, `final_polar` bit for bit.
+pub fn assert_same_run(ip: &Path, ls: &Path) {
+    for f in ["records.csv", "guidance.csv", "scenario.resolved.toml"] {
+        let (a, b) = (read(&ip.join(f)), read(&ls.join(f)));
+        assert!(a.lines().count() > 1, "{f} has no rows");
+        assert!(
+            a == b,
+            "{f} differs between {} and {}",
+            ip.display(),
+            ls.display()
+        );
+    }
+    assert_eq!(result_without_wall(ip), result_without_wall(ls));
+    let bits = |d: &Path| -> Vec<u64> {
+        json(&d.join("result.json"))["final_polar"]
+            .as_array()
+            .expect("final_polar")
+            .iter()
+            .map(|v| v.as_f64().expect("f64").to_bits())
+            .collect()
+    };
+    assert_eq!(bits(ip), bits(ls));
+}
+
 /// Waits for `child` under the watchdog; on expiry kills it and fails the test.
 pub fn wait_exit(child: &mut Child, what: &str) -> ExitStatus {
     let t0 = Instant::now();

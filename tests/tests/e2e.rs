@@ -63,10 +63,6 @@ impl Rig {
     }
 }
 
-fn path_str(p: &Path) -> &str {
-    p.to_str().expect("UTF-8 path")
-}
-
 /// `rig run --inprocess` of `sc` into `<sandbox>/<name>`.
 fn inprocess(sb: &Sandbox, sc: &Path, name: &str) -> PathBuf {
     let dir = sb.path(name);
@@ -96,31 +92,6 @@ fn lockstep(sb: &Sandbox, sc: &Path, name: &str, extra: &[&str]) -> (PathBuf, se
     let st = r.wait("rig run (lockstep)");
     assert!(st.success(), "lockstep run failed: {st}\n{}", r.stderr());
     (dir, r.json())
-}
-
-/// The two run folders hold the same run: records and guidance log byte for byte, the same
-/// result except the wall time, `final_polar` bit for bit.
-fn assert_same_run(ip: &Path, ls: &Path) {
-    for f in ["records.csv", "guidance.csv", "scenario.resolved.toml"] {
-        let (a, b) = (read(&ip.join(f)), read(&ls.join(f)));
-        assert!(a.lines().count() > 1, "{f} has no rows");
-        assert!(
-            a == b,
-            "{f} differs between {} and {}",
-            ip.display(),
-            ls.display()
-        );
-    }
-    assert_eq!(result_without_wall(ip), result_without_wall(ls));
-    let bits = |d: &Path| -> Vec<u64> {
-        json(&d.join("result.json"))["final_polar"]
-            .as_array()
-            .expect("final_polar")
-            .iter()
-            .map(|v| v.as_f64().expect("f64").to_bits())
-            .collect()
-    };
-    assert_eq!(bits(ip), bits(ls));
 }
 
 fn assert_healthy(v: &serde_json::Value) {

@@ -13,10 +13,6 @@ use e2e::*;
 
 const STRATEGIES: [&str; 3] = ["block", "yield", "backoff"];
 
-fn path_str(p: &Path) -> &str {
-    p.to_str().expect("UTF-8 path")
-}
-
 fn run_rig(args: &[&str]) -> Output {
     rig().args(args).output().expect("running rig")
 }
@@ -40,13 +36,14 @@ fn run_ok(sc: &Path, dir: &Path, extra: &[&str]) -> serde_json::Value {
     serde_json::from_str(out.lines().last().expect("a JSON line")).expect("JSON")
 }
 
-fn final_polar_bits(dir: &Path) -> Vec<u64> {
-    json(&dir.join("result.json"))["final_polar"]
-        .as_array()
-        .expect("final_polar")
-        .iter()
-        .map(|v| v.as_f64().expect("f64").to_bits())
-        .collect()
+/// `base` with `[run] wait = "<w>"`, as `<sandbox>/<w>.toml`.
+fn with_wait(sb: &Sandbox, base: &Path, w: &str) -> PathBuf {
+    let text = read(base);
+    let with = text.replace("[run]\n", &format!("[run]\nwait = \"{w}\"\n"));
+    assert_ne!(with, text, "the sandbox scenario has a [run] table");
+    let p = sb.path(&format!("{w}.toml"));
+    std::fs::write(&p, with).expect("scenario");
+    p
 }
 
 fn role_file_wait(dir: &Path) -> String {
@@ -58,20 +55,16 @@ fn role_file_wait(dir: &Path) -> String {
 fn every_wait_strategy_flies_the_in_process_run_bit_for_bit() {
     prepare_tables();
     let sb = Sandbox::new("wait_strategies_bits");
-    let sc = sb.scenario("gp", "gp.toml", 0.1, &[]);
-    let ip = sb.path("inprocess");
-    run_ok(&sc, &ip, &["--inprocess"]);
+    let base = sb.scenario("gp", "gp.toml", 0.1, &[]);
     for w in STRATEGIES {
+        // The strategy in the scenario, so both runs resolve the same scenario.
+        let sc = with_wait(&sb, &base, w);
+        let ip = sb.path(&format!("inprocess-{w}"));
+        run_ok(&sc, &ip, &["--inprocess"]);
         let dir: PathBuf = sb.path(w);
-        let v = run_ok(&sc, &dir, &["--wait", w]);
+        let v = run_ok(&sc, &dir, &[]);
         assert_eq!(role_file_wait(&dir), w);
-        for f in ["records.csv", "guidance.csv"] {
-            let (a, b) = (read(&ip.join(f)), read(&dir.join(f)));
-            assert!(a.lines().count() > 1, "{f} has no rows");
-            assert!(a == b, "{f} differs in process and with --wait {w}");
-        }
-        assert_eq!(result_without_wall(&ip), result_without_wall(&dir), "{w}");
-        assert_eq!(final_polar_bits(&ip), final_polar_bits(&dir), "{w}");
+        assert_same_run(&ip, &dir);
         for role in ["plant", "guidance", "attitude", "wheels"] {
             let h = &v["health"][role];
             assert_eq!(h["state"], "Stopping", "{w} {role}: {h}");
@@ -107,14 +100,7 @@ fn the_scenario_key_sets_the_strategy_and_the_command_line_overrides_it() {
     prepare_tables();
     let sb = Sandbox::new("wait_strategies_key");
     let base = sb.scenario("gp", "gp.toml", 0.01, &[]);
-    let with_key = read(&base).replace("[run]\n", "[run]\nwait = \"backoff\"\n");
-    assert_ne!(
-        with_key,
-        read(&base),
-        "the sandbox scenario has a [run] table"
-    );
-    let sc = sb.path("backoff.toml");
-    std::fs::write(&sc, with_key).expect("scenario");
+    let sc = with_wait(&sb, &base, "backoff");
     let a = sb.path("from-key");
     run_ok(&sc, &a, &[]);
     assert_eq!(role_file_wait(&a), "backoff");
@@ -130,12 +116,7 @@ fn the_scenario_key_sets_the_strategy_and_the_command_line_overrides_it() {
 fn an_unknown_strategy_is_refused_at_load_naming_the_file_the_key_and_the_choices() {
     let sb = Sandbox::new("wait_strategies_bad");
     let base = sb.scenario("gp", "gp.toml", 0.01, &[]);
-    let sc = sb.path("spin.toml");
-    std::fs::write(
-        &sc,
-        read(&base).replace("[run]\n", "[run]\nwait = \"spin\"\n"),
-    )
-    .expect("scenario");
+    let sc = with_wait(&sb, &base, "spin");
     let out = sb.path("never");
     let o = run_rig(&["run", path_str(&sc), "--out", path_str(&out)]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));

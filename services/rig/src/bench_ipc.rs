@@ -375,28 +375,6 @@ fn node_for(
     Ok(create_node(&rig_config(prefix)?, name)?)
 }
 
-fn send<T: WirePayload>(p: &TopicPublisher<T>, m: &T, validate: bool) -> anyhow::Result<()> {
-    if validate {
-        p.publish(m)?;
-    } else {
-        p.publish_unchecked(m)?;
-    }
-    Ok(())
-}
-
-fn recv<T: WirePayload>(
-    s: &TopicSubscriber<T>,
-    validate: bool,
-    rejects: &mut RejectCounter,
-) -> anyhow::Result<Option<T>> {
-    Ok(if validate {
-        s.receive(rejects).map_err(|e| anyhow::anyhow!("{e:?}"))?
-    } else {
-        s.receive_unchecked()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?
-    })
-}
-
 /// `rig ring-hop`: one forwarding hop of the raw ring.
 pub fn hop_main(a: &HopArgs) -> anyhow::Result<()> {
     node::sched::place(a.cpu.0)?;
@@ -438,7 +416,7 @@ fn next<T: WirePayload>(
     let mut idle = waiter.idle();
     let t0 = Instant::now();
     loop {
-        if let Some(m) = recv(input, validate, rejects)? {
+        if let Some(m) = input.receive_validated_if(validate, rejects)? {
             return Ok(Next::Got(m));
         }
         let waited = t0.elapsed();
@@ -477,7 +455,7 @@ fn forward<In: WirePayload, Out: WirePayload>(
     let mut rejects = RejectCounter::new();
     loop {
         if let Next::Got(m) = next(input, &waiter, validate, &mut rejects, None)? {
-            send(output, &make(&m), validate)?;
+            output.publish_validated_if(&make(&m), validate)?;
             if m.header().tick == STOP_TICK {
                 return Ok(());
             }
@@ -566,7 +544,7 @@ fn ring_driver(
     // The start-up handshake blocks (history 0: resend until the sample comes around).
     let handshake = Waiter::new(&ws, &[&tm])?;
     msg.header.tick = 0;
-    send(&state, &msg, validate)?;
+    state.publish_validated_if(&msg, validate)?;
     let t0 = Instant::now();
     loop {
         match next(
@@ -578,7 +556,9 @@ fn ring_driver(
         )? {
             Next::Got(t) if t.header.tick == 0 => break,
             Next::Got(_) => {}
-            Next::Resend => send(&state, &msg, validate)?,
+            Next::Resend => {
+                state.publish_validated_if(&msg, validate)?;
+            }
         }
         if t0.elapsed() > WATCHDOG {
             bail!("ring watchdog in the handshake");
@@ -590,7 +570,7 @@ fn ring_driver(
     let mut cycle = |tick: u64| -> anyhow::Result<()> {
         msg.header.tick = tick;
         msg.header.seq = tick;
-        send(&state, &msg, validate)?;
+        state.publish_validated_if(&msg, validate)?;
         loop {
             if let Next::Got(t) = next(&tm, &waiter, validate, &mut rejects, None)? {
                 if t.header.tick == tick {
