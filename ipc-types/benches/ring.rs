@@ -316,7 +316,9 @@ fn plant_role(prefix: &str, args: &Args, cpu: Option<usize>) -> Result<(), BoxEr
                         let mut step = || -> Result<bool, BoxError> {
                             tm_sub.take_notifications()?;
                             let mut got = false;
-                            while let Some(t) = tm_sub.receive_validated_if(validate, &mut rejects)? {
+                            while let Some(t) =
+                                tm_sub.receive_validated_if(validate, &mut rejects)?
+                            {
                                 got |= t.header.tick == tick;
                             }
                             Ok(got)

@@ -142,9 +142,15 @@ fn nan_telemetry_is_rejected_counted_and_never_integrated() {
     assert_eq!(v["health"]["plant"]["lost_messages"], 0);
 }
 
-fn kill_case(role: &str, external: bool) {
+/// A kill -9 of `role` (an external process when `external`) under the wait strategy
+/// `wait` (`None`: the default).
+fn kill_case(role: &str, external: bool, wait: Option<&str>) {
     prepare_tables();
-    let name = format!("kill_{role}{}", if external { "_external" } else { "" });
+    let name = format!(
+        "kill_{role}{}{}",
+        if external { "_external" } else { "" },
+        wait.map_or(String::new(), |w| format!("_{w}"))
+    );
     let sb = Sandbox::new(&name);
     let sc = sb.scenario("gp", "gp.toml", 5.0, &[]);
     let ip = inprocess(&sb, &sc, "inprocess");
@@ -161,6 +167,9 @@ fn kill_case(role: &str, external: bool) {
     ];
     if external {
         args.extend(["--external", role]);
+    }
+    if let Some(w) = wait {
+        args.extend(["--wait", w]);
     }
     let mut r = Rig::spawn(&sb, "lockstep", &args);
     let mut ext = external.then(|| {
@@ -243,27 +252,27 @@ fn kill_case(role: &str, external: bool) {
 
 #[test]
 fn kill_9_of_the_plant_is_a_named_fault_with_records_kept() {
-    kill_case("plant", false);
+    kill_case("plant", false, None);
 }
 
 #[test]
 fn kill_9_of_guidance_is_a_named_fault_with_records_kept() {
-    kill_case("guidance", false);
+    kill_case("guidance", false, None);
 }
 
 #[test]
 fn kill_9_of_attitude_is_a_named_fault_with_records_kept() {
-    kill_case("attitude", false);
+    kill_case("attitude", false, None);
 }
 
 #[test]
 fn kill_9_of_the_wheels_is_a_named_fault_with_records_kept() {
-    kill_case("wheels", false);
+    kill_case("wheels", false, None);
 }
 
 #[test]
 fn kill_9_of_an_external_wheels_process_is_found_dead_and_named() {
-    kill_case("wheels", true);
+    kill_case("wheels", true, None);
 }
 
 /// The wheels binary built with `ipc-types/alt-schema` (another schema hash), in its own
@@ -551,13 +560,17 @@ fn pids_of(run_dir: &Path) -> Vec<(String, u32)> {
 /// Issue 12 item 1: SIGSTOP of `role` mid-run (the process still exists, its node is not
 /// dead, it only stops answering) is named as that role, not as the neighbour whose input
 /// deadline expired first. Truth: the role the test stopped.
-fn stop_case(role: &str) {
+/// A SIGSTOP of `role` under the wait strategy `wait` (`None`: the default).
+fn stop_case(role: &str, wait: Option<&str>) {
     prepare_tables();
-    let sb = Sandbox::new(&format!("sigstop_{role}"));
+    let sb = Sandbox::new(&format!(
+        "sigstop_{role}{}",
+        wait.map_or(String::new(), |w| format!("_{w}"))
+    ));
     let sc = sb.scenario("gp", "gp.toml", 5.0, &[]);
     let ls = sb.path("lockstep");
     let deadline = DEADLINE_S.to_string();
-    let args = [
+    let mut args = vec![
         "run",
         path_str(&sc),
         "--out",
@@ -565,6 +578,9 @@ fn stop_case(role: &str) {
         "--deadline-s",
         &deadline,
     ];
+    if let Some(w) = wait {
+        args.extend(["--wait", w]);
+    }
     let mut r = Rig::spawn(&sb, "lockstep", &args);
     wait_until("the run is under way", || {
         (read(&ls.join("records.csv")).lines().count() > ROWS_BEFORE_KILL).then_some(())
@@ -636,22 +652,22 @@ fn stop_case(role: &str) {
 
 #[test]
 fn sigstop_of_the_plant_names_the_plant() {
-    stop_case("plant");
+    stop_case("plant", None);
 }
 
 #[test]
 fn sigstop_of_guidance_names_guidance() {
-    stop_case("guidance");
+    stop_case("guidance", None);
 }
 
 #[test]
 fn sigstop_of_attitude_names_attitude() {
-    stop_case("attitude");
+    stop_case("attitude", None);
 }
 
 #[test]
 fn sigstop_of_the_wheels_names_the_wheels() {
-    stop_case("wheels");
+    stop_case("wheels", None);
 }
 
 /// Issue 12 item 2: after a kill -9 of the rig, every process it started stops by itself
@@ -754,4 +770,27 @@ fn a_missing_external_role_is_named_not_the_plant() {
         .expect("prefix")
         .to_string();
     assert!(shm_files(&prefix).is_empty(), "{:?}", shm_files(&prefix));
+}
+
+// Every wait strategy detects a dead or a stopped neighbour within the same bound (issue
+// 13): the default (yield) is covered above, block and backoff here.
+
+#[test]
+fn kill_9_of_attitude_under_blocking_waits_is_a_named_fault() {
+    kill_case("attitude", false, Some("block"));
+}
+
+#[test]
+fn kill_9_of_the_wheels_under_backoff_waits_is_a_named_fault() {
+    kill_case("wheels", false, Some("backoff"));
+}
+
+#[test]
+fn sigstop_of_the_plant_under_backoff_waits_names_the_plant() {
+    stop_case("plant", Some("backoff"));
+}
+
+#[test]
+fn sigstop_of_attitude_under_blocking_waits_names_attitude() {
+    stop_case("attitude", Some("block"));
 }

@@ -224,6 +224,17 @@ extern "C" fn flush_at_exit() {
     }
 }
 
+/// Writes `line` and a newline to stderr in one `write(2)`, so the lines of processes that
+/// share a terminal or a pipe never interleave (two roles on two CPUs fault in the same
+/// millisecond; `eprintln!` writes a line in pieces). For the one-line user-facing errors
+/// and fault lines, not for the per-tick path (it allocates).
+pub fn stderr_line(line: std::fmt::Arguments<'_>) {
+    use std::io::Write;
+    let mut text = line.to_string();
+    text.push('\n');
+    let _ = std::io::stderr().lock().write_all(text.as_bytes());
+}
+
 /// One line per event: `LEVEL message key=value…`.
 struct Line;
 

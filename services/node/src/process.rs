@@ -441,10 +441,18 @@ impl Process {
     /// of the error.
     pub fn fault(&self, run_id: u64, h: &mut Health, err: &NodeError) -> u8 {
         if let NodeError::RigGone { .. } = err {
-            eprintln!("{}: at tick {}: {err}", self.role.slug(), h.tick);
+            crate::log::stderr_line(format_args!(
+                "{}: at tick {}: {err}",
+                self.role.slug(),
+                h.tick
+            ));
             return err.exit_code();
         }
-        eprintln!("{}: fault at tick {}: {err}", self.role.slug(), h.tick);
+        crate::log::stderr_line(format_args!(
+            "{}: fault at tick {}: {err}",
+            self.role.slug(),
+            h.tick
+        ));
         self.linger_faulted(run_id, h, crate::lockstep::FAULT_LINGER);
         err.exit_code()
     }

@@ -211,7 +211,7 @@ pub fn prepare_thread(role: ipc_types::Role, settings: &RtSettings) -> Vec<Strin
         ));
     }
     for w in &out {
-        eprintln!("{}: warning: {w}", role.slug());
+        crate::log::stderr_line(format_args!("{}: warning: {w}", role.slug()));
     }
     out
 }

@@ -69,7 +69,7 @@ pub fn serve<R: Role>(
     let code = match serve_inner(args, build) {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("{}: error: {e}", R::ID.slug());
+            crate::log::stderr_line(format_args!("{}: error: {e}", R::ID.slug()));
             e.exit_code()
         }
     };

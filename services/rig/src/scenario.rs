@@ -179,12 +179,19 @@ pub struct RunConfig {
     pub mode: RunModeConfig,
     /// How a process of the lockstep chain waits for its input: `"yield"` (default),
     /// `"block"` or `"backoff"` (docs/architecture.md, "Wait strategies"); `rig run --wait`
-    /// overrides it. No effect in process.
+    /// overrides it. No effect in process. Written into a resolved scenario only when not
+    /// the default, so the identity of scenarios written before the key existed (a
+    /// campaign's `scenario_hash`) is unchanged.
+    #[serde(skip_serializing_if = "is_default_wait")]
     pub wait: node::WaitStrategy,
     /// [-] simulation seconds per wall second in real-time mode, in (0, 1e6] and, in
     /// real-time mode, at most `control_period_s / 1e-4 s` (default 1: 1×); the plant ticks
     /// every `control_period_s / time_scale` of wall time.
     pub time_scale: f64,
+}
+
+fn is_default_wait(w: &node::WaitStrategy) -> bool {
+    *w == node::WaitStrategy::default()
 }
 
 impl Default for RunConfig {
