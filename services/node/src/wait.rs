@@ -81,7 +81,7 @@ pub const BACKOFF_YIELDS: u32 = 5;
 /// Abort within this many of its waits.
 pub const CHECK_EVERY: u32 = 64;
 
-/// What to do after a poll that found nothing ([`Idle::next`]).
+/// What to do after a poll that found nothing ([`Idle::step`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum IdleStep {
     /// The idle step was taken (a spin or a yield): poll again.
@@ -105,7 +105,7 @@ impl Idle {
 
     /// Takes one idle step after an empty poll (a spin hint or a `sched_yield`, per the
     /// strategy) and says what the caller does next. Allocation-free, no logging.
-    pub fn next(&mut self) -> IdleStep {
+    pub fn step(&mut self) -> IdleStep {
         let n = self.polls;
         self.polls = self.polls.saturating_add(1);
         match self.strategy {
@@ -234,7 +234,7 @@ impl<'w, 'a> Waiter<'w, 'a> {
         idle: &mut Idle,
         timeout: Duration,
     ) -> Result<Option<WaitOutcome>, NodeError> {
-        match idle.next() {
+        match idle.step() {
             IdleStep::Block => {
                 self.since_check.set(0);
                 self.wait(timeout).map(Some)
