@@ -3,7 +3,7 @@
 //!
 //! | file | content |
 //! |---|---|
-//! | `scenario.resolved.toml` | the scenario with every default filled in |
+//! | `scenario.resolved.toml` | the scenario with every default filled in (`run.wait` only when not the default) |
 //! | `records.csv` | decimated per-tick records (every `run.record_every_s`) |
 //! | `guidance.csv` | one row per guidance update |
 //! | `result.json` | final errors against GEO and run figures |
