@@ -157,10 +157,16 @@ pub fn path_str(p: &Path) -> &str {
     p.to_str().expect("UTF-8 path")
 }
 
-/// The two run folders hold the same run: records and guidance log byte for byte, the same
-/// result except the wall time, `final_polar` bit for bit.
+/// The two run folders hold the same run: records, guidance log and resolved scenario byte
+/// for byte, the same result except the wall time, `final_polar` bit for bit.
 pub fn assert_same_run(ip: &Path, ls: &Path) {
-    for f in ["records.csv", "guidance.csv", "scenario.resolved.toml"] {
+    assert_same_flight(ip, ls, &["scenario.resolved.toml"]);
+}
+
+/// As [`assert_same_run`] without the resolved scenario (segments resolve differently), plus
+/// the `extra` files byte for byte.
+pub fn assert_same_flight(ip: &Path, ls: &Path, extra: &[&str]) {
+    for f in ["records.csv", "guidance.csv"].iter().chain(extra) {
         let (a, b) = (read(&ip.join(f)), read(&ls.join(f)));
         assert!(a.lines().count() > 1, "{f} has no rows");
         assert!(
@@ -180,6 +186,19 @@ pub fn assert_same_run(ip: &Path, ls: &Path) {
             .collect()
     };
     assert_eq!(bits(ip), bits(ls));
+}
+
+/// Every process of `pids` has exited and the run folder's prefix (`processes.json`) left
+/// nothing in `/dev/shm`.
+pub fn assert_gone_and_clean(run_dir: &Path, pids: impl IntoIterator<Item = u32>) {
+    for p in pids {
+        wait_until("the processes are gone", || (!alive(p)).then_some(()));
+    }
+    let prefix = json(&run_dir.join("processes.json"))["prefix"]
+        .as_str()
+        .expect("prefix")
+        .to_string();
+    assert!(shm_files(&prefix).is_empty(), "{:?}", shm_files(&prefix));
 }
 
 /// Waits for `child` under the watchdog; on expiry kills it and fails the test.

@@ -639,15 +639,7 @@ fn stop_case(role: &str, wait: Option<&str>) {
     let tick = f["tick"].as_u64().expect("tick");
     assert!(tick == handled || tick == handled + 1, "{f}\n{err}");
     assert!(line.contains(&format!("(run at tick {tick})")), "{line}");
-    for (r2, p) in &pids {
-        wait_until("the processes are gone", || (!alive(*p)).then_some(()));
-        let _ = r2;
-    }
-    let prefix = json(&ls.join("processes.json"))["prefix"]
-        .as_str()
-        .expect("prefix")
-        .to_string();
-    assert!(shm_files(&prefix).is_empty(), "{:?}", shm_files(&prefix));
+    assert_gone_and_clean(&ls, pids.iter().map(|(_, p)| *p));
 }
 
 #[test]
@@ -759,17 +751,9 @@ fn a_missing_external_role_is_named_not_the_plant() {
         )),
         "{err}"
     );
-    for (role, p) in pids_of(&ls) {
-        assert!(role != "wheels");
-        wait_until("the started processes are gone", || {
-            (!alive(p)).then_some(())
-        });
-    }
-    let prefix = json(&ls.join("processes.json"))["prefix"]
-        .as_str()
-        .expect("prefix")
-        .to_string();
-    assert!(shm_files(&prefix).is_empty(), "{:?}", shm_files(&prefix));
+    let pids = pids_of(&ls);
+    assert!(pids.iter().all(|(role, _)| role != "wheels"), "{pids:?}");
+    assert_gone_and_clean(&ls, pids.iter().map(|(_, p)| *p));
 }
 
 // Every wait strategy detects a dead or a stopped neighbour within the same bound (issue

@@ -106,29 +106,6 @@ fn checkpoint(sb: &Sandbox, stop_s: f64) -> (PathBuf, PathBuf) {
     (sc, ck)
 }
 
-fn same_run(a: &Path, b: &Path) {
-    for f in ["records.csv", "guidance.csv"] {
-        let (x, y) = (read(&a.join(f)), read(&b.join(f)));
-        assert!(x.lines().count() > 1, "{f} of {} has no rows", a.display());
-        assert!(
-            x == y,
-            "{f} differs between {} and {}",
-            a.display(),
-            b.display()
-        );
-    }
-    assert_eq!(result_without_wall(a), result_without_wall(b));
-    let bits = |d: &Path| -> Vec<u64> {
-        json(&d.join("result.json"))["final_polar"]
-            .as_array()
-            .expect("final_polar")
-            .iter()
-            .map(|v| v.as_f64().expect("f64").to_bits())
-            .collect()
-    };
-    assert_eq!(bits(a), bits(b));
-}
-
 #[test]
 fn lockstep_segment_through_the_processes_equals_the_in_process_segment() {
     prepare_tables();
@@ -167,7 +144,7 @@ fn lockstep_segment_through_the_processes_equals_the_in_process_segment() {
     let v = r.json();
     assert_eq!(v["mode"], "lockstep");
     assert_eq!(v["tick_start"], SAMPLING_S as u64, "{v}");
-    same_run(&ip, &ls);
+    assert_same_flight(&ip, &ls, &[]);
     // The segment starts at the checkpoint: its first record is at t = 2 h.
     let first = read(&ls.join("records.csv"));
     let row = first.lines().nth(1).expect("a record");
