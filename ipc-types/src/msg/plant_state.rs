@@ -94,6 +94,10 @@ wire_struct! {
         /// eqs. 49–50), each in (0, `INERTIA_MAX_KG_M2`]. Read by attitude and wheels when
         /// they need it (gain scheduling, momentum management).
         pub inertia_kg_m2: [f64; 3],
+        /// [-] bit set of the scenario's scripted events active at this tick (bit i: the
+        /// i-th `[[event]]`); 0 without events. Every role applies the actions that are its
+        /// own from these bits, so all of them act on the same ticks (`roles::events`).
+        pub events: u64,
         /// [-] bit set of [`plant_flags`]; unknown bits make the message invalid.
         pub flags: u32,
         /// [-] 1 while the engine thrusts along body x̂, 0 after cut-off; other values invalid;
@@ -137,6 +141,7 @@ impl PlantState {
             dcm_body_eci: [c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0],
             omega_b_rad_s: [1.0e-3, -2.0e-3, 5.0e-4],
             inertia_kg_m2: [1_200.0, 800.0, 800.0],
+            events: 0,
             flags: 0,
             thrust_on: 1,
             reserved: [0; 3],

@@ -16,20 +16,20 @@ use iceoryx2::prelude::ZeroCopySend;
 #[test]
 fn layout_sizes_and_alignments_match_hand_computed_c_layout() {
     assert_eq!((size_of::<Header>(), align_of::<Header>()), (32, 8));
-    // 32 + 6·8 + 3·8 + 3·8 + 8 + 9·8 + 3·8 + 3·8 + 4 + 1 + 3
+    // 32 + 6·8 + 3·8 + 3·8 + 8 + 9·8 + 3·8 + 3·8 + 8 + 4 + 1 + 3
     assert_eq!(
         (size_of::<PlantState>(), align_of::<PlantState>()),
-        (264, 8)
+        (272, 8)
     );
     // 32 + 8 + 6·8 + 4 + 1 + 3 + 2·512·8
     assert_eq!(
         (size_of::<GuidanceCommand>(), align_of::<GuidanceCommand>()),
         (8288, 8)
     );
-    // 32 + 3·8 + 8
+    // 32 + 3·8 + 8 + 8
     assert_eq!(
         (size_of::<TorqueCommand>(), align_of::<TorqueCommand>()),
-        (64, 8)
+        (72, 8)
     );
     // 32 + 4·3·8 + 8 + 4 + 1 + 3
     assert_eq!(
@@ -48,8 +48,10 @@ fn layout_offsets_match_hand_computed_c_layout() {
     assert_eq!(offset_of!(Header, seq), 24);
     assert_eq!(offset_of!(PlantState, nav_polar), 32);
     assert_eq!(offset_of!(PlantState, dcm_body_eci), 136);
-    assert_eq!(offset_of!(PlantState, flags), 256);
-    assert_eq!(offset_of!(PlantState, thrust_on), 260);
+    assert_eq!(offset_of!(PlantState, events), 256);
+    assert_eq!(offset_of!(PlantState, flags), 264);
+    assert_eq!(offset_of!(PlantState, thrust_on), 268);
+    assert_eq!(offset_of!(TorqueCommand, events), 64);
     assert_eq!(offset_of!(GuidanceCommand, n_samples), 88);
     assert_eq!(offset_of!(GuidanceCommand, alpha_rad), 96);
     assert_eq!(

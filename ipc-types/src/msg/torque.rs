@@ -30,6 +30,9 @@ wire_struct! {
         /// [-] index j of the guidance command whose angles produced this torque (echo of
         /// `GuidanceCommand::interval_j`), for recording and stale-command detection.
         pub interval_j: u64,
+        /// [-] the scripted events active at this tick: a copy of `PlantState::events` of the
+        /// state answered (the wheels apply the wheel faults among them).
+        pub events: u64,
     }
 }
 
@@ -40,6 +43,7 @@ impl TorqueCommand {
             header: Header::new(3, 3.0, 0, 3),
             torque_b_nm: [0.01, -0.2, 0.05],
             interval_j: 0,
+            events: 0,
         }
     }
 }

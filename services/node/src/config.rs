@@ -94,6 +94,11 @@ impl RoleFile {
         self.hash
     }
 
+    /// Whether the file has a section `key`.
+    pub fn has_section(&self, key: &str) -> bool {
+        self.table.contains_key(key)
+    }
+
     /// Section `key` deserialized as `T` (the section must exist).
     pub fn section<T: DeserializeOwned>(&self, key: &str) -> Result<T, NodeError> {
         let value = self.table.get(key).ok_or_else(|| NodeError::Config {

@@ -65,6 +65,7 @@ fn torque(tick: u64, seq: u64, x: f64) -> TorqueCommand {
         header: Header::new(tick, tick as f64, 0, seq),
         torque_b_nm: [x, 0.0, 0.0],
         interval_j: 0,
+        events: 0,
     }
 }
 

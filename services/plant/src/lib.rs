@@ -195,6 +195,9 @@ pub enum ThrustPointing {
     },
 }
 
+/// [-] largest thrust-level factor [`Plant::set_throttle`] accepts.
+pub const THROTTLE_MAX: f64 = 2.0;
+
 /// Largest `|R Rᵀ − I|` entry accepted for an initial attitude.
 pub const ORTHONORMAL_TOL: f64 = 1e-9;
 
@@ -204,6 +207,8 @@ pub struct Plant {
     model: Model,
     state: PlantState,
     thrust_on: bool,
+    /// [-] thrust-level factor (1: the configured thrust; scripted events change it).
+    throttle: f64,
     pointing: ThrustPointing,
     xi_unwrapped_rad: f64,
     /// Mass anchor: time and mass at the last thrust switch-on (or construction), and the
@@ -224,6 +229,8 @@ pub struct PlantSnapshot {
     pub state: PlantState,
     /// Thrust on.
     pub thrust_on: bool,
+    /// [-] thrust-level factor ([`Plant::set_throttle`]).
+    pub throttle: f64,
     /// Thrust pointing mode.
     pub pointing: ThrustPointing,
     /// (rad) the unwrapped longitude ξ of the state.
@@ -255,6 +262,7 @@ impl Plant {
             model,
             state: initial,
             thrust_on: true,
+            throttle: 1.0,
             pointing: ThrustPointing::BodyX,
             xi_unwrapped_rad: xi,
             mass_anchor_t_s: initial.t_s,
@@ -281,6 +289,13 @@ impl Plant {
         }
         p.set_thrust_pointing(ckpt.pointing)?;
         p.thrust_on = ckpt.thrust_on;
+        if !(ckpt.throttle.is_finite() && (0.0..=THROTTLE_MAX).contains(&ckpt.throttle)) {
+            return Err(PlantError::InvalidState {
+                field: "throttle",
+                reason: "not finite or outside [0, 2]",
+            });
+        }
+        p.throttle = ckpt.throttle;
         p.xi_unwrapped_rad = ckpt.xi_unwrapped_rad;
         p.set_longitude_reference(ckpt.xi_unwrapped_rad);
         p.mass_anchor_t_s = ckpt.mass_anchor_t_s;
@@ -294,6 +309,7 @@ impl Plant {
         PlantSnapshot {
             state: self.state,
             thrust_on: self.thrust_on,
+            throttle: self.throttle,
             pointing: self.pointing,
             xi_unwrapped_rad: self.xi_unwrapped_rad,
             mass_anchor_t_s: self.mass_anchor_t_s,
@@ -345,6 +361,7 @@ impl Plant {
             torque_b_nm,
             h_wheel_b_nms,
             thrust_on: self.thrust_on,
+            throttle: self.throttle,
             pointing_local: pointing,
             mass_on_kg: self.mass_anchor_kg,
             p_on_m_s: self.mass_anchor_p_m_s,
@@ -395,6 +412,30 @@ impl Plant {
             self.mass_anchor_p_m_s = self.model.thrust_profile(self.state.t_s).1;
         }
         self.thrust_on = on;
+    }
+
+    /// Sets the thrust-level factor `k` in [0, 2] (1 at construction): the thrust
+    /// acceleration is `k n0ᵖ m̃0/m` and the mass flow `k` times the nominal, from the next
+    /// step; re-anchors the closed-form mass at the current time and mass, as a switch-on
+    /// does. A factor outside [0, 2] or not finite is refused.
+    pub fn set_throttle(&mut self, k: f64) -> Result<(), PlantError> {
+        if !(k.is_finite() && (0.0..=THROTTLE_MAX).contains(&k)) {
+            return Err(PlantError::NonFiniteInput {
+                input: "throttle (finite, in [0, 2])",
+            });
+        }
+        if k.to_bits() != self.throttle.to_bits() {
+            self.mass_anchor_t_s = self.state.t_s;
+            self.mass_anchor_kg = self.state.mass_kg;
+            self.mass_anchor_p_m_s = self.model.thrust_profile(self.state.t_s).1;
+            self.throttle = k;
+        }
+        Ok(())
+    }
+
+    /// [-] the thrust-level factor.
+    pub fn throttle(&self) -> f64 {
+        self.throttle
     }
 
     /// Thrust pointing mode ([`ThrustPointing::BodyX`] at construction), held from the
@@ -450,7 +491,7 @@ impl Plant {
             omega_b_rad_s: s.omega_b_rad_s,
             inertia_kg_m2: self.model.inertia.at(s.t_s),
             thrust_accel_m_s2: if self.thrust_on {
-                self.thrust_accel_m_s2(s.t_s, s.mass_kg)
+                self.throttle * self.thrust_accel_m_s2(s.t_s, s.mass_kg)
             } else {
                 0.0
             },
@@ -572,6 +613,8 @@ struct Inputs {
     torque_b_nm: [f64; 3],
     h_wheel_b_nms: [f64; 3],
     thrust_on: bool,
+    /// [-] thrust-level factor.
+    throttle: f64,
     /// Thrust direction in `(r̂, t̂, n̂)` for ideal pointing, `None` for body x̂.
     pointing_local: Option<[f64; 3]>,
     /// (kg) mass at the anchor of the closed-form mass.
@@ -703,7 +746,8 @@ impl Model {
     #[inline]
     fn mass_kg(&self, env: &Env, u: &Inputs, coasting_kg: f64) -> f64 {
         if u.thrust_on {
-            u.mass_on_kg - self.ref_mass_kg / self.exhaust_m_s * (env.p_m_s - u.p_on_m_s)
+            u.mass_on_kg
+                - u.throttle * self.ref_mass_kg / self.exhaust_m_s * (env.p_m_s - u.p_on_m_s)
         } else {
             coasting_kg
         }
@@ -794,7 +838,7 @@ impl Model {
                 }
             };
             // Mass at this stage in closed form (see `Plant::step`).
-            let at = env.n0p_m_s2 * self.ref_mass_kg / self.mass_kg(env, u, x[IM]);
+            let at = u.throttle * env.n0p_m_s2 * self.ref_mass_kg / self.mass_kg(env, u, x[IM]);
             a[0] += at * dir[0];
             a[1] += at * dir[1];
             a[2] += at * dir[2];
@@ -918,6 +962,7 @@ mod rk4_tests {
                     uniform(&mut s, -5.0, 5.0),
                 ],
                 thrust_on: k % 4 != 0,
+                throttle: 1.0,
                 pointing_local: (k % 2 == 0).then(|| {
                     let (a, b) = (uniform(&mut s, -3.0, 3.0), uniform(&mut s, -1.5, 1.5));
                     [b.cos() * a.sin(), b.cos() * a.cos(), b.sin()]

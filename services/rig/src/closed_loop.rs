@@ -102,6 +102,9 @@ pub fn sections(sc: &Scenario, tables: &GuidanceTables, run_dir: &Path) -> Secti
         },
         attitude: sc.attitude,
         wheels: sc.wheels,
+        events: roles::sections::EventsSection {
+            list: sc.event.clone(),
+        },
     }
 }
 

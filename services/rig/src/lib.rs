@@ -15,6 +15,8 @@ pub mod run;
 pub mod scenario;
 pub mod serial_rig;
 pub mod soak;
+pub mod suite;
+pub mod verdict;
 
 /// An error that is the user's input (exit status 2), as opposed to a failure (1).
 #[derive(Debug, thiserror::Error)]

@@ -1,6 +1,8 @@
 //! `rig`: the command line of the HIL rig.
 //!
 //! - `rig nominal [--scenario FILE] [--json]`: compute or load the guidance tables.
+//! - `rig test PATH… [--junit FILE] [--json] [--jobs N] [--quick]`: scripted scenarios
+//!   with checks, judged (`rig::suite`).
 //! - `rig check-neighboring [--scenario FILE] [--json]`: the neighboring-optimal law against
 //!   re-solved optimal paths and the linear neighboring extremal.
 //!
@@ -73,6 +75,9 @@ enum Command {
     /// Real-time soak: the four processes paced for a fixed wall time, the timing table, and
     /// with --baseline cyclictest at the same rate and priority, as ratios.
     Soak(rig::soak::SoakCli),
+    /// Run the scenarios that have [[check]] entries and judge them: a table, JUnit XML,
+    /// JSON; exit status 0 only when every check passes.
+    Test(rig::suite::TestCli),
     /// Monte Carlo campaign of a scenario's [dispersions] (Table 1, MC row), or `merge`.
     Mc(rig::mc::McCli),
     /// Table 1 report, CSV and plots of a run or campaign folder, from its recorded files.
@@ -121,6 +126,7 @@ fn main() -> ExitCode {
             force,
         } => nominal::run(scenario.as_deref(), &cache, *json, *force),
         Command::Mc(a) => rig::mc::main(a, &cache),
+        Command::Test(a) => rig::suite::main(a, &cache),
         Command::Soak(a) => rig::soak::main(a, &cache),
         Command::Report(a) => rig::report::main(a, &cache),
         Command::BenchIpc(a) => rig::bench_ipc::main(a, &cache),

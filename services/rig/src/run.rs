@@ -25,6 +25,7 @@ use roles::record;
 pub struct FolderSink {
     records: BufWriter<File>,
     guidance: BufWriter<File>,
+    events: BufWriter<File>,
     dir: PathBuf,
     row: String,
 }
@@ -48,9 +49,13 @@ impl FolderSink {
         writeln!(records, "{}", record::RECORDS_HEADER)?;
         let mut guidance = open("guidance.csv")?;
         writeln!(guidance, "{}", record::GUIDANCE_HEADER)?;
+        let mut events = open("events.csv")?;
+        writeln!(events, "{}", roles::events::EVENTS_HEADER)?;
+        events.flush()?;
         Ok(Self {
             records,
             guidance,
+            events,
             dir: dir.to_path_buf(),
             row: String::with_capacity(512),
         })
@@ -60,6 +65,7 @@ impl FolderSink {
     pub fn finish(mut self, result: &RunResult) -> anyhow::Result<()> {
         self.records.flush()?;
         self.guidance.flush()?;
+        self.events.flush()?;
         let p = self.dir.join("result.json");
         fs::write(&p, serde_json::to_string_pretty(result)?)
             .with_context(|| format!("{}", p.display()))?;
@@ -72,6 +78,18 @@ impl Sink for FolderSink {
         self.row.clear();
         record::record_row(&mut self.row, r);
         self.records.write_all(self.row.as_bytes())?;
+        Ok(())
+    }
+
+    fn event(
+        &mut self,
+        tr: &roles::events::Transition,
+        e: &roles::events::Event,
+    ) -> anyhow::Result<()> {
+        self.row.clear();
+        roles::events::event_row(&mut self.row, &(*tr, e));
+        self.events.write_all(self.row.as_bytes())?;
+        self.events.flush()?;
         Ok(())
     }
 

@@ -63,6 +63,16 @@ pub struct Scenario {
     /// mlockall. See `node::realtime::RealtimeConfig` for every default and
     /// `RealtimeConfig::validate` for the ranges.
     pub realtime: node::realtime::RealtimeConfig,
+    /// Scripted events (`[[event]]`, see `roles::events`): what happens during the run, when.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub event: Vec<roles::events::EventSpec>,
+    /// Checks with verdicts (`[[check]]`, see `crate::verdict`), judged after the run by
+    /// `rig test` and `rig run`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub check: Vec<crate::verdict::CheckSpec>,
+    /// How `rig test` runs this scenario as a test case (`[test]`).
+    #[serde(skip_serializing_if = "crate::verdict::TestConfig::is_default")]
+    pub test: crate::verdict::TestConfig,
     /// Which values were not in the file and follow another section (not serialised; the
     /// resolved file spells the values out and says where they came from).
     #[serde(skip)]
@@ -364,6 +374,18 @@ impl Scenario {
         self.run.validate().map_err(ctx("run"))?;
         self.dispersions.validate().map_err(ctx("dispersions"))?;
         self.realtime.validate().map_err(Refusal::Line)?;
+        let timeline =
+            roles::events::Timeline::new(&self.event).map_err(|e| Refusal::Line(e.to_string()))?;
+        if !timeline.is_empty() && self.run.checkpoint_at_tau > 0.0 {
+            return Err(Refusal::Line(format!(
+                "[run] checkpoint_at_tau = {}: a run with [[event]] entries cannot write a checkpoint (the events' state is not in it); set it to 0",
+                self.run.checkpoint_at_tau
+            )));
+        }
+        for (i, c) in self.check.iter().enumerate() {
+            c.validate()
+                .map_err(|e| Refusal::Line(format!("[[check]] #{} ({}): {e}", i + 1, c.what)))?;
+        }
         // The guidance samples at ticks: an interval shorter than a tick would fall behind.
         let dt = self.run.control_period_s;
         Range::closed(dt, 864_000.0)

@@ -23,25 +23,31 @@ pub fn input_of(s: &PlantState) -> AttitudeInput {
 /// The attitude role.
 pub struct AttitudeRole {
     controller: Controller,
+    timeline: crate::events::Timeline,
 }
 
 impl AttitudeRole {
     /// The role at the start, or restored from `snapshot`.
     pub fn new(
         cfg: AttitudeConfig,
+        timeline: crate::events::Timeline,
         snapshot: Option<&ControllerSnapshot>,
     ) -> Result<Self, NodeError> {
         let mut controller = Controller::new(cfg).map_err(crate::model_err)?;
         if let Some(s) = snapshot {
             controller.restore(s);
         }
-        Ok(Self { controller })
+        Ok(Self {
+            controller,
+            timeline,
+        })
     }
 
     /// The role of the `attitude` process.
     pub fn from_role_file(file: &RoleFile) -> Result<Self, NodeError> {
         let snap = node::segment::part::<ControllerSnapshot>(file, "attitude")?;
-        Self::new(file.section("attitude")?, snap.as_ref())
+        let timeline = crate::sections::timeline_of(file)?;
+        Self::new(file.section("attitude")?, timeline, snap.as_ref())
     }
 
     /// Saves the controller (for a checkpoint).
@@ -65,6 +71,7 @@ impl Role for AttitudeRole {
         cmd: Option<&GuidanceCommand>,
         out: &mut TorqueCommand,
     ) -> Result<bool, NodeError> {
+        crate::events::kill_if_scripted(&self.timeline, s.events, Self::ID);
         let c = cmd.ok_or_else(|| {
             NodeError::Protocol(format!("no guidance command in force at tick {}", t.tick))
         })?;
@@ -72,6 +79,7 @@ impl Role for AttitudeRole {
         let y = self.controller.step(&input_of(s), alpha_c, beta_c);
         out.torque_b_nm = [y.torque_b_nm.x, y.torque_b_nm.y, y.torque_b_nm.z];
         out.interval_j = c.interval_j;
+        out.events = s.events;
         Ok(true)
     }
 }

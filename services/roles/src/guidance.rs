@@ -18,6 +18,7 @@ use crate::sections::GuidanceSection;
 /// The guidance role.
 pub struct GuidanceRole {
     g: OnlineGuidance,
+    timeline: crate::events::Timeline,
     update: Option<UpdateInfo>,
     log: Option<RowFile>,
 }
@@ -34,6 +35,7 @@ impl GuidanceRole {
     pub fn new(
         tables: Arc<GuidanceTables>,
         sec: &GuidanceSection,
+        timeline: crate::events::Timeline,
         snapshot: Option<GuidanceSnapshot>,
     ) -> Result<Self, NodeError> {
         let g = match snapshot {
@@ -43,6 +45,7 @@ impl GuidanceRole {
         };
         Ok(Self {
             g,
+            timeline,
             update: None,
             log: None,
         })
@@ -66,7 +69,8 @@ impl GuidanceRole {
             );
         }
         let snap = node::segment::part::<GuidanceSnapshot>(file, "guidance")?;
-        let mut r = Self::new(Arc::new(t), &sec, snap)?;
+        let timeline = crate::sections::timeline_of(file)?;
+        let mut r = Self::new(Arc::new(t), &sec, timeline, snap)?;
         r.log = Some(RowFile::append(&run.run_dir.join("guidance.csv"))?);
         Ok(r)
     }
@@ -103,6 +107,7 @@ impl Role for GuidanceRole {
         _cmd: Option<&GuidanceCommand>,
         out: &mut GuidanceCommand,
     ) -> Result<bool, NodeError> {
+        crate::events::kill_if_scripted(&self.timeline, s.events, Self::ID);
         let info = self
             .g
             .poll(t.t_s, &s.nav_polar, s.mass_kg, out)

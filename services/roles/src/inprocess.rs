@@ -38,8 +38,8 @@ use crate::sections::Sections;
 use crate::wheels::WheelsRole;
 
 /// Version of [`LoopCheckpoint`]'s layout. 2: the run's [`CheckpointBasis`], and the
-/// file ends with a checksum.
-pub const CHECKPOINT_VERSION: u32 = 2;
+/// file ends with a checksum. 3: the plant's thrust-level factor.
+pub const CHECKPOINT_VERSION: u32 = 3;
 
 /// A checkpoint that cannot be used: unreadable, damaged (its checksum), of another layout,
 /// or written by a run the scenario does not continue (naming what differs, with both
@@ -278,6 +278,13 @@ impl InProcess {
         c: Option<&LoopCheckpoint>,
     ) -> anyhow::Result<Self> {
         let tables_key = guidance::tables::cache_key(&tables.params, &tables.options);
+        let timeline = crate::events::Timeline::new(&s.events.list)?;
+        if timeline.kills_a_role() {
+            anyhow::bail!("a role_kill event needs the processes (run without --inprocess)");
+        }
+        if c.is_some() && !timeline.is_empty() {
+            anyhow::bail!("a run with scripted events cannot continue from a checkpoint (the events' state is not in it)");
+        }
         let wheels = match c {
             Some(c) => Wheels::restore(&s.wheels, &c.wheels).context("wheels checkpoint")?,
             None => Wheels::new(&s.wheels).context("wheels")?,
@@ -287,12 +294,18 @@ impl InProcess {
             None => GuidanceCommand::ZERO,
         };
         Ok(Self {
-            plant: PlantRole::new(&s.plant, &s.run, c.map(|c| &c.plant)).context("plant")?,
-            guidance: GuidanceRole::new(tables, &s.guidance, c.map(|c| c.guidance))
-                .context("guidance")?,
-            attitude: AttitudeRole::new(s.attitude, c.map(|c| &c.controller))
+            plant: PlantRole::new(&s.plant, &s.run, timeline.clone(), c.map(|c| &c.plant))
+                .context("plant")?,
+            guidance: GuidanceRole::new(
+                tables,
+                &s.guidance,
+                timeline.clone(),
+                c.map(|c| c.guidance),
+            )
+            .context("guidance")?,
+            attitude: AttitudeRole::new(s.attitude, timeline.clone(), c.map(|c| &c.controller))
                 .context("attitude")?,
-            wheels: WheelsRole::new(wheels),
+            wheels: WheelsRole::new(wheels, timeline),
             cmd: Box::new(cmd),
             tick: c.map_or(0, |c| c.tick),
             tick_end: node::lockstep::tick_end(s.run.stop_t_s, s.run.control_period_s),
@@ -346,6 +359,9 @@ impl InProcess {
             self.plant
                 .lead(&Tick::new(k, t, self.dt, self.tick_end, None), &mut state)?;
             stamp(&mut state.header, &mut seq);
+            for (tr, e) in self.plant.take_transitions() {
+                sink.event(&tr, e)?;
+            }
             let free = Tick::new(k, t, self.dt, self.tick_end, None);
             if self.guidance.step(&free, &state, None, &mut next_cmd)? {
                 *self.cmd = next_cmd;
@@ -428,7 +444,7 @@ mod tests {
         v1.extend_from_slice(&[0; 64]);
         let e = LoopCheckpoint::from_bytes(&v1).unwrap_err();
         assert!(
-            e.starts_with("layout version 1 (this build reads 2)"),
+            e.starts_with("layout version 1 (this build reads 3)"),
             "{e}"
         );
         // The right version, a body, and a checksum that is not the body's.

@@ -17,6 +17,7 @@
 #![deny(missing_docs)]
 
 pub mod attitude;
+pub mod events;
 pub mod guidance;
 pub mod inprocess;
 pub mod plant;

@@ -19,6 +19,7 @@ use node::role::{CommandUse, Role, RunEnd, Tick};
 use node::{NodeError, RoleFile, RunSection};
 use plant::{Navigation, Plant, PlantSnapshot};
 
+use crate::events::{event_row, At, EventEngine, Timeline, Transition};
 use crate::record::{record_row, RowFile, TickRecord};
 use crate::result::{RunFigures, RunResult};
 use crate::sections::PlantSection;
@@ -43,7 +44,17 @@ pub struct PlantRole {
     r_geo_m: f64,
     max_torque: [f64; 3],
     max_err_1h: f64,
+    max_h_w: [f64; 3],
     intervals: u64,
+    /// The window of the command in force (t_start, t_end, τ_start, τ_end), for the τ of
+    /// event conditions.
+    window: [f64; 4],
+    events: EventEngine,
+    /// \[m, m/s\] |published − truth| position and velocity of the tick (nav errors).
+    nav_err: [f64; 2],
+    /// In process: this tick's event transitions, for the driver's sink (taken).
+    transitions: Vec<Transition>,
+    events_log: Option<RowFile>,
     record: Option<TickRecord>,
     records: Option<RowFile>,
     result_path: Option<std::path::PathBuf>,
@@ -55,6 +66,7 @@ impl PlantRole {
     pub fn new(
         sec: &PlantSection,
         run: &RunSection,
+        timeline: Timeline,
         snapshot: Option<&PlantSnapshot>,
     ) -> Result<Self, NodeError> {
         let plant = match snapshot {
@@ -70,7 +82,13 @@ impl PlantRole {
             r_geo_m: run.r_geo_m,
             max_torque: [0.0; 3],
             max_err_1h: 0.0,
+            max_h_w: [0.0; 3],
             intervals: 0,
+            window: [0.0; 4],
+            transitions: Vec::with_capacity(2 * timeline.events.len()),
+            events: EventEngine::new(timeline),
+            nav_err: [0.0; 2],
+            events_log: None,
             record: None,
             records: None,
             result_path: None,
@@ -83,8 +101,10 @@ impl PlantRole {
     pub fn from_role_file(file: &RoleFile, run: &RunSection) -> Result<Self, NodeError> {
         let sec: PlantSection = file.section("plant")?;
         let snap = node::segment::part::<PlantSnapshot>(file, "plant")?;
-        let mut r = Self::new(&sec, run, snap.as_ref())?;
+        let timeline = crate::sections::timeline_of(file)?;
+        let mut r = Self::new(&sec, run, timeline, snap.as_ref())?;
         r.records = Some(RowFile::append(&run.run_dir.join("records.csv"))?);
+        r.events_log = Some(RowFile::append(&run.run_dir.join("events.csv"))?);
         r.result_path = Some(run.run_dir.join("result.json"));
         Ok(r)
     }
@@ -99,6 +119,16 @@ impl PlantRole {
         self.record.take()
     }
 
+    /// The event transitions of the last tick (in process; taken), each with its event.
+    pub fn take_transitions(
+        &mut self,
+    ) -> impl Iterator<Item = (Transition, &crate::events::Event)> {
+        let tl = self.events.timeline();
+        self.transitions
+            .drain(..)
+            .map(move |t| (t, &tl.events[t.index]))
+    }
+
     /// The result, once [`Role::finish`] ran.
     pub fn result(&self) -> Option<&RunResult> {
         self.result.as_ref()
@@ -107,6 +137,76 @@ impl PlantRole {
     /// Saves the model (for a checkpoint).
     pub fn save(&self) -> PlantSnapshot {
         self.plant.save()
+    }
+}
+
+impl PlantRole {
+    /// The events' phases at tick `t` (the truth state, the τ of the command in force), the
+    /// rows of their transitions, and the plant's own actions (thrust on/off and level).
+    fn apply_events(&mut self, t: &Tick) -> Result<(), NodeError> {
+        let [t0, t1, tau0, tau1] = self.window;
+        let tau = if t1 > t0 {
+            (tau0 + (tau1 - tau0) * ((t.t_s - t0) / (t1 - t0)).clamp(0.0, 1.0)).clamp(0.0, 1.0)
+        } else {
+            tau0
+        };
+        let nav = self.plant.navigation();
+        let at = At {
+            tick: t.tick,
+            t_s: t.t_s,
+            polar: nav.polar,
+            mass_kg: nav.mass_kg,
+            tau,
+        };
+        self.events.advance(&at);
+        let trs = self.events.transitions();
+        if trs.is_empty() {
+            return Ok(());
+        }
+        let tl = self.events.timeline();
+        for tr in trs {
+            let e = &tl.events[tr.index];
+            tracing::info!(
+                "plant: event {} ({}) {} at tick {} (t = {} s)",
+                tr.index,
+                e.name,
+                if tr.started { "starts" } else { "ends" },
+                tr.tick,
+                tr.t_s
+            );
+            match self.events_log.as_mut() {
+                Some(f) => f.write(event_row, &(*tr, e))?,
+                None => self.transitions.push(*tr),
+            }
+        }
+        let (on, k) = self.events.thrust();
+        if on != self.plant.thrust_on() {
+            self.plant.set_thrust(on);
+        }
+        self.plant.set_throttle(k).map_err(crate::model_err)
+    }
+
+    /// Adds the active navigation errors to the published state (ECI position and
+    /// velocity, then the polar state from them, ξ on the truth's branch); keeps the size
+    /// of the error for the record.
+    fn corrupt_navigation(&mut self, out: &mut WireState) {
+        let (xi, phi) = (self.nav.polar[1], self.nav.polar[2]);
+        if !self
+            .events
+            .corrupt_navigation(xi, phi, &mut out.r_eci_m, &mut out.v_eci_m_s)
+        {
+            return;
+        }
+        let r = nalgebra::Vector3::from(out.r_eci_m);
+        let v = nalgebra::Vector3::from(out.v_eci_m_s);
+        out.nav_polar = frames::cartesian_to_polar(&r, &v, xi);
+        let d = |a: &[f64; 3], b: &[f64; 3]| {
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        };
+        self.nav_err = [
+            d(&out.r_eci_m, &self.nav.r_eci_m),
+            d(&out.v_eci_m_s, &self.nav.v_eci_m_s),
+        ];
     }
 }
 
@@ -137,8 +237,17 @@ impl Role for PlantRole {
     type Output = WireState;
 
     fn lead(&mut self, t: &Tick, out: &mut WireState) -> Result<(), NodeError> {
+        if !self.events.timeline().is_empty() {
+            self.apply_events(t)?;
+        }
         self.nav = self.plant.navigation();
         wire_state(&self.nav, out);
+        out.events = self.events.mask();
+        crate::events::kill_if_scripted(self.events.timeline(), out.events, Self::ID);
+        self.nav_err = [0.0; 2];
+        if out.events != 0 {
+            self.corrupt_navigation(out);
+        }
         let mut flags = 0;
         if t.last {
             flags |= plant_flags::FINAL_TICK;
@@ -161,9 +270,13 @@ impl Role for PlantRole {
         let (alpha_c, beta_c) = cmd.map_or((0.0, 0.0), |c| c.angles_at(ts));
         if let Some(c) = cmd {
             self.intervals = c.interval_j + 1;
+            self.window = [c.t_start_s, c.t_end_s, c.tau_start, c.tau_end];
         }
         for (m, tq) in self.max_torque.iter_mut().zip(w.torque_b_nm) {
             *m = m.max(tq.abs());
+        }
+        for (m, h) in self.max_h_w.iter_mut().zip(w.wheel_momentum_nms) {
+            *m = m.max(h.abs());
         }
         let nav = &self.nav;
         let recorded = t.tick.is_multiple_of(self.record_every);
@@ -189,6 +302,10 @@ impl Role for PlantRole {
                     pointing_err_rad: err,
                     torque_b_nm: w.torque_b_nm,
                     n0p_m_s2: self.plant.n0p_m_s2(ts),
+                    events: self.events.mask(),
+                    nav_err_m: self.nav_err[0],
+                    nav_err_m_s: self.nav_err[1],
+                    wheel_momentum_nms: w.wheel_momentum_nms,
                 };
                 match self.records.as_mut() {
                     Some(f) => f.write(record_row, &rec)?,
@@ -218,6 +335,7 @@ impl Role for PlantRole {
             reached_tau1: end.reached_cutoff,
             max_torque_nm: self.max_torque,
             max_pointing_err_rad_after_1h: self.max_err_1h,
+            max_wheel_momentum_nms: self.max_h_w,
         };
         let result = RunResult::of(&nav, self.mu_m3_s2, self.r_geo_m, &figures)
             .ok_or_else(|| NodeError::Model(format!("non-finite final state {:?}", nav.polar)))?;

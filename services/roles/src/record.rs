@@ -4,6 +4,7 @@
 //! |---|---|---|
 //! | `records.csv` | [`RECORDS_HEADER`] | [`record_row`]: one decimated tick ([`TickRecord`]) |
 //! | `guidance.csv` | [`GUIDANCE_HEADER`] | [`guidance_row`]: one guidance update ([`UpdateInfo`]) |
+//! | `events.csv` | [`crate::events::EVENTS_HEADER`] | [`crate::events::event_row`]: a scripted event started or ended |
 //!
 //! In a process, the plant and guidance roles append each row to their file with one
 //! `write` ([`RowFile`]), so a row once written survives any later fault. In process, the
@@ -19,7 +20,7 @@ use node::NodeError;
 use plant::Navigation;
 
 /// Header line of `records.csv` (without the newline).
-pub const RECORDS_HEADER: &str = "t_s,r_m,xi_rad,phi_rad,vr_m_s,vt_m_s,vn_m_s,mass_kg,alpha_c_rad,beta_c_rad,alpha_a_rad,beta_a_rad,pointing_err_rad,mx_nm,my_nm,mz_nm,wx_rad_s,wy_rad_s,wz_rad_s,n0p_m_s2";
+pub const RECORDS_HEADER: &str = "t_s,r_m,xi_rad,phi_rad,vr_m_s,vt_m_s,vn_m_s,mass_kg,alpha_c_rad,beta_c_rad,alpha_a_rad,beta_a_rad,pointing_err_rad,mx_nm,my_nm,mz_nm,wx_rad_s,wy_rad_s,wz_rad_s,n0p_m_s2,hx_nms,hy_nms,hz_nms,events,nav_err_m,nav_err_m_s";
 
 /// Header line of `guidance.csv` (without the newline).
 pub const GUIDANCE_HEADER: &str =
@@ -46,6 +47,14 @@ pub struct TickRecord {
     pub torque_b_nm: [f64; 3],
     /// \[m/s²\] perturbed thrust acceleration parameter n0ᵖ (eq. 54).
     pub n0p_m_s2: f64,
+    /// \[N m s\] wheel momenta, body axes (0 for the ideal wheels).
+    pub wheel_momentum_nms: [f64; 3],
+    /// [-] bit set of the scripted events active at the tick (`roles::events`).
+    pub events: u64,
+    /// \[m\] |published − truth| ECI position (0 without a navigation error).
+    pub nav_err_m: f64,
+    /// \[m/s\] |published − truth| ECI velocity.
+    pub nav_err_m_s: f64,
 }
 
 /// Appends the `records.csv` row of `r` (with its newline) to `out`.
@@ -54,7 +63,7 @@ pub fn record_row(out: &mut String, r: &TickRecord) {
     let w = &r.nav.omega_b_rad_s;
     let _ = writeln!(
         out,
-        "{},{},{},{:e},{:e},{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
+        "{},{},{},{:e},{:e},{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{:e},{:e}",
         r.t_s,
         x[0],
         x[1],
@@ -74,7 +83,13 @@ pub fn record_row(out: &mut String, r: &TickRecord) {
         w[0],
         w[1],
         w[2],
-        r.n0p_m_s2
+        r.n0p_m_s2,
+        r.wheel_momentum_nms[0],
+        r.wheel_momentum_nms[1],
+        r.wheel_momentum_nms[2],
+        r.events,
+        r.nav_err_m,
+        r.nav_err_m_s
     );
 }
 
@@ -106,6 +121,14 @@ pub trait Sink {
     fn tick(&mut self, r: &TickRecord) -> anyhow::Result<()>;
     /// A guidance update.
     fn interval(&mut self, info: &UpdateInfo) -> anyhow::Result<()>;
+    /// A scripted event started or ended (default: dropped).
+    fn event(
+        &mut self,
+        _tr: &crate::events::Transition,
+        _e: &crate::events::Event,
+    ) -> anyhow::Result<()> {
+        Ok(())
+    }
     /// The run's checkpoint at `checkpoint_at_tau` (default: dropped).
     fn checkpoint(&mut self, _c: &crate::LoopCheckpoint) -> anyhow::Result<()> {
         Ok(())

@@ -29,6 +29,9 @@ pub struct RunResult {
     pub max_torque_nm: [f64; 3],
     /// \[deg\] largest principal angle between R and R_c after the first hour.
     pub max_pointing_err_deg_after_1h: f64,
+    /// \[N m s\] largest |wheel momentum| per body axis (0 for the ideal wheels).
+    #[serde(default)]
+    pub max_wheel_momentum_nms: [f64; 3],
     /// \[kg\] final mass.
     pub mass_final_kg: f64,
     /// Final polar state \[m, rad, rad, m/s, m/s, m/s\].
@@ -50,6 +53,8 @@ pub struct RunFigures {
     pub max_torque_nm: [f64; 3],
     /// \[rad\] largest pointing error after the first hour.
     pub max_pointing_err_rad_after_1h: f64,
+    /// \[N m s\] largest |wheel momentum| per axis.
+    pub max_wheel_momentum_nms: [f64; 3],
 }
 
 impl RunResult {
@@ -86,6 +91,7 @@ impl RunResult {
             reached_tau1: f.reached_tau1,
             max_torque_nm: f.max_torque_nm,
             max_pointing_err_deg_after_1h: f.max_pointing_err_rad_after_1h.to_degrees(),
+            max_wheel_momentum_nms: f.max_wheel_momentum_nms,
             mass_final_kg: nav.mass_kg,
             final_polar: x,
         })

@@ -27,6 +27,33 @@ pub struct GuidanceSection {
     pub online: guidance::online::OnlineConfig,
 }
 
+/// `[events]`: the scenario's `[[event]]` entries, read by every role (each applies the
+/// actions that are its own; see [`crate::events`]). Absent from the role file: none.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EventsSection {
+    /// The events, in file order.
+    #[serde(default)]
+    pub list: Vec<crate::events::EventSpec>,
+}
+
+impl EventsSection {
+    /// True without events (the role file then has no `[events]`).
+    pub fn is_empty(&self) -> bool {
+        self.list.is_empty()
+    }
+}
+
+/// The checked timeline of a role file's `[events]` (none when the section is absent).
+pub fn timeline_of(file: &RoleFile) -> Result<crate::events::Timeline, NodeError> {
+    let sec: EventsSection = if file.has_section("events") {
+        file.section("events")?
+    } else {
+        EventsSection::default()
+    };
+    crate::events::Timeline::new(&sec.list).map_err(|e| NodeError::Model(e.to_string()))
+}
+
 /// Every role's section of one run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sections {
@@ -40,6 +67,8 @@ pub struct Sections {
     pub attitude: attitude::AttitudeConfig,
     /// `[wheels]`.
     pub wheels: wheels::WheelsConfig,
+    /// `[events]`.
+    pub events: EventsSection,
 }
 
 impl Sections {
@@ -51,6 +80,11 @@ impl Sections {
             guidance: file.section("guidance")?,
             attitude: file.section("attitude")?,
             wheels: file.section("wheels")?,
+            events: if file.has_section("events") {
+                file.section("events")?
+            } else {
+                EventsSection::default()
+            },
         })
     }
 }

@@ -9,6 +9,8 @@
 use ipc_types::{wheel_fault, GuidanceCommand, Topic, TorqueCommand, WheelTelemetry};
 use node::role::{CommandUse, Role, Tick};
 use node::NodeError;
+
+use crate::events::{Timeline, WheelFault};
 use wheels::{
     WheelModel, WheelOutput, FAULT_CRC, FAULT_DRIVER_OFFLINE, FAULT_NO_REPLY, FAULT_OVERSPEED,
     FAULT_STUCK,
@@ -36,15 +38,30 @@ pub fn wire_fault(bits: u32) -> u32 {
     out
 }
 
-/// The wheels role over a model `M`.
+/// The wheels role over a model `M`, with the scenario's scripted wheel faults
+/// ([`crate::events`]: `wheel_fault`, from the bits of `TorqueCommand::events`).
 pub struct WheelsRole<M: WheelModel> {
     model: M,
+    timeline: Timeline,
+    /// Per axis, the request of the last tick without a fault (what a wheel that stops
+    /// answering keeps applying).
+    last_request: [f64; 3],
+    /// Per axis, the speed \[rad/s\] and momentum \[N m s\] the telemetry showed before it
+    /// seized (a stuck wheel's frozen values).
+    last_out: ([f64; 3], [f64; 3]),
+    frozen: [Option<(f64, f64)>; 3],
 }
 
 impl<M: WheelModel> WheelsRole<M> {
-    /// The role over `model`.
-    pub fn new(model: M) -> Self {
-        Self { model }
+    /// The role over `model`, with the wheel faults of `timeline`.
+    pub fn new(model: M, timeline: Timeline) -> Self {
+        Self {
+            model,
+            timeline,
+            last_request: [0.0; 3],
+            last_out: ([0.0; 3], [0.0; 3]),
+            frozen: [None; 3],
+        }
     }
     /// The model.
     pub fn model(&self) -> &M {
@@ -67,7 +84,21 @@ impl<M: WheelModel> Role for WheelsRole<M> {
         _cmd: Option<&GuidanceCommand>,
         tm: &mut WheelTelemetry,
     ) -> Result<bool, NodeError> {
-        let w: WheelOutput = self.model.step(t.step_s.max(1e-9), q.torque_b_nm);
+        crate::events::kill_if_scripted(&self.timeline, q.events, Self::ID);
+        let faults = if q.events != 0 {
+            self.timeline.wheel_faults(q.events)
+        } else {
+            [None; 3]
+        };
+        let mut request = q.torque_b_nm;
+        for (a, f) in faults.iter().enumerate() {
+            match f {
+                None => self.last_request[a] = request[a],
+                Some(WheelFault::NoReply) => request[a] = self.last_request[a],
+                Some(WheelFault::Stuck) => request[a] = 0.0,
+            }
+        }
+        let w: WheelOutput = self.model.step(t.step_s.max(1e-9), request);
         tm.torque_b_nm = w.torque_b_nm;
         tm.wheel_speed_rad_s = w.wheel_speed_rad_s;
         tm.wheel_momentum_nms = w.wheel_momentum_nms;
@@ -75,6 +106,26 @@ impl<M: WheelModel> Role for WheelsRole<M> {
         tm.cmd_tick = t.tick;
         tm.fault = wire_fault(w.fault_bits);
         tm.saturated = w.saturated_mask & ipc_types::SATURATED_AXES_MASK;
+        for (a, f) in faults.iter().enumerate() {
+            match f {
+                Some(WheelFault::Stuck) => {
+                    // Seized at the speed it had: no torque on the body, momentum frozen.
+                    let (speed, h) =
+                        *self.frozen[a].get_or_insert((self.last_out.0[a], self.last_out.1[a]));
+                    tm.torque_b_nm[a] = 0.0;
+                    tm.friction_nm[a] = 0.0;
+                    tm.wheel_speed_rad_s[a] = speed;
+                    tm.wheel_momentum_nms[a] = h;
+                    tm.fault |= wheel_fault::STUCK;
+                }
+                Some(WheelFault::NoReply) => {
+                    self.frozen[a] = None;
+                    tm.fault |= wheel_fault::NO_REPLY;
+                }
+                None => self.frozen[a] = None,
+            }
+        }
+        self.last_out = (tm.wheel_speed_rad_s, tm.wheel_momentum_nms);
         Ok(true)
     }
 }

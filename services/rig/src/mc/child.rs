@@ -157,6 +157,7 @@ mod tests {
             reached_tau1: false,
             max_torque_nm: [0.1, 0.2, 0.3],
             max_pointing_err_deg_after_1h: 0.05,
+            max_wheel_momentum_nms: [0.0; 3],
             mass_final_kg: 1234.5,
             final_polar: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
         }

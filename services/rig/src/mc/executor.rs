@@ -102,6 +102,14 @@ impl Sink for CampaignSink {
     fn interval(&mut self, info: &UpdateInfo) -> anyhow::Result<()> {
         self.inner.interval(info)
     }
+
+    fn event(
+        &mut self,
+        tr: &roles::events::Transition,
+        e: &roles::events::Event,
+    ) -> anyhow::Result<()> {
+        self.inner.event(tr, e)
+    }
 }
 
 /// A unit of work: the GP run or run i.

@@ -231,6 +231,7 @@ mod tests {
             reached_tau1: true,
             max_torque_nm: [0.0; 3],
             max_pointing_err_deg_after_1h: 0.0,
+            max_wheel_momentum_nms: [0.0; 3],
             mass_final_kg: 0.0,
             final_polar: [0.0; 6],
         };

@@ -27,6 +27,12 @@ pub struct RoleFileOut {
     pub attitude: attitude::AttitudeConfig,
     /// Wheel model settings.
     pub wheels: wheels::WheelsConfig,
+    /// The scripted events (absent: none).
+    #[serde(
+        default,
+        skip_serializing_if = "roles::sections::EventsSection::is_empty"
+    )]
+    pub events: roles::sections::EventsSection,
     /// Real-time runs only: time scale and the scenario's `[realtime]` settings.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub realtime: Option<node::realtime::RealtimeSection>,
@@ -61,6 +67,9 @@ impl SegmentOut {
         roles: &RoleFileOut,
         tables: &guidance::tables::GuidanceTables,
     ) -> anyhow::Result<Self> {
+        if !roles.events.is_empty() {
+            bail!("a run with scripted events cannot continue from a checkpoint (the events' state is not in it)");
+        }
         let key = guidance::tables::cache_key(&tables.params, &tables.options);
         let basis = roles::CheckpointBasis {
             control_period_s: roles.run.control_period_s,
@@ -96,6 +105,7 @@ pub fn role_file(
         guidance: s.guidance,
         attitude: s.attitude,
         wheels: s.wheels,
+        events: s.events,
         realtime: (sc.run.mode == RunModeConfig::Realtime).then(|| {
             node::realtime::RealtimeSection {
                 time_scale: sc.run.time_scale,

@@ -61,7 +61,7 @@ fn main() -> std::process::ExitCode {
         |bus: &Bus, args, file, run| {
             let model = model_of(bus, args, file)?;
             let logged = FaultLog::new(model, run.run_dir.join(SERIAL_STATS_FILE));
-            Ok(WheelsRole::new(logged))
+            Ok(WheelsRole::new(logged, roles::sections::timeline_of(file)?))
         },
     )
 }
