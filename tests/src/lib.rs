@@ -166,9 +166,15 @@ pub fn assert_same_run(ip: &Path, ls: &Path) {
 /// As [`assert_same_run`] without the resolved scenario (segments resolve differently), plus
 /// the `extra` files byte for byte.
 pub fn assert_same_flight(ip: &Path, ls: &Path, extra: &[&str]) {
-    for f in ["records.csv", "guidance.csv"].iter().chain(extra) {
+    for f in ["records.csv", "guidance.csv", "events.csv"]
+        .iter()
+        .chain(extra)
+    {
         let (a, b) = (read(&ip.join(f)), read(&ls.join(f)));
-        assert!(a.lines().count() > 1, "{f} has no rows");
+        assert!(
+            a.lines().count() > 1 || *f == "events.csv",
+            "{f} has no rows"
+        );
         assert!(
             a == b,
             "{f} differs between {} and {}",

@@ -260,6 +260,10 @@ pub struct GuidanceSnapshot {
     pub mass_prev_kg: f64,
     /// [m/s²] latest thrust-acceleration estimate −c ṁ/m (0: none yet).
     pub accel_est_m_s2: f64,
+    /// δx the linear law predicts at the next sampling time (canonical, ξ entry 0): the end
+    /// of the last interval's integration of eqs. 26–28 (what [`OnlineGuidance::poll_open_loop`]
+    /// flies on).
+    pub dx_pred: [f64; 6],
 }
 
 /// The online guidance: tables plus the sampling state.
@@ -294,6 +298,7 @@ impl OnlineGuidance {
             mass_prev_t_s: -1.0,
             mass_prev_kg: 0.0,
             accel_est_m_s2: 0.0,
+            dx_pred: [0.0; 6],
         };
         Self {
             base: tables.clone(),
@@ -484,6 +489,27 @@ impl OnlineGuidance {
         self.update(t_s, x_si, mass_kg, cmd).map(Some)
     }
 
+    /// [`Self::poll`] without a measurement (guidance open loop, a scripted hold): at a due
+    /// sampling time the update flies on the state the linear law predicted for it at the
+    /// end of the previous interval, `x*(τ_k) + δx_pred`, with no re-plan and no mass
+    /// measurement; before the first update the prediction is the nominal (δx = 0).
+    pub fn poll_open_loop(
+        &mut self,
+        t_s: f64,
+        cmd: &mut GuidanceCommand,
+    ) -> Result<Option<UpdateInfo>, OnlineError> {
+        if self.state.finished || t_s < self.state.t_next_s {
+            return Ok(None);
+        }
+        let t = &*self.tables;
+        let mut x = t.nominal_at(self.state.tau_next).x;
+        for (xi, d) in x.iter_mut().zip(self.state.dx_pred) {
+            *xi += d;
+        }
+        let x_si = t.units.state_to_si(&[x[0], x[1], x[2], x[3], x[4], x[5]]);
+        self.update_with(t_s, &x_si, f64::NAN, cmd, false).map(Some)
+    }
+
     /// One sampling step at t_k = [`Self::next_sampling_s`] with the state measured at
     /// `t_s` (the tick at or after t_k): polar `x_si` = `[r m, ξ rad, φ rad, v_r, v_t,
     /// v_n m/s]` and `mass_kg` (for the thrust estimate; NaN: none); writes the command of
@@ -495,6 +521,18 @@ impl OnlineGuidance {
         mass_kg: f64,
         cmd: &mut GuidanceCommand,
     ) -> Result<UpdateInfo, OnlineError> {
+        self.update_with(t_s, x_si, mass_kg, cmd, true)
+    }
+
+    /// [`Self::update`], with re-plans allowed or not.
+    fn update_with(
+        &mut self,
+        t_s: f64,
+        x_si: &[f64; 6],
+        mass_kg: f64,
+        cmd: &mut GuidanceCommand,
+        may_replan: bool,
+    ) -> Result<UpdateInfo, OnlineError> {
         if self.state.finished {
             return Err(OnlineError::Finished);
         }
@@ -502,7 +540,7 @@ impl OnlineGuidance {
             return Err(OnlineError::BadState(format!("{x_si:?}")));
         }
         self.measure_mass(t_s, mass_kg);
-        let replanned = self.cfg.enabled && self.maybe_replan(x_si);
+        let replanned = may_replan && self.cfg.enabled && self.maybe_replan(x_si);
         let accel_est_m_s2 = self.state.accel_est_m_s2;
         let accel_plan_m_s2 = self.plan_accel_m_s2(self.state.t_next_s);
         let t = &*self.tables;
@@ -562,6 +600,7 @@ impl OnlineGuidance {
                 accel_est_m_s2,
                 accel_plan_m_s2,
             };
+            self.state.dx_pred = [0.0; 6];
             self.advance(t_end, t_end / tf_s, 0.0, last, tf_s);
             return Ok(info);
         }
@@ -667,7 +706,10 @@ impl OnlineGuidance {
             accel_est_m_s2,
             accel_plan_m_s2,
         };
-        // Step 8 bookkeeping: δμ at the end of the interval feeds the next one.
+        // Step 8 bookkeeping: δμ at the end of the interval feeds the next one, and δx
+        // there is the prediction an open-loop update flies on.
+        self.state.dx_pred.copy_from_slice(&y[0..6]);
+        self.state.dx_pred[1] = 0.0;
         self.advance(t_end, tau_next, y[12], last, t_end);
         Ok(info)
     }

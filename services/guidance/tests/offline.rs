@@ -349,3 +349,65 @@ fn zero_displacement_gives_zero_corrections() {
         assert_eq!(g.w.dot(&dx), 0.0);
     }
 }
+
+/// The prediction an open-loop update flies on (`OnlineGuidance::poll_open_loop`) is the
+/// linear law's δx at the next sampling time. Truth: the guidance's own model (eqs. 3–6)
+/// flown with the commanded angles over the interval, from a displaced start. The residual
+/// between the flown and the predicted displacement is of second order: halving the
+/// initial displacement divides it by about 4, and it is a small part of the displacement.
+#[test]
+fn open_loop_prediction_is_the_flown_displacement_to_second_order() {
+    use guidance::online::{OnlineConfig, OnlineGuidance};
+    use ipc_types::GuidanceCommand;
+    let t = paper();
+    let u = t.units;
+    let model = t.model();
+    let residual = |scale: f64| -> (f64, f64) {
+        let cfg = OnlineConfig {
+            replan: false,
+            ..OnlineConfig::default()
+        };
+        let mut g = OnlineGuidance::new(std::sync::Arc::new(t.clone()), cfg);
+        let mut x = t.nominal_at(0.0).x;
+        x[0] += scale * 5e3 / u.du_m;
+        x[4] += scale * 2.0 / u.vu_m_s();
+        let x_si = u.state_to_si(&[x[0], x[1], x[2], x[3], x[4], x[5]]);
+        let mut cmd = GuidanceCommand::ZERO;
+        let info = g.poll(0.0, &x_si, f64::NAN, &mut cmd).unwrap().unwrap();
+        // Fly the window with RK4 in canonical time, the angles of the command.
+        let t_end = cmd.t_end_s / u.tu_s;
+        let n = 4000;
+        let h = t_end / n as f64;
+        let mut y = x;
+        let f = |tt: f64, y: &Vector6<f64>| {
+            let (a, b) = cmd.angles_at(tt * u.tu_s);
+            model.g(y, &[a, b], tt)
+        };
+        for k in 0..n {
+            let tt = k as f64 * h;
+            let k1 = f(tt, &y);
+            let k2 = f(tt + 0.5 * h, &(y + 0.5 * h * k1));
+            let k3 = f(tt + 0.5 * h, &(y + 0.5 * h * k2));
+            let k4 = f(tt + h, &(y + h * k3));
+            y += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        }
+        let flown = y - t.nominal_at(info.tau_next).x;
+        let pred = g.state().dx_pred;
+        let mut res: f64 = 0.0;
+        let mut size: f64 = 0.0;
+        for i in [0, 2, 3, 4, 5] {
+            res = res.max((flown[i] - pred[i]).abs());
+            size = size.max(flown[i].abs());
+        }
+        (res, size)
+    };
+    let (r1, s1) = residual(1.0);
+    let (r2, s2) = residual(0.5);
+    eprintln!(
+        "residual {r1:.3e} of {s1:.3e}; half: {r2:.3e} of {s2:.3e}; ratio {:.2}",
+        r1 / r2
+    );
+    assert!(r1 < 0.05 * s1, "residual {r1:e} of a displacement {s1:e}");
+    let ratio = r1 / r2;
+    assert!((3.0..5.0).contains(&ratio), "second order: ratio {ratio}");
+}

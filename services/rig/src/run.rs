@@ -203,6 +203,22 @@ pub fn run(
     from: Option<&Path>,
 ) -> anyhow::Result<()> {
     let sc = Scenario::load(file)?;
+    let timeline = roles::events::Timeline::new(&sc.event)
+        .map_err(|e| crate::UsageError(format!("scenario {}: {e}", file.display())))?;
+    if timeline.kills_a_role() {
+        return Err(crate::UsageError(format!(
+            "scenario {}: a role_kill event needs the processes (run without --inprocess)",
+            file.display()
+        ))
+        .into());
+    }
+    if from.is_some() && !timeline.is_empty() {
+        return Err(crate::UsageError(format!(
+            "scenario {}: a run with [[event]] entries cannot continue from a checkpoint (the events' state is not in it)",
+            file.display()
+        ))
+        .into());
+    }
     let dir = run_dir(file, out)?;
     let tables = tables_for(&sc, cache)?;
     let mut sink = FolderSink::create(&dir, &sc)?;

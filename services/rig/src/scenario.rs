@@ -708,14 +708,23 @@ mod tests {
     #[test]
     fn every_shipped_scenario_loads() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios");
-        let mut n = 0;
-        for entry in std::fs::read_dir(&dir).unwrap() {
-            let p = entry.unwrap().path();
-            if p.extension().is_some_and(|e| e == "toml") {
-                Scenario::load(&p).unwrap_or_else(|e| panic!("{e}"));
-                n += 1;
+        for (dir, least) in [(dir.clone(), 1), (dir.join("tests"), 8)] {
+            let mut n = 0;
+            for entry in std::fs::read_dir(&dir).unwrap() {
+                let p = entry.unwrap().path();
+                if p.extension().is_some_and(|e| e == "toml") {
+                    let sc = Scenario::load(&p).unwrap_or_else(|e| panic!("{e}"));
+                    n += 1;
+                    // Every case of the suite says what it shows (its opening comment)
+                    // and has checks.
+                    if least > 1 {
+                        let text = std::fs::read_to_string(&p).unwrap();
+                        assert!(text.starts_with("# "), "{}: no opening comment", p.display());
+                        assert!(!sc.check.is_empty(), "{}: no [[check]]", p.display());
+                    }
+                }
             }
+            assert!(n >= least, "{n} scenarios in {}", dir.display());
         }
-        assert!(n >= 1, "no scenario found in {}", dir.display());
     }
 }

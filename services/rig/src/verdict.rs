@@ -334,7 +334,9 @@ impl Records {
                 let x: f64 = v
                     .parse()
                     .map_err(|_| format!("{}: row {}: {h} = {v:?}", p.display(), n + 2))?;
-                cols.get_mut(*h).map(|c| c.push(x));
+                if let Some(c) = cols.get_mut(*h) {
+                    c.push(x);
+                }
             }
         }
         Ok(Self { cols })

@@ -14,6 +14,7 @@
 //! | `thrust_scale` | plant | thrust level (and mass flow) × `factor` |
 //! | `nav_error` | plant | the published navigation state (what guidance and attitude receive) carries a bias and white noise in the local frame; the truth and the error are recorded |
 //! | `wheel_fault` | wheels | wheel `axis`: `stuck` (rotor seized: no torque, momentum frozen) or `no_reply` (the wheel keeps the last set-point it confirmed) |
+//! | `guidance_hold` | guidance | open loop: no measurement; each update flies on the state its own linear law predicted (`OnlineGuidance::poll_open_loop`), no re-plan |
 //! | `role_kill` | the `role` named | its process kills itself (SIGKILL) at the first tick it sees the event: a crash the supervisor must name (through the processes only) |
 //!
 //! The in-process driver and the processes run the same code on the same bits, so a run
@@ -88,8 +89,9 @@ pub struct EventSpec {
 }
 
 /// The actions an event can take.
-pub const ACTIONS: [&str; 5] = [
+pub const ACTIONS: [&str; 6] = [
     "thrust_outage",
+    "guidance_hold",
     "thrust_scale",
     "wheel_fault",
     "nav_error",
@@ -98,11 +100,7 @@ pub const ACTIONS: [&str; 5] = [
 
 /// Actions of the vocabulary this build does not have (refused at load, naming
 /// why).
-pub const NOT_BUILT: [(&str, &str); 3] = [
-    (
-        "guidance_hold",
-        "not built: the guidance has no open-loop prediction to publish while it holds",
-    ),
+pub const NOT_BUILT: [(&str, &str); 2] = [
     (
         "role_restart",
         "not built: a role cannot yet rejoin a lockstep run from a saved state",
@@ -309,6 +307,8 @@ pub enum Action {
     NavError(NavError),
     /// The process of a role kills itself.
     RoleKill(ipc_types::Role),
+    /// The guidance flies open loop (no measurement).
+    GuidanceHold,
 }
 
 /// One event of the timeline.
@@ -365,6 +365,16 @@ impl Timeline {
         self.events
             .iter()
             .any(|e| matches!(e.action, Action::RoleKill(_)))
+    }
+
+    /// Whether the bit set `mask` holds an active `guidance_hold`.
+    pub fn holds_guidance(&self, mask: u64) -> bool {
+        mask != 0
+            && self
+                .events
+                .iter()
+                .enumerate()
+                .any(|(i, e)| mask & (1 << i) != 0 && e.action == Action::GuidanceHold)
     }
 
     /// Whether the bit set `mask` holds an active `role_kill` of `role`.
@@ -475,7 +485,7 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
         ("seed", s.seed.is_some()),
     ];
     let allowed: &[&str] = match s.action.as_str() {
-        "thrust_outage" => &[],
+        "thrust_outage" | "guidance_hold" => &[],
         "thrust_scale" => &["factor"],
         "wheel_fault" => &["axis", "fault"],
         "role_kill" => &["role"],
@@ -512,6 +522,7 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
     let mut params = String::new();
     let (name, action) = match s.action.as_str() {
         "thrust_outage" => ("thrust_outage", Action::ThrustOutage),
+        "guidance_hold" => ("guidance_hold", Action::GuidanceHold),
         "thrust_scale" => {
             let f = s.factor.ok_or_else(|| {
                 err(
@@ -819,14 +830,8 @@ impl EventEngine {
                 let z: f64 = StandardNormal.sample(rng);
                 s * z
             };
-            let mut dr = [0.0; 3];
-            let mut dv = [0.0; 3];
-            for a in 0..3 {
-                dr[a] = n.pos_bias_m[a] + draw(n.pos_sigma_m);
-            }
-            for a in 0..3 {
-                dv[a] = n.vel_bias_m_s[a] + draw(n.vel_sigma_m_s);
-            }
+            let dr: [f64; 3] = std::array::from_fn(|a| n.pos_bias_m[a] + draw(n.pos_sigma_m));
+            let dv: [f64; 3] = std::array::from_fn(|a| n.vel_bias_m_s[a] + draw(n.vel_sigma_m_s));
             // Local → ECI: the rows of `l` are r̂, t̂, n̂ in ECI, so x_eci = lᵀ x_rtn.
             for c in 0..3 {
                 r_eci_m[c] += l[(0, c)] * dr[0] + l[(1, c)] * dr[1] + l[(2, c)] * dr[2];

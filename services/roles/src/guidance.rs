@@ -108,10 +108,12 @@ impl Role for GuidanceRole {
         out: &mut GuidanceCommand,
     ) -> Result<bool, NodeError> {
         crate::events::kill_if_scripted(&self.timeline, s.events, Self::ID);
-        let info = self
-            .g
-            .poll(t.t_s, &s.nav_polar, s.mass_kg, out)
-            .map_err(|e| NodeError::Model(format!("guidance at t = {} s: {e}", t.t_s)))?;
+        let info = if self.timeline.holds_guidance(s.events) {
+            self.g.poll_open_loop(t.t_s, out)
+        } else {
+            self.g.poll(t.t_s, &s.nav_polar, s.mass_kg, out)
+        }
+        .map_err(|e| NodeError::Model(format!("guidance at t = {} s: {e}", t.t_s)))?;
         let Some(info) = info else {
             return Ok(false);
         };

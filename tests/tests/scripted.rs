@@ -1,0 +1,216 @@
+//! Scripted scenario runs end to end: events through the processes against the in-process
+//! loop, `rig test` with its table, JUnit and JSON, an impossible bound, bad events.
+//!
+//! Truth sources: the in-process loop for the processes (bit for bit); the shipped suite's
+//! own derived bounds (each case's opening comment) for `rig test`; the event vocabulary of
+//! `roles::events` for the refusals.
+
+use e2e::*;
+
+/// `scenarios/gp.toml` flown to `days`, with `extra` TOML appended (events, checks).
+fn scenario_with(sb: &Sandbox, name: &str, days: f64, extra: &str) -> std::path::PathBuf {
+    let base = read(&workspace().join("scenarios/gp.toml"));
+    let text = base.replace(
+        "record_every_s = 600.0",
+        &format!("record_every_s = 60.0\nstop_after_days = {days}"),
+    );
+    let p = sb.path(&format!("{name}.toml"));
+    std::fs::write(&p, format!("{text}\n{extra}")).expect("scenario");
+    p
+}
+
+const EVENTS: &str = r#"
+[[event]]
+at_s = 3600.0
+duration_s = 1800.0
+action = "thrust_outage"
+
+[[event]]
+at_s = 2000.0
+action = "nav_error"
+pos_bias_rtn_m = [5.0, -3.0, 1.0]
+pos_sigma_m = 5.0
+vel_sigma_m_s = 0.02
+seed = 9
+
+[[event]]
+at_s = 5000.0
+duration_s = 300.0
+action = "wheel_fault"
+axis = "z"
+fault = "no_reply"
+
+[[event]]
+when = "t_days >= 0.1"
+action = "thrust_scale"
+factor = 0.9
+"#;
+
+#[test]
+fn events_through_the_processes_are_bit_identical_to_the_in_process_loop() {
+    prepare_tables();
+    let sb = Sandbox::new("scripted-bits");
+    let sc = scenario_with(&sb, "events", 0.15, EVENTS);
+    let (ip, ls) = (sb.path("ip"), sb.path("ls"));
+    for (dir, inprocess) in [(&ip, true), (&ls, false)] {
+        let mut c = rig();
+        c.args(["run", path_str(&sc), "--out", path_str(dir)]);
+        if inprocess {
+            c.arg("--inprocess");
+        }
+        let out = c.output().expect("rig run");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    assert_same_run(&ip, &ls);
+    let ev = read(&ip.join("events.csv"));
+    let starts: Vec<&str> = ev.lines().filter(|l| l.ends_with(",start")).collect();
+    let ends = ev.lines().filter(|l| l.ends_with(",end")).count();
+    assert_eq!(starts.len(), 4, "{ev}");
+    assert_eq!(ends, 2, "the outage and the wheel fault end; {ev}");
+    // The outage starts at tick 3600 and ends at 5400; the condition fires at 0.1 d.
+    assert!(ev.contains("\n3600,3600,0,thrust_outage,,start\n"), "{ev}");
+    assert!(ev.contains("\n5400,5400,0,thrust_outage,,end\n"), "{ev}");
+    assert!(
+        ev.contains("\n8640,8640,3,thrust_scale,factor=0.9,start\n"),
+        "{ev}"
+    );
+    // The recorded navigation error is non-zero from t = 2000 s on, and zero before.
+    let rec = read(&ip.join("records.csv"));
+    let header: Vec<&str> = rec.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "nav_err_m").unwrap();
+    for l in rec.lines().skip(1) {
+        let v: Vec<&str> = l.split(',').collect();
+        let (t, e): (f64, f64) = (v[0].parse().unwrap(), v[col].parse().unwrap());
+        assert_eq!(e > 0.0, t >= 2000.0, "t = {t}: nav_err_m = {e}");
+    }
+}
+
+#[test]
+fn the_quick_suite_passes_with_junit_and_json() {
+    prepare_tables();
+    let sb = Sandbox::new("scripted-suite");
+    let xml = sb.path("suite.xml");
+    let out = rig()
+        .args([
+            "test",
+            path_str(&workspace().join("scenarios/tests")),
+            "--quick",
+            "--json",
+            "--jobs",
+            "2",
+            "--junit",
+            path_str(&xml),
+            "--out",
+            path_str(&sb.path("runs")),
+        ])
+        .output()
+        .expect("rig test");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(&stdout).expect("JSON");
+    let (checks, passed) = (v["checks"].as_u64().unwrap(), v["passed"].as_u64().unwrap());
+    assert!(v["cases"].as_u64().unwrap() >= 5, "{v}");
+    assert_eq!((passed, v["failed"].as_u64().unwrap()), (checks, 0), "{v}");
+    let x = read(&xml);
+    assert_eq!(
+        x.matches("<testsuite ").count() as u64,
+        v["cases"].as_u64().unwrap()
+    );
+    assert_eq!(x.matches("<testcase ").count() as u64, checks);
+    assert!(!x.contains("<failure"), "{x}");
+}
+
+#[test]
+fn an_impossible_bound_fails_with_the_value_and_the_bound_in_the_junit() {
+    prepare_tables();
+    let sb = Sandbox::new("scripted-impossible");
+    let sc = scenario_with(
+        &sb,
+        "impossible",
+        0.01,
+        "[[check]]\nwhat = \"final_dr_km\"\nmax_abs = 1e-30\n\n[[check]]\nwhat = \"fault\"\nequals = \"none\"\n",
+    );
+    let xml = sb.path("x.xml");
+    let out = rig()
+        .args(["test", path_str(&sc), "--junit", path_str(&xml)])
+        .args(["--out", path_str(&sb.path("runs"))])
+        .output()
+        .expect("rig test");
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("1 of 2 checks failed"), "{stderr}");
+    let x = read(&xml);
+    assert_eq!(x.matches("<failure").count(), 1, "{x}");
+    assert!(
+        x.contains("bound |x| &lt;= 0.00000000000000000000000000000"),
+        "{x}"
+    );
+}
+
+#[test]
+fn bad_events_and_checks_are_refused_naming_the_file_the_entry_the_key_and_the_value() {
+    let sb = Sandbox::new("scripted-bad");
+    let cases = [
+        (
+            "[[event]]\nat_s = 10.0\naction = \"warp\"\n",
+            "[[event]] #1 (warp): action = \"warp\": unknown action",
+        ),
+        (
+            "[[event]]\nat_s = 10.0\naction = \"thrust_scale\"\nfactor = 5.0\n",
+            "[[event]] #1 (thrust_scale): factor = 5: must be in [0, 2]",
+        ),
+        (
+            "[[event]]\nat_s = 10.0\naction = \"thrust_outage\"\n[[event]]\nat_s = -1.0\naction = \"thrust_outage\"\n",
+            "[[event]] #2 (thrust_outage): at_s = -1: must be in [0,",
+        ),
+        (
+            "[[event]]\nwhen = \"tau >= x\"\naction = \"thrust_outage\"\n",
+            "when = \"tau >= x\": `x` is not a finite number",
+        ),
+        (
+            "[[check]]\nwhat = \"final_dr_km\"\nmax_abs = nan\n",
+            "[[check]] #1 (final_dr_km): max_abs = NaN: must be a finite number",
+        ),
+    ];
+    for (i, (extra, want)) in cases.iter().enumerate() {
+        let sc = scenario_with(&sb, &format!("bad{i}"), 0.01, extra);
+        let dir = sb.path(&format!("out{i}"));
+        let out = rig()
+            .args(["run", path_str(&sc), "--inprocess", "--out", path_str(&dir)])
+            .output()
+            .expect("rig run");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+        assert!(stderr.contains(path_str(&sc)), "{stderr}");
+        assert!(stderr.contains(want), "{stderr}\nwant: {want}");
+        assert!(!dir.exists(), "no run folder for a refused scenario");
+    }
+    // A role_kill cannot run in process: refused before the run starts.
+    let sc = scenario_with(
+        &sb,
+        "kill",
+        0.01,
+        "[[event]]\nat_s = 10.0\naction = \"role_kill\"\nrole = \"attitude\"\n",
+    );
+    let out = rig()
+        .args(["run", path_str(&sc), "--inprocess"])
+        .args(["--out", path_str(&sb.path("kill-out"))])
+        .output()
+        .expect("rig run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("role_kill event needs the processes"),
+        "{stderr}"
+    );
+    assert!(!sb.path("kill-out").exists());
+}
