@@ -73,6 +73,9 @@ pub struct Panel<'a> {
     pub nominal: Option<&'a Curve>,
     /// Legend text of the nominal curve.
     pub nominal_label: &'a str,
+    /// x positions of the run's scripted events (starts and ends), drawn as dashed
+    /// vertical lines; empty: none.
+    pub markers: &'a [f64],
     /// The y range covers the points with x ≥ this (a transient before it is clipped;
     /// `f64::NEG_INFINITY`: all points).
     pub y_from_x: f64,
@@ -192,7 +195,29 @@ fn panel<DB: DrawingBackend>(
             .label(fig.nominal_label)
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK.stroke_width(2)));
     }
-    let labelled = (n > 0 && !fig.runs_label.is_empty()) || fig.nominal.is_some();
+    let shown: Vec<f64> = fig
+        .markers
+        .iter()
+        .copied()
+        .filter(|x| *x >= xr.0 && *x <= xr.1)
+        .collect();
+    let mark = RGBColor(20, 60, 200);
+    for (k, &x) in shown.iter().enumerate() {
+        // Dashes: short segments along the line (the bitmap backend has no dash style).
+        let steps = 60;
+        let seg = (yr.1 - yr.0) / steps as f64;
+        let s = chart.draw_series((0..steps).step_by(2).map(|i| {
+            let y0 = yr.0 + i as f64 * seg;
+            PathElement::new(vec![(x, y0), (x, y0 + seg)], mark.stroke_width(1))
+        }))?;
+        if k == 0 {
+            s.label("scripted event (start/end)").legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], mark.stroke_width(2))
+            });
+        }
+    }
+    let labelled =
+        (n > 0 && !fig.runs_label.is_empty()) || fig.nominal.is_some() || !shown.is_empty();
     if labelled {
         chart
             .configure_series_labels()

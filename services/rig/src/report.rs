@@ -196,6 +196,13 @@ pub struct RunRecords {
     pub pointing_err_rad: Vec<f64>,
     /// [m/s²] n0ᵖ (eq. 54).
     pub n0p_m_s2: Vec<f64>,
+    /// [kg] mass.
+    pub mass_kg: Vec<f64>,
+    /// [m] |published − truth| position (empty for a folder recorded before the column).
+    pub nav_err_m: Vec<f64>,
+    /// [d] times of the scripted events' starts and ends, from `events.csv` (empty: none,
+    /// or no file).
+    pub event_days: Vec<f64>,
 }
 
 impl RunRecords {
@@ -229,7 +236,9 @@ impl RunRecords {
             col("mz_nm")?,
             col("pointing_err_rad")?,
             col("n0p_m_s2")?,
+            col("mass_kg")?,
         ];
+        let nav = header.get("nav_err_m").copied();
         let mut r = Self {
             index,
             ..Self::default()
@@ -253,6 +262,19 @@ impl RunRecords {
             }
             r.pointing_err_rad.push(v[9]);
             r.n0p_m_s2.push(v[10]);
+            r.mass_kg.push(v[11]);
+            if let Some(k) = nav {
+                r.nav_err_m.push(f[k].trim().parse().unwrap_or(f64::NAN));
+            }
+        }
+        if let Ok(ev) = fs::read_to_string(dir.join("events.csv")) {
+            // tick,t_s,index,action,params,outcome
+            r.event_days = ev
+                .lines()
+                .skip(1)
+                .filter_map(|l| l.split(',').nth(1)?.parse::<f64>().ok())
+                .map(|t| t / frames::consts::DAY_S)
+                .collect();
         }
         Ok(r)
     }
@@ -361,6 +383,7 @@ pub fn nominal_figures(tables: &GuidanceTables, plots: &Path) -> anyhow::Result<
                 runs_label: "",
                 nominal: Some(&c),
                 nominal_label: "optimal (nominal)",
+                markers: &[],
                 y_from_x: f64::NEG_INFINITY,
             }],
         )?;
@@ -392,6 +415,15 @@ pub fn run_figures(
         (n, _) => format!("{what}: {n} runs"),
     };
     let curves = |f: &dyn Fn(&RunRecords) -> Curve| runs.iter().map(f).collect::<Vec<_>>();
+    // Every run's event times (a campaign's runs share a timeline; times that differ, as
+    // with `when` conditions, are all drawn), in days and, for the zoom, in hours.
+    let mut markers: Vec<f64> = runs
+        .iter()
+        .flat_map(|r| r.event_days.iter().copied())
+        .collect();
+    markers.sort_by(f64::total_cmp);
+    markers.dedup();
+    let markers_h: Vec<f64> = markers.iter().map(|d| d * 24.0).collect();
     type Spec<'a> = (
         &'a str,
         String,
@@ -493,6 +525,7 @@ pub fn run_figures(
             runs_label: &label,
             nominal: *nominal,
             nominal_label: "optimal (nominal)",
+            markers: &markers,
             // The y range follows the transfer, not the initial transient (zoomed below).
             y_from_x: if *zoom { ZOOM_DAYS } else { f64::NEG_INFINITY },
         };
@@ -508,6 +541,7 @@ pub fn run_figures(
                 runs_label: &zoom_label,
                 nominal: None,
                 nominal_label: "",
+                markers: &markers_h,
                 y_from_x: f64::NEG_INFINITY,
             };
             plots::draw(&p, &[full, zoomed])?;

@@ -719,7 +719,11 @@ mod tests {
                     // and has checks.
                     if least > 1 {
                         let text = std::fs::read_to_string(&p).unwrap();
-                        assert!(text.starts_with("# "), "{}: no opening comment", p.display());
+                        assert!(
+                            text.starts_with("# "),
+                            "{}: no opening comment",
+                            p.display()
+                        );
                         assert!(!sc.check.is_empty(), "{}: no [[check]]", p.display());
                     }
                 }

@@ -30,10 +30,11 @@
 //! A quantity that cannot be read (no `result.json` after a fault, say) fails its check with
 //! the reason as its value, except `fault`, which is what such a run is judged by.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+
+use crate::report::RunRecords;
 
 /// The quantities a check can name.
 pub const CHECKS: [&str; 25] = [
@@ -306,48 +307,10 @@ pub struct Verdict {
 /// What a check can read of a run folder, read once.
 pub struct RunFolder {
     result: Result<serde_json::Value, String>,
-    records: Result<Records, String>,
+    records: Result<RunRecords, String>,
     events_started: Result<f64, String>,
     misses: f64,
     fault: String,
-}
-
-/// The columns of `records.csv` the checks use.
-struct Records {
-    cols: BTreeMap<String, Vec<f64>>,
-}
-
-impl Records {
-    fn read(dir: &Path) -> Result<Self, String> {
-        let p = dir.join("records.csv");
-        let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
-        let mut lines = text.lines();
-        let header: Vec<&str> = lines
-            .next()
-            .ok_or_else(|| format!("{}: empty", p.display()))?
-            .split(',')
-            .collect();
-        let mut cols: BTreeMap<String, Vec<f64>> =
-            header.iter().map(|h| (h.to_string(), Vec::new())).collect();
-        for (n, line) in lines.enumerate() {
-            for (h, v) in header.iter().zip(line.split(',')) {
-                let x: f64 = v
-                    .parse()
-                    .map_err(|_| format!("{}: row {}: {h} = {v:?}", p.display(), n + 2))?;
-                if let Some(c) = cols.get_mut(*h) {
-                    c.push(x);
-                }
-            }
-        }
-        Ok(Self { cols })
-    }
-
-    fn col(&self, name: &str) -> Result<&[f64], String> {
-        self.cols
-            .get(name)
-            .map(Vec::as_slice)
-            .ok_or_else(|| format!("records.csv has no column {name}"))
-    }
 }
 
 impl RunFolder {
@@ -377,7 +340,7 @@ impl RunFolder {
             .unwrap_or_else(|| "none".into());
         Self {
             result: json("result.json"),
-            records: Records::read(dir),
+            records: RunRecords::load(dir, None).map_err(|e| format!("{e:#}")),
             events_started,
             misses,
             fault,
@@ -433,12 +396,12 @@ impl RunFolder {
             "max_pointing_err_deg" => match c.after_s {
                 None => num(self.result_f64("max_pointing_err_deg_after_1h")),
                 Some(after) => num(self.records.as_ref().map_err(Clone::clone).and_then(|r| {
-                    let t = r.col("t_s")?;
-                    let e = r.col("pointing_err_rad")?;
-                    let m = t
+                    let after_d = after / frames::consts::DAY_S;
+                    let m = r
+                        .t_days
                         .iter()
-                        .zip(e)
-                        .filter(|(t, _)| **t >= after)
+                        .zip(&r.pointing_err_rad)
+                        .filter(|(t, _)| **t >= after_d)
                         .map(|(_, e)| e.to_degrees())
                         .fold(f64::NAN, f64::max);
                     if m.is_nan() {
@@ -448,11 +411,12 @@ impl RunFolder {
                     }
                 })),
             },
-            "max_nav_err_m" => num(self
-                .records
-                .as_ref()
-                .map_err(Clone::clone)
-                .and_then(|r| Ok(r.col("nav_err_m")?.iter().fold(0.0, |m: f64, x| m.max(*x))))),
+            "max_nav_err_m" => num(self.records.as_ref().map_err(Clone::clone).and_then(|r| {
+                if r.nav_err_m.is_empty() {
+                    return Err("records.csv has no column nav_err_m".into());
+                }
+                Ok(r.nav_err_m.iter().fold(0.0, |m: f64, x| m.max(*x)))
+            })),
             "events_started" => num(self.events_started.clone()),
             "deadline_misses" => Measured::Number(self.misses),
             "fault" => Measured::Text(self.fault.clone()),
@@ -463,21 +427,20 @@ impl RunFolder {
     /// A recorded quantity at the first row with t ≥ `days`.
     fn at_time(&self, q: &str, days: f64) -> Result<f64, String> {
         let r = self.records.as_ref().map_err(Clone::clone)?;
-        let t = r.col("t_s")?;
-        let i = t
+        let i = r
+            .t_days
             .iter()
-            .position(|t| *t >= days * 86_400.0)
+            .position(|t| *t >= days)
             .ok_or_else(|| format!("no recorded row at t >= {days} d"))?;
-        let col = |n: &str| r.col(n).map(|c| c[i]);
         Ok(match q {
-            "r_km" => col("r_m")? / 1e3,
-            "altitude_km" => col("r_m")? / 1e3 - roles::events::EARTH_RADIUS_KM,
-            "mass_kg" => col("mass_kg")?,
-            "v_r_m_s" => col("vr_m_s")?,
-            "v_t_m_s" => col("vt_m_s")?,
-            "v_n_m_s" => col("vn_m_s")?,
-            "phi_deg" => col("phi_rad")?.to_degrees(),
-            "pointing_err_deg" => col("pointing_err_rad")?.to_degrees(),
+            "r_km" => r.r_m[i] / 1e3,
+            "altitude_km" => r.r_m[i] / 1e3 - roles::events::EARTH_RADIUS_KM,
+            "mass_kg" => r.mass_kg[i],
+            "v_r_m_s" => r.vr_m_s[i],
+            "v_t_m_s" => r.vt_m_s[i],
+            "v_n_m_s" => r.vn_m_s[i],
+            "phi_deg" => r.phi_rad[i].to_degrees(),
+            "pointing_err_deg" => r.pointing_err_rad[i].to_degrees(),
             other => return Err(format!("unknown quantity {other}")),
         })
     }
@@ -523,6 +486,28 @@ mod tests {
         d
     }
 
+    /// A `records.csv` in the rig's own format (`roles::record::RECORDS_HEADER`) with the
+    /// rows (t_s, r_m, pointing_err_rad) and every other column 0.
+    fn records(rows: &[(f64, f64, f64)]) -> String {
+        let header = roles::record::RECORDS_HEADER;
+        let cols: Vec<&str> = header.split(',').collect();
+        let mut s = format!("{header}\n");
+        for (t, r, e) in rows {
+            let v: Vec<String> = cols
+                .iter()
+                .map(|c| match *c {
+                    "t_s" => t.to_string(),
+                    "r_m" => r.to_string(),
+                    "pointing_err_rad" => e.to_string(),
+                    _ => "0".to_string(),
+                })
+                .collect();
+            s.push_str(&v.join(","));
+            s.push('\n');
+        }
+        s
+    }
+
     fn check(what: &str) -> CheckSpec {
         CheckSpec {
             what: what.into(),
@@ -535,7 +520,11 @@ mod tests {
         let d = folder(
             "bounds",
             r#"{"dr_km": -0.02, "tf_days": 50.36, "reached_tau1": true, "max_torque_nm": [0.1, -0.4, 0.2]}"#,
-            "t_s,r_m,pointing_err_rad\n0,7000000,0.5\n86400,8000000,0.01\n172800,9000000,0.02\n",
+            &records(&[
+                (0.0, 7e6, 0.5),
+                (86_400.0, 8e6, 0.01),
+                (172_800.0, 9e6, 0.02),
+            ]),
             None,
         );
         let f = RunFolder::read(&d);
