@@ -153,6 +153,13 @@ pub trait Role {
         None
     }
 
+    /// Real time only: \[ns\] how long after its publish stamp `input` may be used (a
+    /// scripted link delay; 0: at once). The real-time loop of a follower sleeps until
+    /// the input's stamp plus this before it steps.
+    fn input_delay_ns(&self, _input: &Self::Input) -> u64 {
+        0
+    }
+
     /// Test hooks only: a message to publish, unvalidated, just before `out`.
     fn before_publish(&mut self, _t: &Tick, _out: &Self::Output) -> Option<Self::Output> {
         None

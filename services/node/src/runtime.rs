@@ -397,6 +397,7 @@ struct RtCounts {
     command_misses: u64,
     command_updates: u64,
     no_cmd: u64,
+    delayed_inputs: u64,
 }
 
 /// The real-time loop of an every-tick role (see [`crate::realtime`]): the source paced on
@@ -542,8 +543,15 @@ fn realtime<R: Role>(
                 continue;
             };
             held = m;
-            let woke = clock.now_ns();
             let hd = *m.header();
+            let delay_ns = role.input_delay_ns(&held);
+            if delay_ns > 0 {
+                clock
+                    .sleep_until(hd.stamp_ns.saturating_add(delay_ns))
+                    .map_err(NodeError::Sched)?;
+                n.delayed_inputs += 1;
+            }
+            let woke = clock.now_ns();
             tick = hd.tick;
             rec.stats
                 .record_tick(&input_tick(rec.stats.ticks(), hd.tick, hd.stamp_ns, woke));
@@ -633,6 +641,9 @@ fn realtime<R: Role>(
         vec![("skipped_torques", n.skipped_inputs)]
     };
     counters.push(("ticks_without_command", n.no_cmd));
+    if !R::SOURCE {
+        counters.push(("delayed_inputs", n.delayed_inputs));
+    }
     counters.extend(role.counters());
     counters.push(("lost_messages", h.lost_messages));
     counters.push(("rejected", h.rejects.total()));

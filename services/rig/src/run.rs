@@ -212,6 +212,13 @@ pub fn run(
         ))
         .into());
     }
+    if timeline.delays_a_link() {
+        return Err(crate::UsageError(format!(
+            "scenario {}: a link_delay event needs the processes in real time ([run] mode = \"realtime\", without --inprocess)",
+            file.display()
+        ))
+        .into());
+    }
     if from.is_some() && !timeline.is_empty() {
         return Err(crate::UsageError(format!(
             "scenario {}: a run with [[event]] entries cannot continue from a checkpoint (the events' state is not in it)",

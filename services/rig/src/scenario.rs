@@ -376,6 +376,12 @@ impl Scenario {
         self.realtime.validate().map_err(Refusal::Line)?;
         let timeline =
             roles::events::Timeline::new(&self.event).map_err(|e| Refusal::Line(e.to_string()))?;
+        if timeline.delays_a_link() && self.run.mode != RunModeConfig::Realtime {
+            return Err(Refusal::Line(format!(
+                "[[event]] link_delay: [run] mode = {:?}: a link delay needs mode = \"realtime\"",
+                self.run.mode
+            )));
+        }
         if !timeline.is_empty() && self.run.checkpoint_at_tau > 0.0 {
             return Err(Refusal::Line(format!(
                 "[run] checkpoint_at_tau = {}: a run with [[event]] entries cannot write a checkpoint (the events' state is not in it); set it to 0",

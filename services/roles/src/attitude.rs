@@ -64,6 +64,10 @@ impl Role for AttitudeRole {
     type Input = PlantState;
     type Output = TorqueCommand;
 
+    fn input_delay_ns(&self, s: &PlantState) -> u64 {
+        self.timeline.link_delay_ns(s.events, Self::ID)
+    }
+
     fn step(
         &mut self,
         t: &Tick,

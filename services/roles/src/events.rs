@@ -15,6 +15,7 @@
 //! | `nav_error` | plant | the published navigation state (what guidance and attitude receive) carries a bias and white noise in the local frame; the truth and the error are recorded |
 //! | `wheel_fault` | wheels | wheel `axis`: `stuck` (rotor seized: no torque, momentum frozen) or `no_reply` (the wheel keeps the last set-point it confirmed) |
 //! | `guidance_hold` | guidance | open loop: no measurement; each update flies on the state its own linear law predicted (`OnlineGuidance::poll_open_loop`), no re-plan |
+//! | `link_delay` | `role` (attitude or wheels) | real time only: the role uses each input `delay_us` after its publish stamp (the loop sleeps until then) |
 //! | `role_kill` | the `role` named | its process kills itself (SIGKILL) at the first tick it sees the event: a crash the supervisor must name (through the processes only) |
 //!
 //! The in-process driver and the processes run the same code on the same bits, so a run
@@ -82,6 +83,9 @@ pub struct EventSpec {
     /// `role_kill`: the process, `"plant"`, `"guidance"`, `"attitude"` or `"wheels"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub role: Option<String>,
+    /// `link_delay`: \[µs\] the delay, in (0, 1e6].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delay_us: Option<f64>,
     /// `nav_error`: seed of the noise (default 0); the draws of event i come from a
     /// ChaCha8 generator seeded by (`seed`, i).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -89,8 +93,9 @@ pub struct EventSpec {
 }
 
 /// The actions an event can take.
-pub const ACTIONS: [&str; 6] = [
+pub const ACTIONS: [&str; 7] = [
     "thrust_outage",
+    "link_delay",
     "guidance_hold",
     "thrust_scale",
     "wheel_fault",
@@ -100,16 +105,10 @@ pub const ACTIONS: [&str; 6] = [
 
 /// Actions of the vocabulary this build does not have (refused at load, naming
 /// why).
-pub const NOT_BUILT: [(&str, &str); 2] = [
-    (
-        "role_restart",
-        "not built: a role cannot yet rejoin a lockstep run from a saved state",
-    ),
-    (
-        "link_delay",
-        "not built: real-time input delays are not implemented",
-    ),
-];
+pub const NOT_BUILT: [(&str, &str); 1] = [(
+    "role_restart",
+    "not built: a role cannot yet rejoin a lockstep run from a saved state",
+)];
 
 /// An event the scenario cannot hold: its index (0-based, in file order), the key, the
 /// value and why.
@@ -309,6 +308,8 @@ pub enum Action {
     RoleKill(ipc_types::Role),
     /// The guidance flies open loop (no measurement).
     GuidanceHold,
+    /// A role uses its inputs this many ns after their stamp (real time).
+    LinkDelay(ipc_types::Role, u64),
 }
 
 /// One event of the timeline.
@@ -365,6 +366,30 @@ impl Timeline {
         self.events
             .iter()
             .any(|e| matches!(e.action, Action::RoleKill(_)))
+    }
+
+    /// Whether an event of the timeline delays a link (such a run needs real time).
+    pub fn delays_a_link(&self) -> bool {
+        self.events
+            .iter()
+            .any(|e| matches!(e.action, Action::LinkDelay(..)))
+    }
+
+    /// \[ns\] the input delay of `role` in the bit set `mask` (the sum of its active
+    /// `link_delay` events).
+    pub fn link_delay_ns(&self, mask: u64, role: ipc_types::Role) -> u64 {
+        if mask == 0 {
+            return 0;
+        }
+        self.events
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| mask & (1 << i) != 0)
+            .map(|(_, e)| match e.action {
+                Action::LinkDelay(r, ns) if r == role => ns,
+                _ => 0,
+            })
+            .sum()
     }
 
     /// Whether the bit set `mask` holds an active `guidance_hold`.
@@ -473,8 +498,9 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
         None => f64::INFINITY,
     };
     // What, and with which parameters.
-    let given: [(&str, bool); 9] = [
+    let given: [(&str, bool); 10] = [
         ("role", s.role.is_some()),
+        ("delay_us", s.delay_us.is_some()),
         ("factor", s.factor.is_some()),
         ("axis", s.axis.is_some()),
         ("fault", s.fault.is_some()),
@@ -489,6 +515,7 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
         "thrust_scale" => &["factor"],
         "wheel_fault" => &["axis", "fault"],
         "role_kill" => &["role"],
+        "link_delay" => &["role", "delay_us"],
         "nav_error" => &[
             "pos_bias_rtn_m",
             "vel_bias_rtn_m_s",
@@ -567,6 +594,39 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
             };
             params = format!("axis={axis};fault={fault}");
             ("wheel_fault", Action::WheelFault(a, f))
+        }
+        "link_delay" => {
+            let r = s.role.as_deref().unwrap_or("(none)");
+            let role = match r {
+                "attitude" => ipc_types::Role::Attitude,
+                "wheels" => ipc_types::Role::Wheels,
+                _ => {
+                    return Err(err(
+                        "role",
+                        format!("{r:?}"),
+                        "\"attitude\" or \"wheels\" (the roles that answer every tick)".into(),
+                    ))
+                }
+            };
+            let d = s.delay_us.ok_or_else(|| {
+                err(
+                    "delay_us",
+                    "(none)".into(),
+                    "link_delay needs delay_us".into(),
+                )
+            })?;
+            if !(d.is_finite() && d > 0.0 && d <= 1e6) {
+                return Err(err(
+                    "delay_us",
+                    d.to_string(),
+                    "must be in (0, 1e6] µs".into(),
+                ));
+            }
+            params = format!("role={r};delay_us={d}");
+            (
+                "link_delay",
+                Action::LinkDelay(role, (d * 1e3).round() as u64),
+            )
         }
         "role_kill" => {
             let r = s.role.as_deref().unwrap_or("(none)");

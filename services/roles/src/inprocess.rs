@@ -282,6 +282,9 @@ impl InProcess {
         if timeline.kills_a_role() {
             anyhow::bail!("a role_kill event needs the processes (run without --inprocess)");
         }
+        if timeline.delays_a_link() {
+            anyhow::bail!("a link_delay event needs the processes in real time");
+        }
         if c.is_some() && !timeline.is_empty() {
             anyhow::bail!("a run with scripted events cannot continue from a checkpoint (the events' state is not in it)");
         }

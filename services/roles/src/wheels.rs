@@ -77,6 +77,10 @@ impl<M: WheelModel> Role for WheelsRole<M> {
     type Input = TorqueCommand;
     type Output = WheelTelemetry;
 
+    fn input_delay_ns(&self, q: &TorqueCommand) -> u64 {
+        self.timeline.link_delay_ns(q.events, Self::ID)
+    }
+
     fn step(
         &mut self,
         t: &Tick,
