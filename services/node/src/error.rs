@@ -13,7 +13,7 @@ pub mod exit {
     /// Bad command line.
     pub const USAGE: u8 = 2;
     /// A lockstep fault: an input deadline missed, an input's publisher dead, a protocol
-    /// violation (a message for the wrong tick).
+    /// violation (a message for the wrong tick), a device beyond its tolerance.
     pub const FAULT: u8 = 3;
     /// Refused to join: another schema (built from another ipc-types), other QoS, another
     /// run id or role file than the rig's Start, or an unusable configuration.
@@ -107,6 +107,10 @@ pub enum NodeError {
     /// The model library refused a step or a configuration.
     #[error("{0}")]
     Model(String),
+    /// A device the role drives failed beyond what the scenario tolerates (the serial wheel
+    /// bus offline for more than `[wheels.serial] max_offline_ticks`): a fault of the run.
+    #[error("{0}")]
+    Device(String),
     /// CPU placement failed.
     #[error("placing the process: {0}")]
     Sched(#[from] timing::TimingError),
@@ -125,7 +129,8 @@ impl NodeError {
         match self {
             NodeError::Deadline { .. }
             | NodeError::PublisherDead { .. }
-            | NodeError::Protocol(_) => exit::FAULT,
+            | NodeError::Protocol(_)
+            | NodeError::Device(_) => exit::FAULT,
             NodeError::Open(
                 O::SchemaMismatch { .. } | O::IncompatibleType { .. } | O::QosMismatch { .. },
             )

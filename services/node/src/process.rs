@@ -156,6 +156,8 @@ pub struct Process {
     clock: MonotonicClock,
     pid: u32,
     rig_pid: Option<u32>,
+    /// Where a fault's line goes besides stderr ([`fault_file`] in the role file's folder).
+    fault_file: std::path::PathBuf,
 }
 
 /// True while process `pid` exists (`kill(pid, 0)`; EPERM: it exists, as another user's).
@@ -206,6 +208,10 @@ impl Process {
             clock,
             pid: std::process::id(),
             rig_pid: args.rig_pid,
+            fault_file: fault_file(
+                args.config.parent().unwrap_or(std::path::Path::new(".")),
+                role,
+            ),
         })
     }
 
@@ -448,11 +454,16 @@ impl Process {
             ));
             return err.exit_code();
         }
-        crate::log::stderr_line(format_args!(
-            "{}: fault at tick {}: {err}",
-            self.role.slug(),
-            h.tick
-        ));
+        let line = format!("{}: fault at tick {}: {err}", self.role.slug(), h.tick);
+        crate::log::stderr_line(format_args!("{line}"));
+        // Written before the first `Faulted` heartbeat, so the rig finds it for fault.json.
+        if let Err(e) = std::fs::write(&self.fault_file, format!("{line}\n")) {
+            crate::log::stderr_line(format_args!(
+                "{}: {}: {e}",
+                self.role.slug(),
+                self.fault_file.display()
+            ));
+        }
         self.linger_faulted(run_id, h, crate::lockstep::FAULT_LINGER);
         err.exit_code()
     }
@@ -460,6 +471,12 @@ impl Process {
 
 /// Longest a process that finished its part waits for the rig's Stop.
 pub const STOP_WAIT_MAX: Duration = Duration::from_secs(30);
+
+/// The file in the run folder `run_dir` where `role`'s process writes the line of its fault
+/// (`fault-<role>.txt`, the line it prints on stderr): the rig puts it in `fault.json`.
+pub fn fault_file(run_dir: &std::path::Path, role: Role) -> std::path::PathBuf {
+    run_dir.join(format!("fault-{}.txt", role.slug()))
+}
 
 /// Node name of a role's process: `hil-<role>` (the rig recognises its processes by it).
 pub fn node_name(role: Role) -> String {

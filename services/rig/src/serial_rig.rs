@@ -171,6 +171,39 @@ pub fn read_serial_stats(run_dir: &Path) -> anyhow::Result<Option<SerialStats>> 
     }
 }
 
+/// Why a finished serial-wheel run is degraded: the bus was gone for some of its ticks (fewer
+/// than `[wheels.serial] max_offline_ticks`, or the run would have ended as a fault,
+/// [`wheels::driver::SerialWheels::bus_fault`]). Empty when nothing was lost.
+pub fn degradations(stats: &SerialStats, cfg: &wheels::driver::SerialConfig) -> Vec<String> {
+    let mut out = Vec::new();
+    if stats.offline_ticks > 0 {
+        out.push(format!(
+            "serial bus offline for {} of {} ticks (tolerated: [wheels.serial] max_offline_ticks = {})",
+            stats.offline_ticks, stats.ticks, cfg.max_offline_ticks
+        ));
+    }
+    out
+}
+
+/// Marks the run folder's `result.json` as degraded: appends `"verdict": "degraded"` and
+/// `"degraded": [reasons]` to the plant's object, its own fields kept byte for byte (a run
+/// that is not degraded keeps the plant's file as written).
+pub fn mark_degraded(run_dir: &Path, reasons: &[String]) -> anyhow::Result<()> {
+    let p = run_dir.join("result.json");
+    let text = std::fs::read_to_string(&p).with_context(|| p.display().to_string())?;
+    let body = text
+        .trim_end()
+        .strip_suffix('}')
+        .filter(|_| serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(&text).is_ok())
+        .with_context(|| format!("{}: not a JSON object", p.display()))?;
+    let marked = format!(
+        "{},\n  \"verdict\": \"degraded\",\n  \"degraded\": {}\n}}",
+        body.trim_end(),
+        serde_json::to_string(reasons)?
+    );
+    std::fs::write(&p, marked).with_context(|| p.display().to_string())
+}
+
 /// The per-wheel fault transitions the `wheels` process recorded (`fault_events` of
 /// `wheels-serial.json`: step, wheel, fault, on); empty when none or no file.
 pub fn read_fault_events(run_dir: &Path) -> anyhow::Result<Vec<serde_json::Value>> {

@@ -292,6 +292,7 @@ fn the_zero_and_negative_conventions_are_the_documented_ones() {
         "wheels.realistic.lag_time_constant_s",
         "wheels.realistic.dead_time_s",
         "wheels.serial.retries",
+        "wheels.serial.max_offline_ticks",
         "dispersions.runs",
         "dispersions.r0_sigma_m",
         "dispersions.thrust_coeff_sigma",

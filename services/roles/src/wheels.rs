@@ -68,6 +68,12 @@ impl<M: WheelModel> Role for WheelsRole<M> {
         tm: &mut WheelTelemetry,
     ) -> Result<bool, NodeError> {
         let w: WheelOutput = self.model.step(t.step_s.max(1e-9), q.torque_b_nm);
+        // A bus gone for longer than the scenario tolerates ends the run as a fault.
+        if w.fault_bits & FAULT_DRIVER_OFFLINE != 0 {
+            if let Some(f) = self.model.bus_fault() {
+                return Err(NodeError::Device(f.to_string()));
+            }
+        }
         tm.torque_b_nm = w.torque_b_nm;
         tm.wheel_speed_rad_s = w.wheel_speed_rad_s;
         tm.wheel_momentum_nms = w.wheel_momentum_nms;
@@ -180,6 +186,9 @@ impl WheelModel for FaultLog {
     }
     fn serial_stats(&self) -> Option<wheels::driver::SerialStats> {
         self.inner.serial_stats()
+    }
+    fn bus_fault(&self) -> Option<wheels::driver::BusFault> {
+        self.inner.bus_fault()
     }
 }
 

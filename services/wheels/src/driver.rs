@@ -99,6 +99,11 @@ pub struct SerialConfig {
     /// \[s\] shortest interval between two attempts to reopen a lost device, in [0, 60].
     /// Default 0.05.
     pub reconnect_interval_s: f64,
+    /// \[tick\] most ticks of a run the driver may spend with the device gone (counted over
+    /// the whole run, [`SerialStats::offline_ticks`]), in [0, 1e9]. One more ends the run as a
+    /// fault naming the bus ([`BusFault`]); a run that lost the bus for fewer ticks finishes
+    /// with a degraded verdict. Default 0: any tick without the bus is a fault.
+    pub max_offline_ticks: u64,
 }
 
 impl Default for SerialConfig {
@@ -109,6 +114,7 @@ impl Default for SerialConfig {
             reply_timeout_s: 0.01,
             retries: 1,
             reconnect_interval_s: 0.05,
+            max_offline_ticks: 0,
         }
     }
 }
@@ -127,6 +133,9 @@ impl SerialConfig {
         Range::closed(0.0, 60.0)
             .unit("s")
             .check("reconnect_interval_s", self.reconnect_interval_s)?;
+        Range::closed(0.0, 1e9)
+            .unit("tick")
+            .check_int("max_offline_ticks", self.max_offline_ticks)?;
         let a = self.addresses;
         for i in 0..N_WHEELS {
             if a[..i].contains(&a[i]) || a[i] == self.master_address {
@@ -140,6 +149,22 @@ impl SerialConfig {
         }
         Ok(())
     }
+}
+
+/// The bus was gone for more ticks than `[wheels.serial] max_offline_ticks` allows
+/// ([`SerialWheels::bus_fault`]): the run cannot go on as a test of the wheels.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "serial bus {} offline for {offline_ticks} ticks, more than [wheels.serial] max_offline_ticks = {max_offline_ticks}",
+    device.display()
+)]
+pub struct BusFault {
+    /// The device of the bus.
+    pub device: PathBuf,
+    /// \[tick\] ticks of the run without the device so far.
+    pub offline_ticks: u64,
+    /// \[tick\] the tolerance.
+    pub max_offline_ticks: u64,
 }
 
 /// Errors of [`SerialWheels::open`].
@@ -395,6 +420,17 @@ impl SerialWheels {
     /// The configuration in use.
     pub fn config(&self) -> &SerialConfig {
         &self.cfg
+    }
+
+    /// The bus fault, once the device has been gone for more ticks of the run than
+    /// `max_offline_ticks` (the one rule of that tolerance); `None` before. Allocates only
+    /// when it returns a fault.
+    pub fn bus_fault(&self) -> Option<BusFault> {
+        (self.c.offline_ticks > self.cfg.max_offline_ticks).then(|| BusFault {
+            device: self.path.clone(),
+            offline_ticks: self.c.offline_ticks,
+            max_offline_ticks: self.cfg.max_offline_ticks,
+        })
     }
 
     /// Counters and latency percentiles so far (allocates the summary; not per tick).
@@ -696,5 +732,9 @@ impl WheelModel for SerialWheels {
 
     fn serial_stats(&self) -> Option<SerialStats> {
         Some(self.stats())
+    }
+
+    fn bus_fault(&self) -> Option<BusFault> {
+        SerialWheels::bus_fault(self)
     }
 }

@@ -160,6 +160,12 @@ pub trait WheelModel {
     fn serial_stats(&self) -> Option<driver::SerialStats> {
         None
     }
+    /// Hardware behind a serial driver: the bus fault once the device has been gone for
+    /// longer than the configuration tolerates (`None` for a model stepped in process, and
+    /// before). Called only on ticks that carry [`FAULT_DRIVER_OFFLINE`].
+    fn bus_fault(&self) -> Option<driver::BusFault> {
+        None
+    }
 }
 
 /// Which model the scenario selects.

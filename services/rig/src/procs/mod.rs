@@ -117,6 +117,9 @@ pub struct LockstepRun {
     pub timing: Option<RunTiming>,
     /// \[tick\] first tick (a segment's checkpoint tick, else 0).
     pub tick_start: u64,
+    /// Why the run is degraded (also in `result.json`: `verdict`, `degraded`); empty when
+    /// it is not (serial wheels: the bus was lost for some ticks within the tolerance).
+    pub degraded: Vec<String>,
 }
 
 impl LockstepRun {
@@ -129,6 +132,15 @@ impl LockstepRun {
     /// heartbeats (external roles included; the rig's own monitor not).
     pub fn cpu_s(&self) -> f64 {
         self.health.values().map(|h| h.cpu_s).sum()
+    }
+
+    /// `ok`, or `degraded` when [`Self::degraded`] names a reason.
+    pub fn verdict(&self) -> &'static str {
+        if self.degraded.is_empty() {
+            "ok"
+        } else {
+            "degraded"
+        }
     }
 
     /// \[µs\] CPU time of all roles per tick flown, beside `wall_s` per tick.
@@ -246,6 +258,7 @@ pub fn run_processes(
         seq: 0,
         rss: BTreeMap::new(),
         reported: None,
+        dir: plan.dir.clone(),
     };
     let outcome = rig.supervise(args.start_timeout_s);
     let mut end = End {
@@ -410,6 +423,16 @@ impl End {
             .with_context(|| p.display().to_string());
         self.rig.stop_all(RunCommand::Stop);
         spawn::stop_wheel_sim(wheel_sim);
+        // The wheels process has written its serial statistics on exit.
+        let degraded = crate::serial_rig::read_serial_stats(dir).and_then(|st| {
+            let reasons = st.map_or_else(Vec::new, |st| {
+                crate::serial_rig::degradations(&st, &self.plan.roles.wheels.serial)
+            });
+            if !reasons.is_empty() && result.is_ok() {
+                crate::serial_rig::mark_degraded(dir, &reasons)?;
+            }
+            Ok(reasons)
+        });
         let health = self.write_health();
         let timing = match &self.plan.roles.realtime {
             Some(r) => RunTiming::collect(dir, r.time_scale, &self.rig.rss_kb()).and_then(|t| {
@@ -421,7 +444,10 @@ impl End {
         };
         // Everything is stopped: the prefix is left clean whatever failed above.
         let (dir, prefix, tick_start) = self.release();
-        let (result, health, timing) = (result?, health?, timing?);
+        let (result, health, timing, degraded) = (result?, health?, timing?, degraded?);
+        for d in &degraded {
+            warn!("rig: run degraded: {d}");
+        }
         Ok(LockstepRun {
             result,
             health,
@@ -431,6 +457,7 @@ impl End {
             wall_supervised_s: loop_wall_s,
             timing,
             tick_start,
+            degraded,
         })
     }
 

@@ -72,6 +72,8 @@ pub(super) fn print_finished(
             o.insert("cpu_s".into(), r.cpu_s().into());
             o.insert("cpu_us_per_tick".into(), r.cpu_us_per_tick().into());
             o.insert("health".into(), serde_json::to_value(&r.health)?);
+            o.insert("verdict".into(), r.verdict().into());
+            o.insert("degraded".into(), r.degraded.clone().into());
             wheel_json(sc, &r.run_dir, o)?;
         }
         println!("{}", serde_json::to_string(&v)?);
@@ -93,6 +95,9 @@ pub(super) fn print_finished(
         }
         if let Some(l) = wheel_line(sc, &r.run_dir) {
             println!("{l}");
+        }
+        if !r.degraded.is_empty() {
+            println!("verdict: degraded: {}", r.degraded.join("; "));
         }
     }
     Ok(())

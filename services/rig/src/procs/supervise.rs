@@ -47,7 +47,8 @@ pub struct Fault {
     /// What happened: `died` (killed by a signal), `exited` (non-zero or early exit),
     /// `faulted` (it reported a fault), `silent` (no heartbeat), `node-dead` (found dead).
     pub kind: String,
-    /// One line of detail.
+    /// One line of detail (`faulted`: the role's own line, e.g. `wheels: fault at tick 15:
+    /// serial bus … offline for 6 ticks, more than [wheels.serial] max_offline_ticks = 5`).
     pub detail: String,
     /// \[tick\] the last tick of the run: the newest tick in the roles' last heartbeats
     /// (each carries the last tick its role handled, i.e. of the last data message it
@@ -197,6 +198,8 @@ pub(super) struct Rig {
     pub(super) rss: BTreeMap<String, RssTrack>,
     /// The first role that reported a fault, and when the rig saw it.
     pub(super) reported: Option<(usize, Instant)>,
+    /// The run folder (where a faulted role writes its line).
+    pub(super) dir: PathBuf,
 }
 
 impl Rig {
@@ -378,12 +381,20 @@ impl Rig {
                 return Ok(None); // its silence may not be long enough yet
             }
         }
-        Ok(Some(self.fault(
-            &self.members[i],
-            "faulted",
-            "reported a fault (its line above names the input and the tick)".into(),
-            started,
-        )))
+        let m = &self.members[i];
+        Ok(Some(self.fault(m, "faulted", self.reported_line(m), started)))
+    }
+
+    /// The line a faulted role wrote with its fault ([`node::process::fault_file`]; the
+    /// same it printed), or a pointer to its stderr when it wrote none.
+    fn reported_line(&self, m: &Member) -> String {
+        std::fs::read_to_string(node::process::fault_file(&self.dir, m.role))
+            .ok()
+            .and_then(|t| t.lines().next().map(str::to_string))
+            .filter(|l| !l.is_empty())
+            .unwrap_or_else(|| {
+                "reported a fault (its line above names the input and the tick)".into()
+            })
     }
 
     /// The role that stopped answering behind `reporter`'s missed input deadline: going up
