@@ -1,18 +1,29 @@
 //! End-to-end tests of the hardware-wheel path (issue 7, item 6): `rig run` of
 //! `scenarios/serial-wheel.toml` starts `wheel-sim --pty` and the serial wheel driver itself,
 //! and reports the bus figures. Lockstep (every tick has its exchange, so the counts are
-//! exact); nothing asserts a latency.
+//! exact); nothing asserts a latency. A bus lost for more ticks than `[wheels.serial]
+//! max_offline_ticks` is a fault of the wheels naming the bus, fewer a degraded verdict
+//! (issue 12, item 7).
 //!
 //! Truth: the simulator's own `STATS` (what it injected) against the driver's counters, and
 //! the tick grid (`stop_after_days` over the 0.1 s control period).
 
 use std::fs::File;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::Child;
 
 use e2e::*;
 
 /// Ticks of the segments: 3 s at 10 Hz.
 const TICKS: u64 = 30;
+
+/// One bus run at a time: the exact counts (a silent wheel's faulted ticks) need replies
+/// within the 10 ms timeout, which a concurrent real-time run (SCHED_FIFO on CPU 1) can
+/// starve; held by each test for its whole run.
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static BUS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    BUS.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// `scenarios/serial-wheel.toml` for `TICKS` ticks, with `[wheels.sim]` `faults`, in lockstep
 /// unless `realtime` (the file's own mode: 10 Hz at 1x).
@@ -32,25 +43,116 @@ fn scenario(sb: &Sandbox, name: &str, faults: &str, realtime: bool) -> PathBuf {
     p
 }
 
-fn run(sb: &Sandbox, name: &str, faults: &str, realtime: bool) -> serde_json::Value {
+/// Starts `rig run FILE --json --out <sandbox>/<name>` (stdout, stderr to files).
+fn spawn(sb: &Sandbox, name: &str, file: &Path) -> Child {
     prepare_tables();
-    let file = scenario(sb, name, faults, realtime);
-    let out = sb.path(&format!("{name}.stdout"));
-    let err = sb.path(&format!("{name}.stderr"));
-    let mut child = rig()
+    rig()
         .arg("run")
-        .arg(&file)
+        .arg(file)
         .arg("--json")
         .arg("--out")
         .arg(sb.path(name))
-        .stdout(File::create(&out).expect("stdout"))
-        .stderr(File::create(&err).expect("stderr"))
+        .stdout(File::create(sb.path(&format!("{name}.stdout"))).expect("stdout"))
+        .stderr(File::create(sb.path(&format!("{name}.stderr"))).expect("stderr"))
         .spawn()
-        .expect("rig run");
-    let st = wait_exit(&mut child, name);
-    assert!(st.success(), "{name}: {st}\n{}", read(&err));
-    let text = read(&out);
+        .expect("rig run")
+}
+
+/// The last line of the run's stdout, as JSON.
+fn json_line(sb: &Sandbox, name: &str) -> serde_json::Value {
+    let text = read(&sb.path(&format!("{name}.stdout")));
     serde_json::from_str(text.lines().last().expect("JSON line")).expect("JSON")
+}
+
+/// The scenario file `file` with `[wheels.serial] max_offline_ticks = max` (the shipped 10
+/// replaced).
+fn tolerating(file: PathBuf, max: u64) -> PathBuf {
+    let text = read(&file);
+    assert!(
+        text.contains("max_offline_ticks = 10 "),
+        "the shipped tolerance changed"
+    );
+    let text = text.replace(
+        "max_offline_ticks = 10 ",
+        &format!("max_offline_ticks = {max} "),
+    );
+    std::fs::write(&file, text).expect("scenario");
+    file
+}
+
+fn run(sb: &Sandbox, name: &str, faults: &str, realtime: bool) -> serde_json::Value {
+    run_file(sb, name, &scenario(sb, name, faults, realtime))
+}
+
+/// `rig run FILE --json`, which must succeed; its JSON line.
+fn run_file(sb: &Sandbox, name: &str, file: &Path) -> serde_json::Value {
+    let mut child = spawn(sb, name, file);
+    let st = wait_exit(&mut child, name);
+    let err = read(&sb.path(&format!("{name}.stderr")));
+    assert!(st.success(), "{name}: {st}\n{err}");
+    json_line(sb, name)
+}
+
+/// A run that ended with a fault of the wheels naming the serial bus (issue 12, item 7): exit
+/// status 1, the rig's one fault line, `fault.json` naming the wheels, the bus device and the
+/// tolerance, the wheels `Faulted` in `health.json`, and no `result.json`. Returns the
+/// fault's detail.
+fn assert_bus_fault(sb: &Sandbox, name: &str, st: std::process::ExitStatus, max: u64) -> String {
+    let dir = sb.path(name);
+    let err = read(&sb.path(&format!("{name}.stderr")));
+    assert_eq!(st.code(), Some(1), "{name}: {st}\n{err}");
+    let f = json(&dir.join("fault.json"));
+    assert_eq!(f["role"], "wheels", "{f}");
+    assert_eq!(f["kind"], "faulted", "{f}");
+    let detail = f["detail"].as_str().expect("detail").to_string();
+    let bus = dir.join("wheels.tty");
+    for w in [
+        "serial bus ".to_string(),
+        bus.display().to_string(),
+        format!("more than [wheels.serial] max_offline_ticks = {max}"),
+    ] {
+        assert!(
+            detail.contains(&w),
+            "`{w}` not in the fault's detail: {detail}"
+        );
+    }
+    // One more offline tick than tolerated.
+    assert!(
+        detail.contains(&format!("offline for {} ticks", max + 1)),
+        "{detail}"
+    );
+    assert!(
+        err.lines()
+            .any(|l| l.starts_with("rig: error: fault: wheels (pid ") && l.contains(&detail)),
+        "{err}"
+    );
+    assert_eq!(json(&dir.join("health.json"))["wheels"]["state"], "Faulted");
+    assert!(
+        !dir.join("result.json").exists(),
+        "a faulted run wrote result.json"
+    );
+    let v = json_line(sb, name);
+    assert_eq!(v["fault"]["role"], "wheels", "{v}");
+    detail
+}
+
+/// The pid of the `wheel-sim` the rig `rig_pid` started (its child named `wheel-sim`).
+fn wheel_sim_of(rig_pid: u32) -> Option<u32> {
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let stat = read(&e.path().join("stat"));
+        // pid (comm) state ppid ...
+        let Some((head, rest)) = stat.rsplit_once(") ") else {
+            continue;
+        };
+        let ppid = rest.split(' ').nth(1).and_then(|p| p.parse::<u32>().ok());
+        if head.ends_with("(wheel-sim") && ppid == Some(rig_pid) {
+            return Some(pid);
+        }
+    }
+    None
 }
 
 fn u(v: &serde_json::Value, path: &[&str]) -> u64 {
@@ -65,6 +167,7 @@ fn u(v: &serde_json::Value, path: &[&str]) -> u64 {
 #[test]
 fn corrupted_replies_are_counted_and_the_run_goes_on() {
     let sb = Sandbox::new("serial-corrupt");
+    let _bus = one_at_a_time();
     let v = run(&sb, "corrupt", "corrupt_rate = 0.05\nseed = 3", false);
     assert_eq!(v["wheel_backend"], "serial", "{v}");
     assert_eq!(u(&v, &["ticks"]), TICKS);
@@ -99,6 +202,7 @@ fn corrupted_replies_are_counted_and_the_run_goes_on() {
 #[test]
 fn a_silent_wheel_is_flagged_on_every_tick_it_misses() {
     let sb = Sandbox::new("serial-silent");
+    let _bus = one_at_a_time();
     let v = run(
         &sb,
         "silent",
@@ -121,20 +225,100 @@ fn a_silent_wheel_is_flagged_on_every_tick_it_misses() {
 }
 
 /// In real time (the replug and the driver's reconnect attempts take wall time, which a
-/// lockstep run of 30 ticks does not give them).
+/// lockstep run of 30 ticks does not give them). The bus is back within the tolerance
+/// (`max_offline_ticks`, here more than the 20 ticks left after the unplug): the run finishes,
+/// degraded.
 #[test]
-fn an_unplugged_device_is_reconnected() {
+fn an_unplugged_device_is_reconnected_and_the_run_is_degraded() {
     let sb = Sandbox::new("serial-unplug");
-    let v = run(
+    let _bus = one_at_a_time();
+    let file = scenario(
         &sb,
         "unplug",
         "unplug_after = 10\nreplug_after_ms = 300.0",
         true,
     );
+    let v = run_file(&sb, "unplug", &tolerating(file, 25));
     assert_eq!(u(&v, &["wheel_sim", "unplugs"]), 1, "{v}");
     assert_eq!(u(&v, &["wheel_sim", "replugs"]), 1, "{v}");
     assert_eq!(u(&v, &["serial", "disconnects"]), 1, "{v}");
     assert_eq!(u(&v, &["serial", "reconnects"]), 1, "{v}");
-    assert!(u(&v, &["serial", "offline_ticks"]) >= 1, "{v}");
+    let offline = u(&v, &["serial", "offline_ticks"]);
+    assert!(offline >= 1, "{v}");
     assert_eq!(u(&v, &["ticks"]), TICKS);
+    // The verdict: degraded, in --json and in result.json (the plant's fields kept).
+    let reason = format!(
+        "serial bus offline for {offline} of {TICKS} ticks (tolerated: [wheels.serial] max_offline_ticks = 25)"
+    );
+    assert_eq!(v["verdict"], "degraded", "{v}");
+    assert_eq!(v["degraded"], serde_json::json!([reason]), "{v}");
+    let r = json(&sb.path("unplug").join("result.json"));
+    assert_eq!(r["verdict"], "degraded", "{r}");
+    assert_eq!(r["degraded"], serde_json::json!([reason]), "{r}");
+    assert_eq!(r["ticks"], TICKS, "{r}");
+    assert!(!sb.path("unplug").join("fault.json").exists());
+}
+
+/// A healthy bus: the verdict is ok, and result.json has none of the verdict fields.
+#[test]
+fn a_healthy_bus_gives_an_ok_verdict() {
+    let sb = Sandbox::new("serial-healthy");
+    let _bus = one_at_a_time();
+    let v = run(&sb, "healthy", "seed = 1", false);
+    assert_eq!(u(&v, &["serial", "offline_ticks"]), 0, "{v}");
+    assert_eq!(v["verdict"], "ok", "{v}");
+    let r = json(&sb.path("healthy").join("result.json"));
+    assert!(
+        r.get("verdict").is_none() && r.get("degraded").is_none(),
+        "{r}"
+    );
+}
+
+/// The bus unplugged at bus tick 10 and not back within the run (lockstep: the 30 ticks take
+/// far less than the minute before the replug): the 6th tick without it ends the run as a
+/// fault of the wheels naming the bus.
+#[test]
+fn a_bus_lost_beyond_the_tolerance_is_a_fault_naming_the_wheels_and_the_bus() {
+    let sb = Sandbox::new("serial-lost");
+    let _bus = one_at_a_time();
+    let file = scenario(
+        &sb,
+        "lost",
+        "unplug_after = 10\nreplug_after_ms = 60000.0",
+        false,
+    );
+    let mut child = spawn(&sb, "lost", &tolerating(file, 5));
+    let st = wait_exit(&mut child, "rig run with a lost bus");
+    assert_bus_fault(&sb, "lost", st, 5);
+    let pids = json(&sb.path("lost").join("processes.json"))["pids"]
+        .as_object()
+        .expect("pids")
+        .values()
+        .filter_map(|p| p.as_u64().map(|p| p as u32))
+        .collect::<Vec<_>>();
+    assert_gone_and_clean(&sb.path("lost"), pids);
+}
+
+/// The issue's case: `scenarios/serial-wheel.toml` (real time, 10 Hz, tolerance 10 ticks),
+/// `wheel-sim` killed mid-run. Killed once the run is under way (two record rows, 1 s apart)
+/// with more than 100 of its 150 ticks to go: a fault of the wheels naming the bus.
+#[test]
+fn killing_wheel_sim_mid_run_is_a_fault_naming_the_wheels_and_the_bus() {
+    let sb = Sandbox::new("serial-killed");
+    let _bus = one_at_a_time();
+    let text = read(&workspace().join("scenarios/serial-wheel.toml")).replace(
+        "stop_after_days = 0.000694444444444",
+        &format!("stop_after_days = {}", 150.0 * 0.1 / 86_400.0),
+    );
+    let file = sb.path("killed.toml");
+    std::fs::write(&file, text).expect("scenario");
+    let mut child = spawn(&sb, "killed", &tolerating(file, 10));
+    let records = sb.path("killed").join("records.csv");
+    wait_until("the run is under way", || {
+        (read(&records).lines().count() >= 3).then_some(())
+    });
+    let sim = wait_until("the rig's wheel-sim", || wheel_sim_of(child.id()));
+    kill(sim, libc::SIGKILL);
+    let st = wait_exit(&mut child, "rig run after wheel-sim was killed");
+    assert_bus_fault(&sb, "killed", st, 10);
 }

@@ -194,7 +194,9 @@ pub fn mark_degraded(run_dir: &Path, reasons: &[String]) -> anyhow::Result<()> {
     let body = text
         .trim_end()
         .strip_suffix('}')
-        .filter(|_| serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(&text).is_ok())
+        .filter(|_| {
+            serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(&text).is_ok()
+        })
         .with_context(|| format!("{}: not a JSON object", p.display()))?;
     let marked = format!(
         "{},\n  \"verdict\": \"degraded\",\n  \"degraded\": {}\n}}",
