@@ -71,6 +71,7 @@
 mod macros;
 
 pub mod msg;
+pub mod owner;
 pub mod range;
 pub mod schema;
 pub mod topology;

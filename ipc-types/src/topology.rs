@@ -250,6 +250,10 @@ pub enum ConfigError {
         /// iceoryx2's reason.
         reason: SemanticStringError,
     },
+    /// iceoryx2's root folder for this user ([`crate::owner::root_dir`]) is not a private
+    /// folder of this user.
+    #[error("iceoryx2 root folder {0}")]
+    UnsafeRoot(crate::owner::Foreign),
     /// iceoryx2 could not create the node.
     #[error("creating node {name:?}: {source}")]
     Node {
@@ -265,6 +269,10 @@ pub enum ConfigError {
 /// file lookup, hence no "no config file" warning) with `global.prefix = prefix`. Rigs with
 /// different prefixes share nothing (services, nodes, shared memory), so they run side by
 /// side on one host. Pass the same config to `Node::list`/`Service::list`.
+///
+/// Its root path (node and service metadata) is this user's private folder
+/// ([`crate::owner::ensure_root_dir`]: `/tmp/hil-rig-<uid>/`, 0700, created when missing and
+/// refused when it is not ours), so users do not share or block each other's metadata.
 pub fn rig_config(prefix: &str) -> Result<Config, ConfigError> {
     let mut config = Config::default();
     config.global.prefix =
@@ -272,23 +280,37 @@ pub fn rig_config(prefix: &str) -> Result<Config, ConfigError> {
             prefix: prefix.to_string(),
             reason,
         })?;
+    let root = crate::owner::ensure_root_dir().map_err(ConfigError::UnsafeRoot)?;
+    let root = iceoryx2::prelude::Path::new(root.as_os_str().as_encoded_bytes()).map_err(|_| {
+        ConfigError::UnsafeRoot(crate::owner::Foreign {
+            path: root.clone(),
+            uid: crate::owner::euid(),
+            mode: 0,
+            why: "is not a valid iceoryx2 path",
+        })
+    })?;
+    config.global.set_root_path(&root);
     Ok(config)
 }
 
-/// Creates a node named `name` (e.g. `"hil-plant"`) on `config`.
+/// Creates a node named `name` (e.g. `"hil-plant"`) on `config`, then makes the prefix's
+/// files in `/dev/shm` owner-only ([`crate::owner::restrict_prefix_files`]).
 pub fn create_node(config: &Config, name: &str) -> Result<Node<ipc::Service>, ConfigError> {
     let node_name = NodeName::new(name).map_err(|reason| ConfigError::InvalidNodeName {
         name: name.to_string(),
         reason,
     })?;
-    NodeBuilder::new()
+    let node = NodeBuilder::new()
         .name(&node_name)
         .config(config)
         .create::<ipc::Service>()
         .map_err(|source| ConfigError::Node {
             name: name.to_string(),
             source,
-        })
+        })?;
+    // The first node of a prefix creates iceoryx2's node-management file 0666: owner-only.
+    crate::owner::restrict_prefix_files(&config.global.prefix.to_string());
+    Ok(node)
 }
 
 /// Errors of the `open_*` functions.

@@ -482,7 +482,7 @@ fn rusage_s(who: libc::c_int) -> f64 {
 /// One ring measurement (three fresh processes, warm-up, `ring_cycles` cycles, all waits
 /// under `wait`): \[cycles/s\] and \[µs\] CPU time of the three processes per cycle.
 fn ring(a: &BenchArgs, wait: WaitStrategy) -> anyhow::Result<(f64, f64)> {
-    let prefix = format!("ring{}_", std::process::id());
+    let prefix = ipc_types::owner::fresh_prefix("ring");
     let exe = std::env::current_exe()?;
     let cpu_children0 = children_cpu_s();
     let mut children: Vec<Child> = Vec::new();

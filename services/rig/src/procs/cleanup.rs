@@ -6,30 +6,26 @@ use std::fs;
 use std::path::Path;
 
 use anyhow::bail;
-use ipc_types::rig_config;
+use ipc_types::{owner, rig_config};
 use tracing::info;
 
-/// Default prefixes of rigs (`rig<pid>_`) and of `bench-ipc` rings (`ring<pid>_`) found in
-/// `/dev/shm` whose process is gone: what crashed runs left behind.
+/// Default prefixes of rigs (`rig<pid>-<random>_`, and the older `rig<pid>_`) and of
+/// `bench-ipc` rings (`ring<pid>-<random>_`) found in `/dev/shm` whose process is gone: what
+/// crashed runs of this user left behind (another user's files are not ours to remove).
 pub fn crashed_default_prefixes() -> Vec<String> {
     let mut out: Vec<String> = Vec::new();
-    let Ok(entries) = fs::read_dir("/dev/shm") else {
+    let Ok(entries) = fs::read_dir(owner::SHM_DIR) else {
         return out;
     };
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().to_string();
         for head in ["rig", "ring"] {
-            let Some(rest) = name.strip_prefix(head) else {
+            let Some((pid, prefix)) = owner::default_prefix_pid(&name, head) else {
                 continue;
             };
-            let digits: String = rest.chars().take_while(char::is_ascii_digit).collect();
-            if digits.is_empty() || !rest[digits.len()..].starts_with('_') {
-                continue;
-            }
-            let prefix = format!("{head}{digits}_");
-            let alive = Path::new("/proc").join(&digits).exists();
-            if !alive && !out.contains(&prefix) {
-                out.push(prefix);
+            let alive = Path::new("/proc").join(pid.to_string()).exists();
+            if !alive && owner::is_ours(&e.path()) && !out.iter().any(|p| p == prefix) {
+                out.push(prefix.to_string());
             }
         }
     }
@@ -51,11 +47,15 @@ pub fn clean_crashed_default_prefixes() -> Vec<(String, usize)> {
 }
 
 /// Step 2 of a run: cleans what crashed runs left (every crashed default prefix, then this
-/// run's `prefix`), names what it removed, and refuses a prefix a live rig uses. Returns
+/// run's `prefix`), names what it removed, and refuses a prefix with a file of another user
+/// in `/dev/shm` (planted, or another user's rig) or one a live rig uses. Returns
 /// the prefix's iceoryx2 configuration.
 pub(super) fn clean_before_start(prefix: &str) -> anyhow::Result<iceoryx2::config::Config> {
     for (p, n) in clean_crashed_default_prefixes() {
         info!("rig: removed what a crashed run left on prefix {p} ({n} dead node(s))");
+    }
+    if let Some(f) = owner::foreign_prefix_file(prefix) {
+        bail!("prefix {prefix}: {f}: refusing to start on it; choose another --prefix");
     }
     let config = rig_config(prefix)?;
     let swept = node::stale::sweep(&config)?;

@@ -9,10 +9,11 @@
 //!    to `<run>/roles.toml` (the same `plant_config` / `initial_state` as the in-process
 //!    loop; with `--from-checkpoint`, every role's part of the checkpoint) and checks that
 //!    it reads back equal.
-//! 2. **Cleanup**: default prefixes (`rig<pid>_`, `ring<pid>_`) whose process is gone lose
-//!    what their crashed run left, and so does this run's prefix (a fresh `rig<pid>_`, or
-//!    `--prefix`): dead nodes (`node::stale::sweep`), then the prefix's leftover files. A
-//!    prefix a live rig uses is refused.
+//! 2. **Cleanup**: default prefixes (`rig<pid>-<random>_`, `ring<pid>-<random>_`) of this
+//!    user whose process is gone lose what their crashed run left, and so does this run's
+//!    prefix (a fresh, unpredictable `rig<pid>-<random>_`, or `--prefix`): dead nodes
+//!    (`node::stale::sweep`), then the prefix's leftover files. A prefix a live rig uses, or
+//!    with a file of another user in `/dev/shm`, is refused (`ipc_types::owner`).
 //! 3. **Start**: the four binaries next to the `rig` executable, pinned to `--cpu`
 //!    (default 0: processes that take turns share one CPU, which avoids the VM's ~35 µs
 //!    cross-CPU wake-up); an `--external ROLE` gets its exact command line printed
@@ -221,7 +222,7 @@ pub fn run_processes(
     let prefix = args
         .prefix
         .clone()
-        .unwrap_or_else(|| format!("rig{}_", std::process::id()));
+        .unwrap_or_else(|| ipc_types::owner::fresh_prefix("rig"));
     // iceoryx2 warns about every dead-node signal it cannot deliver while cleaning up;
     // the rig reports what it cleaned itself (IOX2_LOG_LEVEL overrides).
     node::log::set_iceoryx2_level_from_env_or(iceoryx2::prelude::LogLevel::Error);

@@ -16,6 +16,7 @@ use ipc_types::{
 use node::lockstep::HEARTBEAT_PERIOD;
 use serde::Serialize;
 use timing::{Clock, MonotonicClock};
+use tracing::warn;
 
 use super::output::{health_of, RoleHealth};
 use super::resources::{sample_rss, RssTrack, RSS_FIRST_SAMPLE, RSS_PERIOD, RSS_WARM};
@@ -382,7 +383,12 @@ impl Rig {
             }
         }
         let m = &self.members[i];
-        Ok(Some(self.fault(m, "faulted", self.reported_line(m), started)))
+        Ok(Some(self.fault(
+            m,
+            "faulted",
+            self.reported_line(m),
+            started,
+        )))
     }
 
     /// The line a faulted role wrote with its fault ([`node::process::fault_file`]; the
@@ -477,6 +483,15 @@ impl Rig {
         started: &mut Option<Instant>,
     ) -> anyhow::Result<Option<Fault>> {
         if self.members.iter().all(|m| m.last.is_some()) {
+            // Every process has its ports: every file of the prefix exists, and each must be
+            // owner-only (node creation already fixed iceoryx2's 0666 management file).
+            let prefix = self.config.global.prefix.to_string();
+            for (p, mode) in ipc_types::owner::restrict_prefix_files(&prefix) {
+                warn!(
+                    "rig: {} was mode {mode:04o}: made owner-only (0600)",
+                    p.display()
+                );
+            }
             self.send(RunCommand::Start)?;
             *started = Some(Instant::now());
             for m in &mut self.members {
