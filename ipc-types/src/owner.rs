@@ -31,7 +31,7 @@ pub fn euid() -> u32 {
 
 /// `uid` with its user name when the user database knows it (`65534 (nobody)`).
 pub fn owner_name(uid: u32) -> String {
-    let mut pw: libc::passwd = unsafe_zeroed_passwd();
+    let mut pw: libc::passwd = zeroed_passwd();
     let mut buf = vec![0 as libc::c_char; 4096];
     let mut out: *mut libc::passwd = std::ptr::null_mut();
     // SAFETY: valid pointers to a passwd, a buffer of the given length and an out pointer.
@@ -45,7 +45,7 @@ pub fn owner_name(uid: u32) -> String {
     }
 }
 
-fn unsafe_zeroed_passwd() -> libc::passwd {
+fn zeroed_passwd() -> libc::passwd {
     // SAFETY: passwd is plain data (integers and pointers); all-zero is a valid value.
     unsafe { std::mem::zeroed() }
 }

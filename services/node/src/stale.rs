@@ -1,7 +1,7 @@
 //! Nodes of a rig prefix: which are alive, which died; removal of what dead ones left.
 //!
 //! A process killed with SIGKILL leaves its node and port resources behind (shared memory in
-//! `/dev/shm`, metadata under `/tmp/iceoryx2`); its peers still count its publisher until
+//! `/dev/shm`, metadata under the user's iceoryx2 root, `ipc_types::owner::root_dir`); its peers still count its publisher until
 //! someone removes them (docs/iceoryx2.md §4). [`sweep`] does that: `Node::list` with the
 //! rig's config, and `try_remove_stale_resources` on every dead node. Removing a dead node
 //! also sends the "publisher dead" event to the listeners of its topics.

@@ -356,7 +356,11 @@ fn unplug_and_replug_is_seen_as_offline_then_reconnected_and_the_wheels_continue
         "300",
     ]);
     let first_pty = sim.pty.clone();
-    let mut hw = open(&sim, patient());
+    let cfg = SerialConfig {
+        max_offline_ticks: 2,
+        ..patient()
+    };
+    let mut hw = open(&sim, cfg);
     let mut exact = reference();
     let (mut offline_ticks, mut k, mut after) = (0u64, 0u64, 0u64);
     let mut events = Vec::new();
@@ -368,6 +372,8 @@ fn unplug_and_replug_is_seen_as_offline_then_reconnected_and_the_wheels_continue
             assert!(k >= unplug_after, "offline too early at tick {k}");
             assert_eq!(got.torque_b_nm, [0.0; 3], "offline reports zero torque");
             offline_ticks += 1;
+            // The tolerance: a bus fault from the first offline tick past max_offline_ticks.
+            assert_eq!(hw.bus_fault().is_some(), offline_ticks > 2, "tick {k}");
         } else {
             assert_eq!(got.fault_bits, 0, "tick {k}");
             // The simulator applied exactly the set-points of the ticks that came back clean.
@@ -393,6 +399,16 @@ fn unplug_and_replug_is_seen_as_offline_then_reconnected_and_the_wheels_continue
     );
     assert_eq!((st.disconnects, st.reconnects), (1, 1));
     assert!(offline_ticks >= 1);
+    assert_eq!(st.offline_ticks, offline_ticks);
+    if let Some(f) = hw.bus_fault() {
+        assert_eq!(f.offline_ticks, offline_ticks);
+        let line = f.to_string();
+        assert!(
+            line.contains(&format!("serial bus {}", sim.device().display()))
+                && line.ends_with("more than [wheels.serial] max_offline_ticks = 2"),
+            "{line}"
+        );
+    }
     assert!(events.iter().any(|e| e == "UNPLUG"));
     let new_pty = events
         .iter()
