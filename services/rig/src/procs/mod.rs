@@ -9,10 +9,11 @@
 //!    to `<run>/roles.toml` (the same `plant_config` / `initial_state` as the in-process
 //!    loop; with `--from-checkpoint`, every role's part of the checkpoint) and checks that
 //!    it reads back equal.
-//! 2. **Cleanup**: default prefixes (`rig<pid>_`, `ring<pid>_`) whose process is gone lose
-//!    what their crashed run left, and so does this run's prefix (a fresh `rig<pid>_`, or
-//!    `--prefix`): dead nodes (`node::stale::sweep`), then the prefix's leftover files. A
-//!    prefix a live rig uses is refused.
+//! 2. **Cleanup**: default prefixes (`rig<pid>-<random>_`, `ring<pid>-<random>_`) of this
+//!    user whose process is gone lose what their crashed run left, and so does this run's
+//!    prefix (a fresh, unpredictable `rig<pid>-<random>_`, or `--prefix`): dead nodes
+//!    (`node::stale::sweep`), then the prefix's leftover files. A prefix a live rig uses, or
+//!    with a file of another user in `/dev/shm`, is refused (`ipc_types::owner`).
 //! 3. **Start**: the four binaries next to the `rig` executable, pinned to `--cpu`
 //!    (default 0: processes that take turns share one CPU, which avoids the VM's ~35 µs
 //!    cross-CPU wake-up); an `--external ROLE` gets its exact command line printed
@@ -117,6 +118,9 @@ pub struct LockstepRun {
     pub timing: Option<RunTiming>,
     /// \[tick\] first tick (a segment's checkpoint tick, else 0).
     pub tick_start: u64,
+    /// Why the run is degraded (also in `result.json`: `verdict`, `degraded`); empty when
+    /// it is not (serial wheels: the bus was lost for some ticks within the tolerance).
+    pub degraded: Vec<String>,
 }
 
 impl LockstepRun {
@@ -129,6 +133,15 @@ impl LockstepRun {
     /// heartbeats (external roles included; the rig's own monitor not).
     pub fn cpu_s(&self) -> f64 {
         self.health.values().map(|h| h.cpu_s).sum()
+    }
+
+    /// `ok`, or `degraded` when [`Self::degraded`] names a reason.
+    pub fn verdict(&self) -> &'static str {
+        if self.degraded.is_empty() {
+            "ok"
+        } else {
+            "degraded"
+        }
     }
 
     /// \[µs\] CPU time of all roles per tick flown, beside `wall_s` per tick.
@@ -209,7 +222,7 @@ pub fn run_processes(
     let prefix = args
         .prefix
         .clone()
-        .unwrap_or_else(|| format!("rig{}_", std::process::id()));
+        .unwrap_or_else(|| ipc_types::owner::fresh_prefix("rig"));
     // iceoryx2 warns about every dead-node signal it cannot deliver while cleaning up;
     // the rig reports what it cleaned itself (IOX2_LOG_LEVEL overrides).
     node::log::set_iceoryx2_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
@@ -246,6 +259,7 @@ pub fn run_processes(
         seq: 0,
         rss: BTreeMap::new(),
         reported: None,
+        dir: plan.dir.clone(),
     };
     let outcome = rig.supervise(args.start_timeout_s);
     let mut end = End {
@@ -410,6 +424,16 @@ impl End {
             .with_context(|| p.display().to_string());
         self.rig.stop_all(RunCommand::Stop);
         spawn::stop_wheel_sim(wheel_sim);
+        // The wheels process has written its serial statistics on exit.
+        let degraded = crate::serial_rig::read_serial_stats(dir).and_then(|st| {
+            let reasons = st.map_or_else(Vec::new, |st| {
+                crate::serial_rig::degradations(&st, &self.plan.roles.wheels.serial)
+            });
+            if !reasons.is_empty() && result.is_ok() {
+                crate::serial_rig::mark_degraded(dir, &reasons)?;
+            }
+            Ok(reasons)
+        });
         let health = self.write_health();
         let timing = match &self.plan.roles.realtime {
             Some(r) => RunTiming::collect(dir, r.time_scale, &self.rig.rss_kb()).and_then(|t| {
@@ -421,7 +445,10 @@ impl End {
         };
         // Everything is stopped: the prefix is left clean whatever failed above.
         let (dir, prefix, tick_start) = self.release();
-        let (result, health, timing) = (result?, health?, timing?);
+        let (result, health, timing, degraded) = (result?, health?, timing?, degraded?);
+        for d in &degraded {
+            warn!("rig: run degraded: {d}");
+        }
         Ok(LockstepRun {
             result,
             health,
@@ -431,6 +458,7 @@ impl End {
             wall_supervised_s: loop_wall_s,
             timing,
             tick_start,
+            degraded,
         })
     }
 

@@ -16,6 +16,7 @@ use ipc_types::{
 use node::lockstep::HEARTBEAT_PERIOD;
 use serde::Serialize;
 use timing::{Clock, MonotonicClock};
+use tracing::warn;
 
 use super::output::{health_of, RoleHealth};
 use super::resources::{sample_rss, RssTrack, RSS_FIRST_SAMPLE, RSS_PERIOD, RSS_WARM};
@@ -47,7 +48,8 @@ pub struct Fault {
     /// What happened: `died` (killed by a signal), `exited` (non-zero or early exit),
     /// `faulted` (it reported a fault), `silent` (no heartbeat), `node-dead` (found dead).
     pub kind: String,
-    /// One line of detail.
+    /// One line of detail (`faulted`: the role's own line, e.g. `wheels: fault at tick 15:
+    /// serial bus … offline for 6 ticks, more than [wheels.serial] max_offline_ticks = 5`).
     pub detail: String,
     /// \[tick\] the last tick of the run: the newest tick in the roles' last heartbeats
     /// (each carries the last tick its role handled, i.e. of the last data message it
@@ -197,6 +199,8 @@ pub(super) struct Rig {
     pub(super) rss: BTreeMap<String, RssTrack>,
     /// The first role that reported a fault, and when the rig saw it.
     pub(super) reported: Option<(usize, Instant)>,
+    /// The run folder (where a faulted role writes its line).
+    pub(super) dir: PathBuf,
 }
 
 impl Rig {
@@ -378,12 +382,25 @@ impl Rig {
                 return Ok(None); // its silence may not be long enough yet
             }
         }
+        let m = &self.members[i];
         Ok(Some(self.fault(
-            &self.members[i],
+            m,
             "faulted",
-            "reported a fault (its line above names the input and the tick)".into(),
+            self.reported_line(m),
             started,
         )))
+    }
+
+    /// The line a faulted role wrote with its fault ([`node::process::fault_file`]; the
+    /// same it printed), or a pointer to its stderr when it wrote none.
+    fn reported_line(&self, m: &Member) -> String {
+        std::fs::read_to_string(node::process::fault_file(&self.dir, m.role))
+            .ok()
+            .and_then(|t| t.lines().next().map(str::to_string))
+            .filter(|l| !l.is_empty())
+            .unwrap_or_else(|| {
+                "reported a fault (its line above names the input and the tick)".into()
+            })
     }
 
     /// The role that stopped answering behind `reporter`'s missed input deadline: going up
@@ -466,6 +483,15 @@ impl Rig {
         started: &mut Option<Instant>,
     ) -> anyhow::Result<Option<Fault>> {
         if self.members.iter().all(|m| m.last.is_some()) {
+            // Every process has its ports: every file of the prefix exists, and each must be
+            // owner-only (node creation already fixed iceoryx2's 0666 management file).
+            let prefix = self.config.global.prefix.to_string();
+            for (p, mode) in ipc_types::owner::restrict_prefix_files(&prefix) {
+                warn!(
+                    "rig: {} was mode {mode:04o}: made owner-only (0600)",
+                    p.display()
+                );
+            }
             self.send(RunCommand::Start)?;
             *started = Some(Instant::now());
             for m in &mut self.members {
