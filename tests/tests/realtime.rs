@@ -442,3 +442,66 @@ fn soak_without_cyclictest_says_so_and_still_soaks() {
     assert_eq!(u(&v["ticks"]), 50);
     assert_eq!(json(&dir.join("soak.json"))["ticks"], v["ticks"]);
 }
+
+/// A scripted `link_delay` (issue 15): attitude uses each state 3 ms after its publish
+/// stamp for ticks [1000, 2000) of a 3000-tick real-time run at 100 Hz. Truth: the event
+/// window (events.csv), and the delay as a lower bound: a delayed state is answered no
+/// earlier than its stamp plus 3 ms, so the attitude's largest e2e is at least 3000 µs,
+/// and no input outside the window is delayed. No latency upper bound is asserted.
+#[test]
+fn a_scripted_link_delay_holds_each_input_of_its_window_for_its_delay() {
+    prepare_tables();
+    let sb = Sandbox::new("rt_link_delay");
+    let base = read(&workspace().join("scenarios/soak.toml"));
+    let text = base.replace(
+        "record_every_s = 600.0",
+        "record_every_s = 600.0\nstop_after_days = 0.034722222222222224",
+    );
+    let sc = sb.path("delay.toml");
+    std::fs::write(
+        &sc,
+        format!("{text}\n[[event]]\nat_s = 1000.0\nduration_s = 1000.0\naction = \"link_delay\"\nrole = \"attitude\"\ndelay_us = 3000.0\n"),
+    )
+    .expect("scenario");
+    let dir = sb.path("run");
+    Rig::run(&sb, "delay", &["run", s(&sc), "--json", "--out", s(&dir)]);
+    let ev = read(&dir.join("events.csv"));
+    assert!(
+        ev.contains("\n1000,1000,0,link_delay,role=attitude;delay_us=3000,start\n"),
+        "{ev}"
+    );
+    assert!(
+        ev.contains("\n2000,2000,0,link_delay,role=attitude;delay_us=3000,end\n"),
+        "{ev}"
+    );
+    let t = json(&dir.join("timing-attitude.json"));
+    let delayed = u(&t["counters"]["delayed_inputs"]);
+    let skipped = u(&t["counters"]["skipped_states"]);
+    // Every state of the window is delayed, unless a newer one replaced it first.
+    assert!(
+        delayed <= 1000 && delayed + skipped >= 1000,
+        "{delayed} delayed, {skipped} skipped"
+    );
+    assert!(
+        t["report"]["e2e_us"]["max"].as_f64().unwrap() >= 3000.0,
+        "{}",
+        t["report"]
+    );
+    // Lockstep cannot delay a link: refused at load.
+    let lock = sb.path("lockstep.toml");
+    std::fs::write(
+        &lock,
+        read(&sc).replace("mode = \"realtime\"", "mode = \"lockstep\""),
+    )
+    .unwrap();
+    let out = rig()
+        .args(["run", s(&lock), "--out", s(&sb.path("refused"))])
+        .output()
+        .expect("rig run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("a link delay needs mode = \"realtime\""),
+        "{stderr}"
+    );
+}

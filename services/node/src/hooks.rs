@@ -79,6 +79,10 @@ impl<R: Role> Role for Hooked<R> {
         self.inner.due_s()
     }
 
+    fn input_delay_ns(&self, input: &R::Input) -> u64 {
+        self.inner.input_delay_ns(input)
+    }
+
     fn before_publish(&mut self, t: &Tick, out: &R::Output) -> Option<R::Output> {
         if self.args.inject_nan_at_tick != Some(t.tick) {
             return self.inner.before_publish(t, out);
