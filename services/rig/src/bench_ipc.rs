@@ -16,8 +16,8 @@
 //! - **lockstep**: the same scenario through `rig run`'s four processes (a run folder under
 //!   `runs/`), the plant's loop time; median of `R` runs.
 //! - **raw ring**: plant → ctrl → wheel → plant, three processes placed as plant, attitude
-//!   and wheels, with the rig's topics, QoS and payloads (`PlantState` 264 B, `TorqueCommand`
-//!   64 B, `WheelTelemetry` 144 B), waiting under the same strategy through the same
+//!   and wheels, with the rig's topics, QoS and payloads (`PlantState` 272 B, `TorqueCommand`
+//!   72 B, `WheelTelemetry` 144 B), waiting under the same strategy through the same
 //!   `Waiter::pause` as the rig; each hop copies the header forward and does
 //!   nothing else (no validation unless `--ring-validate`); `N` cycles after a warm-up (the
 //!   same design as `ipc-types/benches/ring.rs`), measured after each lockstep run (the two

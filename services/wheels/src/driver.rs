@@ -102,8 +102,14 @@ pub struct SerialConfig {
     /// \[tick\] most ticks of a run the driver may spend with the device gone (counted over
     /// the whole run, [`SerialStats::offline_ticks`]), in [0, 1e9]. One more ends the run as a
     /// fault naming the bus ([`BusFault`]); a run that lost the bus for fewer ticks finishes
-    /// with a degraded verdict. Default 0: any tick without the bus is a fault.
+    /// with a degraded verdict. Default 0: any tick without the bus is a fault. Written only
+    /// when not 0, so scenarios that do not set it serialise (and hash) as before.
+    #[serde(skip_serializing_if = "is_zero")]
     pub max_offline_ticks: u64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 impl Default for SerialConfig {
