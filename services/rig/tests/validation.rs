@@ -105,6 +105,12 @@ fn schema_leaves() -> Vec<Leaf> {
         &["wheels", "sim", "unplug_after"],
         Value::Integer(10),
     );
+    // Written only when set (campaign hashes of the scenarios that do not set it).
+    insert(
+        &mut root,
+        &["wheels", "serial", "max_offline_ticks"],
+        Value::Integer(0),
+    );
     let mut out = Vec::new();
     walk(&root, &mut Vec::new(), &mut out);
     out
@@ -136,10 +142,12 @@ fn probe_text(leaf: &Leaf, v: &Value) -> String {
 fn value_at(s: &Scenario, leaf: &Leaf) -> f64 {
     let mut v = Value::try_from(s).expect("serialise");
     for p in &leaf.path {
-        v = v
-            .get(p)
-            .unwrap_or_else(|| panic!("{} missing", leaf.dotted()))
-            .clone();
+        v = match v.get(p) {
+            Some(x) => x.clone(),
+            // Keys written only when not 0 (see `schema_leaves`).
+            None if leaf.dotted() == "wheels.serial.max_offline_ticks" => return 0.0,
+            None => panic!("{} missing", leaf.dotted()),
+        };
     }
     if let Some(i) = leaf.index {
         v = v.as_array().expect("array")[i].clone();
