@@ -375,17 +375,21 @@ impl Timeline {
             .any(|e| matches!(e.action, Action::LinkDelay(..)))
     }
 
+    /// The events active in the bit set `mask`, in file order (none when `mask` is 0).
+    pub fn active(&self, mask: u64) -> impl Iterator<Item = &Event> {
+        let n = if mask == 0 { 0 } else { self.events.len() };
+        self.events[..n]
+            .iter()
+            .enumerate()
+            .filter(move |(i, _)| mask & (1 << i) != 0)
+            .map(|(_, e)| e)
+    }
+
     /// \[ns\] the input delay of `role` in the bit set `mask` (the sum of its active
     /// `link_delay` events).
     pub fn link_delay_ns(&self, mask: u64, role: ipc_types::Role) -> u64 {
-        if mask == 0 {
-            return 0;
-        }
-        self.events
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| mask & (1 << i) != 0)
-            .map(|(_, e)| match e.action {
+        self.active(mask)
+            .map(|e| match e.action {
                 Action::LinkDelay(r, ns) if r == role => ns,
                 _ => 0,
             })
@@ -394,33 +398,22 @@ impl Timeline {
 
     /// Whether the bit set `mask` holds an active `guidance_hold`.
     pub fn holds_guidance(&self, mask: u64) -> bool {
-        mask != 0
-            && self
-                .events
-                .iter()
-                .enumerate()
-                .any(|(i, e)| mask & (1 << i) != 0 && e.action == Action::GuidanceHold)
+        self.active(mask).any(|e| e.action == Action::GuidanceHold)
     }
 
     /// Whether the bit set `mask` holds an active `role_kill` of `role`.
     pub fn kills(&self, mask: u64, role: ipc_types::Role) -> bool {
-        mask != 0
-            && self
-                .events
-                .iter()
-                .enumerate()
-                .any(|(i, e)| mask & (1 << i) != 0 && e.action == Action::RoleKill(role))
+        self.active(mask)
+            .any(|e| e.action == Action::RoleKill(role))
     }
 
     /// The wheel faults active in the bit set `mask`: per axis, the fault (the later event
     /// wins when two overlap).
     pub fn wheel_faults(&self, mask: u64) -> [Option<WheelFault>; 3] {
         let mut out = [None; 3];
-        for (i, e) in self.events.iter().enumerate() {
-            if mask & (1 << i) != 0 {
-                if let Action::WheelFault(axis, f) = e.action {
-                    out[axis] = Some(f);
-                }
+        for e in self.active(mask) {
+            if let Action::WheelFault(axis, f) = e.action {
+                out[axis] = Some(f);
             }
         }
         out
@@ -853,13 +846,11 @@ impl EventEngine {
     pub fn thrust(&self) -> (bool, f64) {
         let mut on = true;
         let mut k = 1.0;
-        for (i, e) in self.timeline.events.iter().enumerate() {
-            if self.mask & (1 << i) != 0 {
-                match e.action {
-                    Action::ThrustOutage => on = false,
-                    Action::ThrustScale(f) => k *= f,
-                    _ => {}
-                }
+        for e in self.timeline.active(self.mask) {
+            match e.action {
+                Action::ThrustOutage => on = false,
+                Action::ThrustScale(f) => k *= f,
+                _ => {}
             }
         }
         (on, k)
