@@ -7,6 +7,7 @@
 #![deny(missing_docs)]
 
 pub mod dynamics;
+pub mod flight;
 pub mod hermite;
 pub mod mission;
 pub mod neighboring;

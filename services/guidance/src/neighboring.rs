@@ -99,6 +99,13 @@ pub struct TofCheck {
     pub resolved_s: f64,
     /// |re-solved(tol) − re-solved(tol/10)| [s]: the numerical noise of `resolved_s`.
     pub noise_s: f64,
+    /// [rad] the first command correction δα(0) of eq. 24 with δλ₀ = Ŝ(0)δx₀ (eq. 29).
+    pub dalpha0_pred_rad: f64,
+    /// [rad] α(0) of the re-solved optimal path minus the nominal's α*(0).
+    pub dalpha0_resolved_rad: f64,
+    /// [rad] |α(0) re-solved at tol − at tol/10|: the numerical noise of
+    /// `dalpha0_resolved_rad` (the shooting over 327 revolutions is ill-conditioned).
+    pub dalpha0_noise_rad: f64,
 }
 
 /// Re-solves the minimum-time problem from `x0* + dx0` (SI displacement: m, rad, m/s) and
@@ -128,9 +135,22 @@ pub fn tof_check(
         ..*opts
     };
     let b = nominal::solve(&model, &x0, r_geo, &a.lam0, a.tf, &fine)?;
+    let sm = t.sweep_matrices_at(0.0);
+    let du = crate::dynamics::control_correction(&sm, &dx, &(g.s_hat * dx), predicted);
+    let alpha0 = |lam: &[f64; 6]| {
+        crate::dynamics::Model::optimal_control(&Vector6::from_column_slice(lam))[0]
+    };
+    let a_res = alpha0(&b.lam0);
+    let a_nom = t.nominal_at(0.0).u[0];
+    let wrap = |d: f64| {
+        (d + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
+    };
     Ok(TofCheck {
         predicted_s: predicted * u.tu_s,
         resolved_s: (b.tf - t.tf) * u.tu_s,
         noise_s: (a.tf - b.tf).abs() * u.tu_s,
+        dalpha0_pred_rad: du[0],
+        dalpha0_resolved_rad: wrap(a_res - a_nom),
+        dalpha0_noise_rad: wrap(a_res - alpha0(&a.lam0)).abs(),
     })
 }

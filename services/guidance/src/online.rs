@@ -221,6 +221,18 @@ pub enum OnlineError {
     /// A re-plan could not be solved.
     #[error("re-plan failed: {0}")]
     Replan(String),
+    /// The time-of-flight update left no time to fly: the law has diverged.
+    #[error("the law diverged: dt_f^(k) = {dtf_s:.0} s makes t_f^(k) = {tf_s:.0} s, which leaves no interval at t = {t_s:.0} s (tau_k = {tau:.6})")]
+    Diverged {
+        /// [s] t_k.
+        t_s: f64,
+        /// τ_k.
+        tau: f64,
+        /// [s] dt_f^(k).
+        dtf_s: f64,
+        /// [s] t_f^(k).
+        tf_s: f64,
+    },
 }
 
 /// Serializable state of the online guidance (for checkpoints).
@@ -637,6 +649,14 @@ impl OnlineGuidance {
         } else {
             t_k + dt_s
         };
+        if tf_k <= 0.0 || t_end <= t_k {
+            return Err(OnlineError::Diverged {
+                t_s: t_k,
+                tau: tau_k,
+                dtf_s: da * u.tu_s,
+                tf_s: tf_k * u.tu_s,
+            });
+        }
         // Step 5: δλ_k = Ŝ δx_k − W δμ_k (eq. 29).
         let dl = g.s_hat * dx - g.w * dmu_k;
         // Steps 6–7: integrate eqs. 26–28 across the window, sample u* + δu.

@@ -411,3 +411,71 @@ fn open_loop_prediction_is_the_flown_displacement_to_second_order() {
     let ratio = r1 / r2;
     assert!((3.0..5.0).contains(&ratio), "second order: ratio {ratio}");
 }
+
+/// The paper's law alone (`docs/vtd-nog.md` §9: no re-plan, no thrust estimate).
+fn paper_law() -> guidance::online::OnlineConfig {
+    guidance::online::OnlineConfig {
+        replan: false,
+        estimate_thrust: false,
+        max_du_deg: 180.0,
+        max_dtf_fraction: 1.0,
+        ..Default::default()
+    }
+}
+
+/// The flight on the guidance model from the nominal start meets GEO: truth is the nominal
+/// extremal itself (terminal residual 1.5e-10 canonical), so what is left is the flight's
+/// own integration and command-sampling error, a few metres, and the cut-off lands on t_f*.
+#[test]
+fn model_flight_from_the_nominal_start_ends_at_geo() {
+    use guidance::flight::{fly, FlightOptions};
+    let t = std::sync::Arc::new(paper().clone());
+    let x0 = t.units.state_to_si(&t.x0);
+    let f = fly(t.clone(), paper_law(), &x0, &FlightOptions::default()).unwrap();
+    eprintln!(
+        "dr {:.3} m, dv_r {:.2e}, dv_t {:.2e} m/s, tf - tf* {:.3} s, max du {:.2e} rad, loss {:.2e} m/s, {} intervals",
+        f.dr_m,
+        f.dvr_m_s,
+        f.dvt_m_s,
+        f.tf_s - t.tf_s(),
+        f.max_du_rad,
+        f.steering_loss_m_s,
+        f.intervals.len()
+    );
+    assert!(f.reached_tau1);
+    assert!(f.dr_m.abs() < 100.0, "dr {} m", f.dr_m);
+    assert!(f.dvr_m_s.abs() < 0.05 && f.dvt_m_s.abs() < 0.05);
+    assert!((f.tf_s - t.tf_s()).abs() < 10.0);
+    assert!(f.max_du_rad < 1e-3);
+}
+
+/// Step halving of the model flight (RK4 at 40, 20 and 10 s) from a displaced start. The
+/// final radius error is the guidance's and hides the integrator's (it agrees to 1e-8 m);
+/// the cut-off time, set by the measured states of every update, carries the integration
+/// error: each halving divides its change by about 16 (RK4's fourth order; measured 15.4).
+#[test]
+fn model_flight_converges_under_step_halving() {
+    use guidance::flight::{fly, FlightOptions};
+    let t = std::sync::Arc::new(paper().clone());
+    let mut x0 = t.units.state_to_si(&t.x0);
+    x0[0] += 5e3;
+    x0[4] -= 5.0;
+    let r = |step_s: f64| {
+        let o = FlightOptions {
+            step_s,
+            ..Default::default()
+        };
+        let f = fly(t.clone(), paper_law(), &x0, &o).unwrap();
+        assert!(f.reached_tau1);
+        (f.dr_m, f.tf_s)
+    };
+    let (a, b, c) = (r(40.0), r(20.0), r(10.0));
+    let (e1, e2) = ((a.1 - b.1).abs(), (b.1 - c.1).abs());
+    eprintln!(
+        "(dr m, tf s) {a:?} {b:?} {c:?}: tf differences {e1:.3e} {e2:.3e} s, ratio {:.1}",
+        e1 / e2
+    );
+    assert!(a.0.abs() < 1.0 && b.0.abs() < 1.0 && c.0.abs() < 1.0);
+    assert!(e2 < 1e-3, "t_f at 10 s against 20 s: {e2} s");
+    assert!(e1 / e2 > 8.0, "fourth order expected: ratio {}", e1 / e2);
+}

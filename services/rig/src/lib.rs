@@ -4,6 +4,7 @@
 
 pub mod bench_ipc;
 pub mod closed_loop;
+pub mod domain;
 pub mod mc;
 pub mod neighboring;
 pub mod nominal;

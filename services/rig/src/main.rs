@@ -80,6 +80,9 @@ enum Command {
     Test(rig::suite::TestCli),
     /// Monte Carlo campaign of a scenario's [dispersions] (Table 1, MC row), or `merge`.
     Mc(rig::mc::McCli),
+    /// Domain of convergence of a scenario's guidance law: flights from a grid of initial
+    /// displacements, their final radius errors as a CSV, a PNG map and the boundary.
+    Domain(rig::domain::DomainCli),
     /// Table 1 report, CSV and plots of a run or campaign folder, from its recorded files.
     Report(rig::report::ReportCli),
     /// Ticks/s in process, through the four lockstep processes and over a raw 3-hop
@@ -97,6 +100,11 @@ enum Command {
         /// Print one JSON object instead of the text table.
         #[arg(long)]
         json: bool,
+        /// Only these displacements (`KEY=V[,KEY=V...]`, KEY one of dr_km, dphi_deg,
+        /// dvr_m_s, dvt_m_s, dvn_m_s; repeatable), each with the first thrust-angle
+        /// correction of the law against the re-solved optimum's.
+        #[arg(long)]
+        case: Vec<rig::domain::TracePoint>,
     },
 }
 
@@ -129,10 +137,19 @@ fn main() -> ExitCode {
         Command::Test(a) => rig::suite::main(a, &cache),
         Command::Soak(a) => rig::soak::main(a, &cache),
         Command::Report(a) => rig::report::main(a, &cache),
+        Command::Domain(a) => rig::domain::main(a, &cache),
         Command::BenchIpc(a) => rig::bench_ipc::main(a, &cache),
         Command::RingHop(a) => rig::bench_ipc::hop_main(a),
-        Command::CheckNeighboring { scenario, json } => {
-            neighboring::run(scenario.as_deref(), &cache, *json)
+        Command::CheckNeighboring {
+            scenario,
+            json,
+            case,
+        } => {
+            if case.is_empty() {
+                neighboring::run(scenario.as_deref(), &cache, *json)
+            } else {
+                neighboring::run_cases(scenario.as_deref(), &cache, case, *json)
+            }
         }
         Command::Run {
             file,

@@ -5,6 +5,7 @@
 use std::path::Path;
 use std::time::Instant;
 
+use anyhow::Context as _;
 use guidance::neighboring::{linear_extremal, tof_check, TofCheck};
 use guidance::nominal::ShootingOptions;
 use guidance::tables;
@@ -113,6 +114,86 @@ pub struct Report {
     pub linear: LinearReport,
     /// [s] wall time.
     pub wall_s: f64,
+}
+
+/// One displacement given on the command line (`--case`), against the re-solved optimum.
+#[derive(Debug, Serialize)]
+pub struct UserCase {
+    /// The displacement as given.
+    pub case: String,
+    /// [s] predicted dt_f = W(0)ᵀδx₀.
+    pub dtf_pred_s: f64,
+    /// [s] re-solved t_f − t_f* (None: the re-solve did not converge; `error` says why).
+    pub dtf_resolved_s: Option<f64>,
+    /// [deg] first correction δα(0) the law commands (Ŝ(0)δx₀ through eq. 24).
+    pub dalpha0_pred_deg: Option<f64>,
+    /// [deg] α(0) − α*(0) of the re-solved optimal path.
+    pub dalpha0_resolved_deg: Option<f64>,
+    /// [deg] its numerical noise (re-solve at a tenth of the tolerance).
+    pub dalpha0_noise_deg: Option<f64>,
+    /// Why the re-solve failed.
+    pub error: Option<String>,
+}
+
+/// `rig check-neighboring --case P...`: the given displacements only, each against the
+/// optimal path re-solved from it (t_f and the first thrust angle).
+pub fn run_cases(
+    scenario: Option<&Path>,
+    cache: &Path,
+    cases: &[crate::domain::TracePoint],
+    json: bool,
+) -> anyhow::Result<()> {
+    let sc = crate::load_scenario(scenario)?;
+    let (t, _, _) = tables::load_or_compute(cache, &sc.mission, &sc.tables)?;
+    let opts = ShootingOptions {
+        ode_tol: 1e-12,
+        residual_tol: 1e-12,
+        ..ShootingOptions::default()
+    };
+    let mut rows = Vec::new();
+    for c in cases {
+        let dx = c.dx_si();
+        let g = t.gains_at(0.0).context("no gains at tau = 0")?;
+        let dxc = nalgebra::Vector6::from_column_slice(&t.units.state_to_canonical(&dx));
+        let pred = g.w.dot(&dxc) * t.units.tu_s;
+        let row = match tof_check(&t, &dx, &opts) {
+            Ok(r) => UserCase {
+                case: c.label(),
+                dtf_pred_s: r.predicted_s,
+                dtf_resolved_s: Some(r.resolved_s),
+                dalpha0_pred_deg: Some(r.dalpha0_pred_rad.to_degrees()),
+                dalpha0_resolved_deg: Some(r.dalpha0_resolved_rad.to_degrees()),
+                dalpha0_noise_deg: Some(r.dalpha0_noise_rad.to_degrees()),
+                error: None,
+            },
+            Err(e) => UserCase {
+                case: c.label(),
+                dtf_pred_s: pred,
+                dtf_resolved_s: None,
+                dalpha0_pred_deg: None,
+                dalpha0_resolved_deg: None,
+                dalpha0_noise_deg: None,
+                error: Some(e.to_string()),
+            },
+        };
+        if json {
+            println!("{}", serde_json::to_string(&row)?);
+        } else {
+            let f = |v: Option<f64>, p: usize| v.map_or("-".into(), |v| format!("{v:.p$}"));
+            println!(
+                "{}: dt_f predicted {:.1} s, re-solved {} s; first correction d_alpha(0) predicted {} deg, re-solved {} deg (noise {} deg){}",
+                row.case,
+                row.dtf_pred_s,
+                f(row.dtf_resolved_s, 1),
+                f(row.dalpha0_pred_deg, 3),
+                f(row.dalpha0_resolved_deg, 3),
+                f(row.dalpha0_noise_deg, 4),
+                row.error.as_ref().map_or(String::new(), |e| format!(" (re-solve failed: {e})"))
+            );
+        }
+        rows.push(row);
+    }
+    Ok(())
 }
 
 /// Runs the command.

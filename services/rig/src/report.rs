@@ -22,7 +22,7 @@ use guidance::tables::GuidanceTables;
 use serde::Serialize;
 
 use crate::closed_loop::RunResult;
-use crate::mc::{sample_run, Campaign, CampaignSummary, Quantities, RunStatus};
+use crate::mc::{sample_run, Campaign, CampaignSummary, Law, Quantities, RunStatus};
 use crate::plots::{self, Curve, Panel};
 use crate::run::tables_for;
 use crate::scenario::Scenario;
@@ -91,13 +91,55 @@ pub fn fmt_num(v: f64) -> String {
     }
 }
 
-/// The rows of a Table 1 report.
+/// The MC rows of one guidance law: its mean and σ over the completed runs, and the
+/// outcome counts.
+#[derive(Clone, Debug, Serialize)]
+pub struct McRows {
+    /// The law ([`Law::label`] is the row label).
+    pub law: Law,
+    /// Mean of each quantity.
+    pub mean: Quantities,
+    /// Sample standard deviation of each quantity.
+    pub std: Quantities,
+    /// Completed runs the rows are over.
+    pub runs: u32,
+    /// Runs recorded as failed (not in the mean and σ rows).
+    pub failed: u32,
+    /// Runs that reached τ = 1 within 1 km of GEO's radius.
+    pub within_1km: u32,
+    /// Runs that reached τ = 1 within 20 km.
+    pub within_20km: u32,
+    /// Runs beyond 20 km, short of τ = 1, or failed (see `CampaignSummary::beyond_20km`).
+    pub beyond_20km: u32,
+    /// Runs that reached τ = 1.
+    pub reached_tau1: u32,
+}
+
+impl McRows {
+    /// The rows of a campaign's summary.
+    pub fn of(s: &CampaignSummary) -> Self {
+        Self {
+            law: s.law,
+            mean: s.mean,
+            std: s.std,
+            runs: s.completed,
+            failed: s.failed,
+            within_1km: s.within_1km,
+            within_20km: s.within_20km,
+            beyond_20km: s.beyond_20km,
+            reached_tau1: s.reached_tau1,
+        }
+    }
+}
+
+/// The rows of a Table 1 report: the GP run, then the MC rows of each law beside the
+/// paper's (the paper's MC rows are its law's, 100 runs).
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Table1 {
     /// GP row of this rig (a single run's errors), with its label.
     pub gp: Option<(String, Quantities)>,
-    /// MC mean and σ of this rig and the number of runs they are over.
-    pub mc: Option<(Quantities, Quantities, u32)>,
+    /// MC rows, one set per law.
+    pub mc: Vec<McRows>,
 }
 
 impl Table1 {
@@ -107,34 +149,86 @@ impl Table1 {
             rows.push((format!("GP        {label}"), *q));
             rows.push(("GP        paper".into(), PAPER_GP));
         }
-        if let Some((m, s, n)) = &self.mc {
-            rows.push((format!("MC mean   rig ({n} runs)"), *m));
-            rows.push(("MC mean   paper (100 runs)".into(), PAPER_MC_MEAN));
-            rows.push((format!("MC σ      rig ({n} runs)"), *s));
-            rows.push(("MC σ      paper (100 runs)".into(), PAPER_MC_STD));
+        if self.mc.is_empty() {
+            return rows;
         }
+        for m in &self.mc {
+            rows.push((
+                format!("MC mean   {} ({} runs)", m.law.label(), m.runs),
+                m.mean,
+            ));
+        }
+        rows.push(("MC mean   paper (100 runs)".into(), PAPER_MC_MEAN));
+        for m in &self.mc {
+            rows.push((
+                format!("MC σ      {} ({} runs)", m.law.label(), m.runs),
+                m.std,
+            ));
+        }
+        rows.push(("MC σ      paper (100 runs)".into(), PAPER_MC_STD));
         rows
     }
 
-    /// Plain-text table.
+    fn label_width(&self) -> usize {
+        self.rows()
+            .iter()
+            .map(|(l, _)| l.chars().count() + 2)
+            .max()
+            .unwrap_or(0)
+            .max(28)
+    }
+
+    /// Plain-text table, then one line of outcome counts per law.
     pub fn text(&self) -> String {
+        let w = self.label_width();
         let mut s = String::new();
-        let _ = write!(s, "{:<28}", "Table 1");
+        let _ = write!(s, "{:<w$}", "Table 1");
         for h in HEADERS {
             let _ = write!(s, "{h:>13}");
         }
         s.push('\n');
         for (label, q) in self.rows() {
-            let _ = write!(s, "{label:<28}");
+            let _ = write!(s, "{label:<w$}");
             for v in q.to_array() {
                 let _ = write!(s, "{:>13}", fmt_num(v));
             }
             s.push('\n');
         }
+        for line in self.count_lines() {
+            let _ = writeln!(s, "{line}");
+        }
         s
     }
 
-    /// Markdown table.
+    /// One line per law: runs within 1 km, within 20 km, beyond, and reaching τ = 1.
+    pub fn count_lines(&self) -> Vec<String> {
+        let mut v: Vec<String> = self
+            .mc
+            .iter()
+            .map(|m| {
+                format!(
+                    "{}: {} runs{}, within 1 km {}, within 20 km {}, beyond 20 km or failed {}, reached tau = 1 {}",
+                    m.law.label(),
+                    m.runs + m.failed,
+                    if m.failed > 0 {
+                        format!(" ({} failed, not in the mean and σ rows)", m.failed)
+                    } else {
+                        String::new()
+                    },
+                    m.within_1km,
+                    m.within_20km,
+                    m.beyond_20km,
+                    m.reached_tau1
+                )
+            })
+            .collect();
+        if !self.mc.is_empty() {
+            v.push("paper (its law): 100 runs, all reached GEO (σ Δr_f 11.9 km)".into());
+        }
+        v
+    }
+
+    /// Markdown table, then the outcome counts as a list.
     pub fn markdown(&self) -> String {
         let mut s = String::from("| Table 1 |");
         for h in HEADERS {
@@ -151,25 +245,35 @@ impl Table1 {
             }
             s.push('\n');
         }
+        let counts = self.count_lines();
+        if !counts.is_empty() {
+            s.push('\n');
+            for line in counts {
+                let _ = writeln!(s, "- {line}");
+            }
+        }
         s
     }
 
-    /// The σ bounds, one line each (`ok` / `EXCEEDED`).
+    /// The σ bounds, one line each (`ok` / `EXCEEDED`), for each law.
     pub fn bound_lines(&self) -> Vec<String> {
-        let Some((_, s, _)) = &self.mc else {
-            return Vec::new();
-        };
-        STD_BOUNDS
-            .iter()
-            .map(|(name, get, max, unit)| {
-                let v = get(s);
+        let mut out = Vec::new();
+        for m in &self.mc {
+            for (name, get, max, unit) in STD_BOUNDS.iter() {
+                let v = get(&m.std);
                 let verdict = if v <= *max { "ok" } else { "EXCEEDED" };
-                format!(
-                    "{name} = {} {unit} (bound {max} {unit}): {verdict}",
+                let prefix = if self.mc.len() > 1 {
+                    format!("{}: ", m.law.label())
+                } else {
+                    String::new()
+                };
+                out.push(format!(
+                    "{prefix}{name} = {} {unit} (bound {max} {unit}): {verdict}",
                     fmt_num(v)
-                )
-            })
-            .collect()
+                ));
+            }
+        }
+        out
     }
 }
 
@@ -600,7 +704,7 @@ fn run_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result<Repo
             .with_context(|| format!("{}", p.display()))?;
     let table = Table1 {
         gp: Some(("this run".into(), Quantities::of(&result))),
-        mc: None,
+        mc: Vec::new(),
     };
     let mut text = format!("Run {}\n\n", dir.display());
     text.push_str(&table.text());
@@ -732,7 +836,7 @@ fn campaign_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result
     }
     let table = Table1 {
         gp: summary.gp.map(|q| ("rig".to_string(), q)),
-        mc: Some((summary.mean, summary.std, summary.completed)),
+        mc: vec![McRows::of(&summary)],
     };
     let bounds = table.bound_lines();
     let mut text = format!(
@@ -840,29 +944,57 @@ fn campaign_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result
 /// `rig report` arguments.
 #[derive(clap::Args, Debug)]
 pub struct ReportCli {
-    /// A run folder (`rig run --out`) or a campaign folder (`rig mc`, `rig mc merge`).
-    pub dir: PathBuf,
+    /// A run folder (`rig run --out`) or a campaign folder (`rig mc`, `rig mc merge`); with
+    /// several campaign folders (for example one per guidance law), each gets its own report
+    /// and the output adds Table 1 with the MC rows of every folder side by side.
+    #[arg(required = true, num_args = 1..)]
+    pub dirs: Vec<PathBuf>,
     /// Skip the PNG plots (tables and CSV only).
     #[arg(long)]
     pub no_plots: bool,
-    /// Print one JSON object (table, bounds, summary, plot files) instead of the text.
+    /// Print one JSON object (table, bounds, summary, plot files) instead of the text; with
+    /// several folders `{reports: [...], table}`.
     #[arg(long)]
     pub json: bool,
 }
 
-/// `rig report DIR`.
+/// Table 1 with the rows of several reports: the first GP row, every campaign's MC rows.
+pub fn combined_table(reports: &[ReportOutput]) -> Table1 {
+    Table1 {
+        gp: reports.iter().find_map(|r| r.table.gp.clone()),
+        mc: reports.iter().flat_map(|r| r.table.mc.clone()).collect(),
+    }
+}
+
+/// `rig report DIR...`.
 pub fn main(cli: &ReportCli, cache: &Path) -> anyhow::Result<()> {
-    let out = write_report(&cli.dir, cache, !cli.no_plots)?;
+    let mut outs = Vec::new();
+    for d in &cli.dirs {
+        outs.push(write_report(d, cache, !cli.no_plots)?);
+    }
+    let combined = (outs.len() > 1).then(|| combined_table(&outs));
     if cli.json {
-        println!("{}", serde_json::to_string(&out)?);
-    } else {
+        match &combined {
+            None => println!("{}", serde_json::to_string(&outs[0])?),
+            Some(t) => println!(
+                "{}",
+                serde_json::json!({ "reports": outs, "table": t, "bounds": t.bound_lines() })
+            ),
+        }
+        return Ok(());
+    }
+    for (out, d) in outs.iter().zip(&cli.dirs) {
         print!("{}", out.text);
         if !out.plots.is_empty() {
-            println!(
-                "{} plots in {}",
-                out.plots.len(),
-                cli.dir.join("plots").display()
-            );
+            println!("{} plots in {}", out.plots.len(), d.join("plots").display());
+        }
+        println!();
+    }
+    if let Some(t) = combined {
+        println!("Table 1, one row per law ({} folders)\n", outs.len());
+        print!("{}", t.text());
+        for b in t.bound_lines() {
+            println!("{b}");
         }
     }
     Ok(())
@@ -876,7 +1008,17 @@ mod tests {
     fn table_shows_the_papers_rows_beside_ours() {
         let t = Table1 {
             gp: Some(("rig".into(), PAPER_GP)),
-            mc: Some((PAPER_MC_MEAN, PAPER_MC_STD, 100)),
+            mc: vec![McRows {
+                law: Law::PaperLaw,
+                mean: PAPER_MC_MEAN,
+                std: PAPER_MC_STD,
+                runs: 100,
+                failed: 0,
+                within_1km: 10,
+                within_20km: 100,
+                beyond_20km: 0,
+                reached_tau1: 100,
+            }],
         };
         let s = t.text();
         // The paper's numbers as printed in Table 1.
@@ -885,9 +1027,14 @@ mod tests {
         ] {
             assert!(s.contains(v), "{v} missing in\n{s}");
         }
-        assert_eq!(s.lines().count(), 7, "{s}");
+        // Header, 2 GP rows, 4 MC rows, the law's count line and the paper's.
+        assert_eq!(s.lines().count(), 9, "{s}");
+        assert!(
+            s.contains("within 1 km 10, within 20 km 100, beyond 20 km or failed 0"),
+            "{s}"
+        );
         let md = t.markdown();
-        assert_eq!(md.lines().count(), 8, "{md}");
+        assert_eq!(md.lines().count(), 11, "{md}");
         // The paper's own σ row passes three bounds and exceeds σ Δv_rf ≤ 1.1 (1.102).
         let b = t.bound_lines();
         assert_eq!(
@@ -895,5 +1042,43 @@ mod tests {
             1,
             "{b:?}"
         );
+    }
+
+    #[test]
+    fn two_laws_give_a_row_each_beside_the_papers() {
+        let row = |law, runs, w1, w20| McRows {
+            law,
+            mean: PAPER_MC_MEAN,
+            std: PAPER_MC_STD,
+            runs,
+            failed: 0,
+            within_1km: w1,
+            within_20km: w20,
+            beyond_20km: runs - w20,
+            reached_tau1: runs,
+        };
+        let t = Table1 {
+            gp: None,
+            mc: vec![
+                row(Law::PaperLaw, 100, 53, 53),
+                row(Law::Replan, 100, 100, 100),
+            ],
+        };
+        let s = t.text();
+        // Header, 2 mean rows and the paper's, 2 σ rows and the paper's, 3 count lines.
+        assert_eq!(s.lines().count(), 10, "{s}");
+        assert!(
+            s.contains("MC mean   VTD-NOG, the paper's law (100 runs)"),
+            "{s}"
+        );
+        assert!(
+            s.contains("MC σ      VTD-NOG + re-plan (this rig) (100 runs)"),
+            "{s}"
+        );
+        assert!(s.contains("the paper's law: 100 runs, within 1 km 53, within 20 km 53, beyond 20 km or failed 47"), "{s}");
+        // Every law is judged on its own σ row, and says which it is.
+        let b = t.bound_lines();
+        assert_eq!(b.len(), 2 * STD_BOUNDS.len());
+        assert!(b[0].starts_with("VTD-NOG, the paper's law: "), "{b:?}");
     }
 }

@@ -59,4 +59,4 @@ pub use hashing::scenario_hash;
 pub use merge::merge;
 pub use runlog::{read_entries, RunEntry, RunStatus};
 pub use sharding::{CampaignId, Shard};
-pub use stats::{mean_std, Campaign, CampaignSummary, Failure, Quantities};
+pub use stats::{mean_std, outcome_counts, Campaign, CampaignSummary, Failure, Law, Quantities};

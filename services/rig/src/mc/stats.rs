@@ -89,6 +89,63 @@ pub fn mean_std<'a>(results: impl IntoIterator<Item = &'a RunResult>) -> (Quanti
     (Quantities::from_array(mean), Quantities::from_array(std))
 }
 
+/// Which guidance law a campaign flies, from its `[guidance]` section.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Law {
+    /// VTD-NOG as the paper specifies it: no re-plan, no thrust estimate.
+    PaperLaw,
+    /// VTD-NOG plus this rig's re-plans (and thrust estimate when on).
+    #[default]
+    Replan,
+    /// The guidance off (`enabled = false`): the nominal angles, open loop.
+    OpenLoop,
+    /// Re-plans off but the thrust estimate on (it only acts in re-plans, so the flights
+    /// are the paper law's).
+    Other,
+}
+
+impl Law {
+    /// The law of an online configuration.
+    pub fn of(g: &guidance::online::OnlineConfig) -> Self {
+        match (g.enabled, g.replan, g.estimate_thrust) {
+            (false, _, _) => Law::OpenLoop,
+            (true, true, _) => Law::Replan,
+            (true, false, false) => Law::PaperLaw,
+            (true, false, true) => Law::Other,
+        }
+    }
+
+    /// The row label of Table 1.
+    pub fn label(self) -> &'static str {
+        match self {
+            Law::PaperLaw => "VTD-NOG, the paper's law",
+            Law::Replan => "VTD-NOG + re-plan (this rig)",
+            Law::OpenLoop => "open loop (nominal angles)",
+            Law::Other => "VTD-NOG, no re-plan",
+        }
+    }
+}
+
+/// The outcome counts of Table 1's row of a law: how many ok runs reached τ = 1 within
+/// 1 km and within 20 km of GEO's radius, and how many did not (beyond 20 km or short of
+/// τ = 1).
+pub fn outcome_counts<'a>(results: impl IntoIterator<Item = &'a RunResult>) -> (u32, u32, u32) {
+    let (mut w1, mut w20, mut beyond) = (0, 0, 0);
+    for r in results {
+        let ok = r.reached_tau1 && r.dr_km.abs().is_finite();
+        if ok && r.dr_km.abs() <= 1.0 {
+            w1 += 1;
+        }
+        if ok && r.dr_km.abs() <= 20.0 {
+            w20 += 1;
+        } else {
+            beyond += 1;
+        }
+    }
+    (w1, w20, beyond)
+}
+
 /// A failed run, for the summary.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Failure {
@@ -109,6 +166,20 @@ pub struct CampaignSummary {
     pub failed: u32,
     /// Ok runs that reached τ = 1.
     pub reached_tau1: u32,
+    /// The guidance law of the campaign ([`Law::of`]).
+    #[serde(default)]
+    pub law: Law,
+    /// Ok runs that reached τ = 1 within 1 km of GEO's radius (|Δr_f| ≤ 1 km).
+    #[serde(default)]
+    pub within_1km: u32,
+    /// Ok runs that reached τ = 1 within 20 km of GEO's radius.
+    #[serde(default)]
+    pub within_20km: u32,
+    /// Runs that did not end within 20 km at τ = 1: ok runs beyond 20 km or short of τ = 1,
+    /// and failed runs (a law that diverges until its t_f estimate leaves no interval stops
+    /// its run with an error).
+    #[serde(default)]
+    pub beyond_20km: u32,
     /// Mean of each quantity over the completed runs (index order).
     pub mean: Quantities,
     /// Sample standard deviation of each quantity over the completed runs.
@@ -145,6 +216,8 @@ pub struct Campaign {
     pub entries: BTreeMap<u32, RunEntry>,
     /// The GP entry, if recorded.
     pub gp: Option<RunEntry>,
+    /// The guidance law of its base scenario (`base.resolved.toml`).
+    pub law: Law,
 }
 
 impl Campaign {
@@ -157,7 +230,9 @@ impl Campaign {
             )
         })?;
         let (entries, gp) = read_entries(&dir.join("runs.jsonl"))?;
+        let base = crate::scenario::Scenario::load(&dir.join("base.resolved.toml"))?;
         Ok(Self {
+            law: Law::of(&base.guidance),
             dir: dir.to_path_buf(),
             id,
             entries,
@@ -167,6 +242,7 @@ impl Campaign {
 
     /// The summary of what is recorded (`wall_s` = 0).
     pub fn summary(&self) -> CampaignSummary {
+        let law = self.law;
         let wanted = self.id.indices();
         let ok: Vec<&RunEntry> = wanted
             .iter()
@@ -175,6 +251,7 @@ impl Campaign {
             .collect();
         let results: Vec<&RunResult> = ok.iter().filter_map(|e| e.result.as_ref()).collect();
         let (mean, std) = mean_std(results.iter().copied());
+        let (within_1km, within_20km, beyond_ok) = outcome_counts(results.iter().copied());
         let failures: Vec<Failure> = self
             .gp
             .iter()
@@ -190,7 +267,11 @@ impl Campaign {
             runs: wanted.len() as u32,
             completed: results.len() as u32,
             failed: failures.iter().filter(|f| f.index.is_some()).count() as u32,
+            beyond_20km: beyond_ok + failures.iter().filter(|f| f.index.is_some()).count() as u32,
             reached_tau1: results.iter().filter(|r| r.reached_tau1).count() as u32,
+            law,
+            within_1km,
+            within_20km,
             mean,
             std,
             wall_s: 0.0,
