@@ -382,6 +382,21 @@ impl Scenario {
                 self.run.mode
             )));
         }
+        if let Some(i) = timeline.friction_fault() {
+            let why = if self.wheels.model != wheels::WheelModelKind::Realistic {
+                Some("the ideal wheel model has no friction; it needs [wheels] model = \"realistic\"")
+            } else if self.wheels.backend == wheels::WheelBackend::Serial {
+                Some("not built for [wheels] backend = \"serial\": the driver cannot change a wheel's bearing friction, and wheel-sim's fault injection is fixed at its start ([wheels.sim])")
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                return Err(Refusal::Line(format!(
+                    "[[event]] #{} (wheel_fault): fault = \"friction\": {why}",
+                    i + 1
+                )));
+            }
+        }
         if !timeline.is_empty() && self.run.checkpoint_at_tau > 0.0 {
             return Err(Refusal::Line(format!(
                 "[run] checkpoint_at_tau = {}: a run with [[event]] entries cannot write a checkpoint (the events' state is not in it); set it to 0",

@@ -13,7 +13,7 @@
 //! | `thrust_outage` | plant | thrust off (a missed-thrust window); on again at the end |
 //! | `thrust_scale` | plant | thrust level (and mass flow) × `factor` |
 //! | `nav_error` | plant | the published navigation state (what guidance and attitude receive) carries a bias and white noise in the local frame; the truth and the error are recorded |
-//! | `wheel_fault` | wheels | wheel `axis`: `stuck` (rotor seized: no torque, momentum frozen) or `no_reply` (the wheel keeps the last set-point it confirmed) |
+//! | `wheel_fault` | wheels | wheel `axis`: `stuck` (rotor seized: no torque, momentum frozen), `no_reply` (the wheel keeps the last set-point it confirmed) or `friction` (the realistic model's friction law of that wheel × `factor`) |
 //! | `guidance_hold` | guidance | open loop: no measurement; each update flies on the state its own linear law predicted (`OnlineGuidance::poll_open_loop`), no re-plan |
 //! | `link_delay` | `role` (attitude or wheels) | real time only: the role uses each input `delay_us` after its publish stamp (the loop sleeps until then) |
 //! | `role_kill` | the `role` named | its process kills itself (SIGKILL) at the first tick it sees the event: a crash the supervisor must name (through the processes only) |
@@ -58,13 +58,14 @@ pub struct EventSpec {
     pub duration_s: Option<f64>,
     /// One of [`ACTIONS`].
     pub action: String,
-    /// `thrust_scale`: \[-\] thrust-level factor, in [0, 2].
+    /// `thrust_scale`: \[-\] thrust-level factor, in [0, 2]; `wheel_fault` with
+    /// `fault = "friction"`: \[-\] the factor k on the wheel's friction, in [0, 100].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub factor: Option<f64>,
     /// `wheel_fault`: the wheel, `"x"`, `"y"` or `"z"` (body axis).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub axis: Option<String>,
-    /// `wheel_fault`: `"stuck"` or `"no_reply"`.
+    /// `wheel_fault`: `"stuck"`, `"no_reply"` or `"friction"` (with `factor`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fault: Option<String>,
     /// `nav_error`: \[m\] position bias along (r̂, t̂, n̂), each in [−1e5, 1e5].
@@ -270,13 +271,18 @@ impl Trigger {
 }
 
 /// A wheel fault of [`Action::WheelFault`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum WheelFault {
     /// The rotor is seized at the speed it had: no torque on that axis, momentum frozen.
     Stuck,
     /// The wheel answers no more set-points: it keeps applying the last one it confirmed.
     NoReply,
+    /// The wheel's bearing friction law × k (`F_c`, `F_s`, `c_v`; realistic model only).
+    Friction(f64),
 }
+
+/// \[-\] largest friction factor of a `friction` wheel fault.
+pub const MAX_FRICTION_FACTOR: f64 = 100.0;
 
 /// A navigation error of [`Action::NavError`] (local frame r̂, t̂, n̂).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -407,6 +413,13 @@ impl Timeline {
             .any(|e| e.action == Action::RoleKill(role))
     }
 
+    /// The first event (its 0-based index) that changes a wheel's friction, if any.
+    pub fn friction_fault(&self) -> Option<usize> {
+        self.events.iter().position(|e| {
+            matches!(e.action, Action::WheelFault(_, WheelFault::Friction(_)))
+        })
+    }
+
     /// The wheel faults active in the bit set `mask`: per axis, the fault (the later event
     /// wins when two overlap).
     pub fn wheel_faults(&self, mask: u64) -> [Option<WheelFault>; 3] {
@@ -506,7 +519,7 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
     let allowed: &[&str] = match s.action.as_str() {
         "thrust_outage" | "guidance_hold" => &[],
         "thrust_scale" => &["factor"],
-        "wheel_fault" => &["axis", "fault"],
+        "wheel_fault" => &["axis", "fault", "factor"],
         "role_kill" => &["role"],
         "link_delay" => &["role", "delay_us"],
         "nav_error" => &[
@@ -568,24 +581,38 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
                     )
                 })?;
             let fault = s.fault.as_deref().unwrap_or("(none)");
-            let f = match fault {
-                "stuck" => WheelFault::Stuck,
-                "no_reply" => WheelFault::NoReply,
-                "friction" => return Err(err(
-                    "fault",
-                    format!("{fault:?}"),
-                    "not built: friction changes need the realistic model's parameters at run time"
-                        .into(),
-                )),
+            let f = match (fault, s.factor) {
+                ("friction", Some(k)) => {
+                    WheelFault::Friction(in_range("factor", k, 0.0, MAX_FRICTION_FACTOR, "")?)
+                }
+                ("friction", None) => {
+                    return Err(err(
+                        "factor",
+                        "(none)".into(),
+                        "a friction fault needs a factor k (friction × k)".into(),
+                    ))
+                }
+                ("stuck" | "no_reply", Some(k)) => {
+                    return Err(err(
+                        "factor",
+                        k.to_string(),
+                        format!("does not apply to fault = {fault:?} (only to \"friction\")"),
+                    ))
+                }
+                ("stuck", None) => WheelFault::Stuck,
+                ("no_reply", None) => WheelFault::NoReply,
                 _ => {
                     return Err(err(
                         "fault",
                         format!("{fault:?}"),
-                        "one of \"stuck\", \"no_reply\"".into(),
+                        "one of \"stuck\", \"no_reply\", \"friction\"".into(),
                     ))
                 }
             };
-            params = format!("axis={axis};fault={fault}");
+            params = match f {
+                WheelFault::Friction(k) => format!("axis={axis};fault={fault};factor={k}"),
+                _ => format!("axis={axis};fault={fault}"),
+            };
             ("wheel_fault", Action::WheelFault(a, f))
         }
         "link_delay" => {
@@ -965,7 +992,29 @@ mod tests {
         let mut when = spec("thrust_outage");
         when.at_s = None;
         when.when = Some("speed > 3".into());
-        let cases: [(EventSpec, &str); 7] = [
+        let wheel = |fault: &str, factor: Option<f64>| EventSpec {
+            axis: Some("y".into()),
+            fault: Some(fault.into()),
+            factor,
+            ..spec("wheel_fault")
+        };
+        let cases: [(EventSpec, &str); 11] = [
+            (
+                wheel("friction", None),
+                "[[event]] #2 (wheel_fault): factor = (none): a friction fault needs a factor",
+            ),
+            (
+                wheel("friction", Some(101.0)),
+                "[[event]] #2 (wheel_fault): factor = 101: must be in [0, 100]",
+            ),
+            (
+                wheel("stuck", Some(2.0)),
+                "[[event]] #2 (wheel_fault): factor = 2: does not apply to fault = \"stuck\"",
+            ),
+            (
+                wheel("wobble", None),
+                "[[event]] #2 (wheel_fault): fault = \"wobble\": one of \"stuck\", \"no_reply\", \"friction\"",
+            ),
             (
                 spec("warp_drive"),
                 "[[event]] #2 (warp_drive): action = \"warp_drive\": unknown action",

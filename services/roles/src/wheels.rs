@@ -2,6 +2,10 @@
 //! driver of real wheels) behind the wire. Per tick: torque(k), the command in force (step
 //! length), `step(max(dt_k, 1e-9), torque)`, telemetry(k).
 //!
+//! Scripted wheel faults (`wheel_fault`) act here, on the model's input and output: `stuck`
+//! and `no_reply` on the request and the telemetry, `friction` through
+//! [`WheelModel::set_friction_scale`] (the realistic emulator; refused at load otherwise).
+//!
 //! [`FaultLog`] wraps the model of the `wheels` process: it names each per-wheel fault
 //! transition and, when the role ends, writes the serial backend's counters and latencies
 //! with those transitions to `RUN_DIR/wheels-serial.json` (a faulted or stopped run too).
@@ -50,6 +54,8 @@ pub struct WheelsRole<M: WheelModel> {
     /// seized (a stuck wheel's frozen values).
     last_out: ([f64; 3], [f64; 3]),
     frozen: [Option<(f64, f64)>; 3],
+    /// Per axis, the friction factor in force (`friction` faults; 1 without).
+    friction: [f64; 3],
 }
 
 impl<M: WheelModel> WheelsRole<M> {
@@ -61,6 +67,7 @@ impl<M: WheelModel> WheelsRole<M> {
             last_request: [0.0; 3],
             last_out: ([0.0; 3], [0.0; 3]),
             frozen: [None; 3],
+            friction: [1.0; 3],
         }
     }
     /// The model.
@@ -95,12 +102,21 @@ impl<M: WheelModel> Role for WheelsRole<M> {
             [None; 3]
         };
         let mut request = q.torque_b_nm;
+        let mut friction = [1.0; 3];
         for (a, f) in faults.iter().enumerate() {
             match f {
                 None => self.last_request[a] = request[a],
                 Some(WheelFault::NoReply) => request[a] = self.last_request[a],
                 Some(WheelFault::Stuck) => request[a] = 0.0,
+                Some(WheelFault::Friction(k)) => {
+                    self.last_request[a] = request[a];
+                    friction[a] = *k;
+                }
             }
+        }
+        if friction != self.friction {
+            self.model.set_friction_scale(friction);
+            self.friction = friction;
         }
         let w: WheelOutput = self.model.step(t.step_s.max(1e-9), request);
         // A bus gone for longer than the scenario tolerates ends the run as a fault.
@@ -132,7 +148,8 @@ impl<M: WheelModel> Role for WheelsRole<M> {
                     self.frozen[a] = None;
                     tm.fault |= wheel_fault::NO_REPLY;
                 }
-                None => self.frozen[a] = None,
+                // A worn bearing is not a fault the wheel reports: only its friction shows it.
+                Some(WheelFault::Friction(_)) | None => self.frozen[a] = None,
             }
         }
         self.last_out = (tm.wheel_speed_rad_s, tm.wheel_momentum_nms);
@@ -239,6 +256,9 @@ impl WheelModel for FaultLog {
     fn wheel_momentum_nms(&self) -> [f64; 3] {
         self.inner.wheel_momentum_nms()
     }
+    fn set_friction_scale(&mut self, scale: [f64; 3]) {
+        self.inner.set_friction_scale(scale);
+    }
     fn serial_stats(&self) -> Option<wheels::driver::SerialStats> {
         self.inner.serial_stats()
     }
@@ -268,6 +288,79 @@ impl Drop for FaultLog {
         };
         if let Err(e) = std::fs::write(&self.path, text) {
             tracing::error!("wheels: {}: {e}", self.path.display());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::events::EventSpec;
+    use wheels::{RealisticConfig, WheelModelKind, Wheels, WheelsConfig};
+
+    /// A realistic assembly with Coulomb friction only, every wheel spinning at 100 rad/s.
+    fn coulomb_only() -> Wheels {
+        Wheels::new(&WheelsConfig {
+            model: WheelModelKind::Realistic,
+            realistic: RealisticConfig {
+                coulomb_friction_nm: 5e-4,
+                static_friction_nm: 5e-4,
+                viscous_friction_nm_s: 0.0,
+                min_torque_nm: 0.0,
+                torque_lsb_nm: 0.0,
+                dead_time_s: 0.0,
+                lag_time_constant_s: 0.0,
+                initial_speed_rad_s: [100.0; 3],
+                ..RealisticConfig::default()
+            },
+            ..WheelsConfig::default()
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn a_friction_fault_scales_the_wheels_friction_torque_by_k() {
+        // Truth: with Coulomb friction only and the wheel turning one way, the friction over
+        // a step is −sgn(Ω) F_c (the model's law); a `friction` fault on y with factor 3 makes
+        // it −3 F_c on y from the event's first tick on and back to −F_c after it, x and z
+        // untouched (bit for bit the run without the event).
+        let ev = EventSpec {
+            at_tick: Some(5),
+            duration_s: Some(5.0),
+            action: "wheel_fault".into(),
+            axis: Some("y".into()),
+            fault: Some("friction".into()),
+            factor: Some(3.0),
+            ..EventSpec::default()
+        };
+        let timeline = Timeline::new(&[ev]).unwrap();
+        let mut faulted = WheelsRole::new(coulomb_only(), timeline);
+        let mut plain = WheelsRole::new(coulomb_only(), Timeline::default());
+        let dt = 1.0;
+        for k in 0..15u64 {
+            let active = (5..10).contains(&k);
+            let q = TorqueCommand {
+                torque_b_nm: [1e-3, -2e-3, 5e-4],
+                events: u64::from(active),
+                ..TorqueCommand::default()
+            };
+            let t = Tick::new(k, k as f64 * dt, dt, 100, None);
+            let (mut a, mut b) = (WheelTelemetry::default(), WheelTelemetry::default());
+            faulted.step(&t, &q, None, &mut a).unwrap();
+            plain.step(&t, &q, None, &mut b).unwrap();
+            let k_y = if active { 3.0 } else { 1.0 };
+            let want = -k_y * 5e-4;
+            assert!(
+                (a.friction_nm[1] - want).abs() <= 1e-12,
+                "tick {k}: friction y {} N m, want {want}",
+                a.friction_nm[1]
+            );
+            assert!((b.friction_nm[1] + 5e-4).abs() <= 1e-12);
+            assert_eq!(a.fault, 0, "a friction change is not a reported fault");
+            for i in [0, 2] {
+                assert_eq!(a.friction_nm[i].to_bits(), b.friction_nm[i].to_bits());
+                assert_eq!(a.torque_b_nm[i].to_bits(), b.torque_b_nm[i].to_bits());
+            }
         }
     }
 }

@@ -155,6 +155,10 @@ pub trait WheelModel {
     fn reset(&mut self);
     /// [N m s] body axes — current wheel momenta.
     fn wheel_momentum_nms(&self) -> [f64; N_WHEELS];
+    /// Per wheel, a factor `k` on the friction law from the next step on (1: as
+    /// configured); the scripted `friction` wheel fault. Only [`RealisticWheels`] has
+    /// friction; the others ignore it (a friction fault on them is refused at load).
+    fn set_friction_scale(&mut self, _scale: [f64; N_WHEELS]) {}
     /// Bus counters and latencies when the wheels are hardware behind a serial driver
     /// (`None` for a model stepped in process). Not for the per-tick path (it allocates).
     fn serial_stats(&self) -> Option<driver::SerialStats> {
@@ -305,6 +309,12 @@ impl WheelModel for Wheels {
         match self {
             Wheels::Ideal(w) => w.wheel_momentum_nms(),
             Wheels::Realistic(w) => w.wheel_momentum_nms(),
+        }
+    }
+
+    fn set_friction_scale(&mut self, scale: [f64; N_WHEELS]) {
+        if let Wheels::Realistic(w) = self {
+            w.set_friction_scale(scale);
         }
     }
 }

@@ -17,17 +17,30 @@ pub const DELAY_CAPACITY: usize = 64;
 /// [s] times closer than this are the same instant (dead-time bookkeeping).
 const TIME_EPS_S: f64 = 1e-12;
 
-/// Per sub-step constants shared by the three wheels (one `exp` each per segment).
+/// Per sub-step constants of the three wheels (one `exp` each per segment and wheel).
 #[derive(Debug, Clone, Copy)]
 struct Substep {
     /// [s] sub-step length.
     h: f64,
     /// `e^{−h/τ} − 1` of the lag (0 when the lag is off).
     lag_em1: f64,
-    /// `1 − e^{−c_v h/J_s}` (0 without viscous friction).
-    visc_frac: f64,
-    /// [N m s/rad] `c_v/(1 − e^{−c_v h/J_s})`, or `J_s/h` without viscous friction.
-    cut_gain: f64,
+    /// Per wheel, `1 − e^{−c_v h/J_s}` (0 without viscous friction).
+    visc_frac: [f64; N_WHEELS],
+    /// Per wheel, [N m s/rad] `c_v/(1 − e^{−c_v h/J_s})`, or `J_s/h` without viscous
+    /// friction.
+    cut_gain: [f64; N_WHEELS],
+}
+
+/// The friction law's levels of one wheel: the configuration's, times the wheel's friction
+/// factor ([`RealisticWheels::set_friction_scale`]).
+#[derive(Debug, Clone, Copy)]
+struct Friction {
+    /// [N m] Coulomb level `F_c`.
+    coulomb_nm: f64,
+    /// [N m] static (breakaway) level `F_s`.
+    static_nm: f64,
+    /// [N m s/rad] viscous coefficient `c_v`.
+    viscous_nm_s: f64,
 }
 
 /// [rad/s] 6000 rpm.
@@ -221,6 +234,9 @@ pub struct RealisticWheels {
     pending_head: usize,
     pending_len: usize,
     latched: u32,
+    /// Per wheel, the factor on its friction levels (1: the configuration's); an input
+    /// set by [`Self::set_friction_scale`], not evolving state.
+    friction_scale: [f64; N_WHEELS],
 }
 
 impl RealisticWheels {
@@ -237,6 +253,7 @@ impl RealisticWheels {
             pending_head: 0,
             pending_len: 0,
             latched: 0,
+            friction_scale: [1.0; N_WHEELS],
             config,
         })
     }
@@ -290,6 +307,11 @@ impl RealisticWheels {
         self.omega_rad_s
     }
 
+    /// Per wheel, the factor on the friction levels (1: the configuration's).
+    pub fn friction_scale(&self) -> [f64; N_WHEELS] {
+        self.friction_scale
+    }
+
     /// Latched fault bits (`FAULT_OVERSPEED`).
     pub fn latched_faults(&self) -> u32 {
         self.latched
@@ -320,15 +342,24 @@ impl RealisticWheels {
         overflow
     }
 
+    /// The friction levels of wheel `i` (the configuration's × its friction factor).
+    fn friction(&self, i: usize) -> Friction {
+        let (c, k) = (&self.config, self.friction_scale[i]);
+        Friction {
+            coulomb_nm: c.coulomb_friction_nm * k,
+            static_nm: c.static_friction_nm * k,
+            viscous_nm_s: c.viscous_friction_nm_s * k,
+        }
+    }
+
     /// Kinetic friction level [N m] at speed magnitude `s` [rad/s] (Coulomb + Stribeck).
-    fn kinetic_nm(&self, s: f64) -> f64 {
-        let c = &self.config;
-        let bump = c.static_friction_nm - c.coulomb_friction_nm;
+    fn kinetic_nm(&self, f: &Friction, s: f64) -> f64 {
+        let bump = f.static_nm - f.coulomb_nm;
         if bump > 0.0 {
-            let x = s / c.stribeck_speed_rad_s;
-            c.coulomb_friction_nm + bump * (-x * x).exp()
+            let x = s / self.config.stribeck_speed_rad_s;
+            f.coulomb_nm + bump * (-x * x).exp()
         } else {
-            c.coulomb_friction_nm
+            f.coulomb_nm
         }
     }
 
@@ -339,13 +370,15 @@ impl RealisticWheels {
         } else {
             0.0
         };
-        let cv = c.viscous_friction_nm_s;
-        let (visc_frac, cut_gain) = if cv > 0.0 {
-            let frac = self.visc_frac(h);
-            (frac, cv / frac)
-        } else {
-            (0.0, self.j_s / h)
-        };
+        let mut visc_frac = [0.0; N_WHEELS];
+        let mut cut_gain = [self.j_s / h; N_WHEELS];
+        for i in 0..N_WHEELS {
+            let f = self.friction(i);
+            if f.viscous_nm_s > 0.0 {
+                visc_frac[i] = self.visc_frac(&f, h);
+                cut_gain[i] = f.viscous_nm_s / visc_frac[i];
+            }
+        }
         Substep {
             h,
             lag_em1,
@@ -356,8 +389,8 @@ impl RealisticWheels {
 
     /// Speed after `h` [s] of `J_s Ω̇ = a − c_v Ω` from `w0` (closed form); `visc_frac` is
     /// `1 − e^{−c_v h/J_s}` for this `h`.
-    fn linear(&self, w0: f64, a_nm: f64, h: f64, visc_frac: f64) -> f64 {
-        let cv = self.config.viscous_friction_nm_s;
+    fn linear(&self, f: &Friction, w0: f64, a_nm: f64, h: f64, visc_frac: f64) -> f64 {
+        let cv = f.viscous_nm_s;
         if cv > 0.0 {
             w0 + (a_nm / cv - w0) * visc_frac
         } else {
@@ -366,13 +399,13 @@ impl RealisticWheels {
     }
 
     /// `1 − e^{−c_v h/J_s}` for an arbitrary `h` [s].
-    fn visc_frac(&self, h: f64) -> f64 {
-        -(-(self.config.viscous_friction_nm_s / self.j_s) * h).exp_m1()
+    fn visc_frac(&self, f: &Friction, h: f64) -> f64 {
+        -(-(f.viscous_nm_s / self.j_s) * h).exp_m1()
     }
 
     /// Time [s] at which `J_s Ω̇ = a − c_v Ω` from `w0` reaches 0 (`a` opposes `w0`).
-    fn crossing_time(&self, w0: f64, a_nm: f64) -> f64 {
-        let cv = self.config.viscous_friction_nm_s;
+    fn crossing_time(&self, f: &Friction, w0: f64, a_nm: f64) -> f64 {
+        let cv = f.viscous_nm_s;
         if cv > 0.0 {
             let w_inf = a_nm / cv;
             (-w0 / w_inf).ln_1p() * self.j_s / cv
@@ -381,38 +414,40 @@ impl RealisticWheels {
         }
     }
 
-    /// Wheel speed after `h` [s] with motor torque `u` held, friction included (closed form,
-    /// with the zero crossing and stiction handled).
-    fn integrate(&self, w0: f64, u: f64, sub: &Substep) -> f64 {
-        let fs = self.config.static_friction_nm;
+    /// Speed after one sub-step of wheel `i` from `w0` with motor torque `u` held,
+    /// friction included (closed form, with the zero crossing and stiction handled).
+    fn integrate(&self, i: usize, w0: f64, u: f64, sub: &Substep) -> f64 {
+        let f = self.friction(i);
+        let (h, frac) = (sub.h, sub.visc_frac[i]);
         if w0 == 0.0 {
-            if u.abs() <= fs {
+            if u.abs() <= f.static_nm {
                 return 0.0;
             }
-            let a = u - u.signum() * self.kinetic_nm(0.0);
-            return self.linear(0.0, a, sub.h, sub.visc_frac);
+            let a = u - u.signum() * self.kinetic_nm(&f, 0.0);
+            return self.linear(&f, 0.0, a, h, frac);
         }
         let d = w0.signum();
-        let a = u - d * self.kinetic_nm(w0.abs());
-        let w1 = self.linear(w0, a, sub.h, sub.visc_frac);
+        let a = u - d * self.kinetic_nm(&f, w0.abs());
+        let w1 = self.linear(&f, w0, a, h, frac);
         if w1 * d > 0.0 {
             return w1;
         }
-        let rest = sub.h - self.crossing_time(w0, a).min(sub.h);
-        if u.abs() <= fs || rest <= 0.0 {
+        let rest = h - self.crossing_time(&f, w0, a).min(h);
+        if u.abs() <= f.static_nm || rest <= 0.0 {
             return 0.0;
         }
-        let a = u - u.signum() * self.kinetic_nm(0.0);
-        self.linear(0.0, a, rest, self.visc_frac(rest))
+        let a = u - u.signum() * self.kinetic_nm(&f, 0.0);
+        self.linear(&f, 0.0, a, rest, self.visc_frac(&f, rest))
     }
 
-    /// Largest torque magnitude [N m] along the rotation that keeps `|Ω|` ≤ `Ω_max` at the end
-    /// of a sub-step `h` [s], from the speed magnitude `s` [rad/s] (same closed form as
+    /// Largest torque magnitude [N m] along the rotation that keeps `|Ω_i|` ≤ `Ω_max` at the
+    /// end of a sub-step, from the speed magnitude `s` [rad/s] (same closed form as
     /// [`Self::integrate`]); never negative.
-    fn speed_cut_allowance_nm(&self, s: f64, sub: &Substep) -> f64 {
-        let cv = self.config.viscous_friction_nm_s;
-        let allowance =
-            self.kinetic_nm(s) + cv * s + (self.config.max_speed_rad_s - s) * sub.cut_gain;
+    fn speed_cut_allowance_nm(&self, i: usize, s: f64, sub: &Substep) -> f64 {
+        let f = self.friction(i);
+        let allowance = self.kinetic_nm(&f, s)
+            + f.viscous_nm_s * s
+            + (self.config.max_speed_rad_s - s) * sub.cut_gain[i];
         allowance.max(0.0)
     }
 
@@ -459,7 +494,7 @@ impl RealisticWheels {
             *flags |= LIMIT_POWER;
         }
         if u * w > 0.0 {
-            let allow = self.speed_cut_allowance_nm(w.abs(), sub);
+            let allow = self.speed_cut_allowance_nm(i, w.abs(), sub);
             if u.abs() > allow {
                 u = allow.copysign(u);
                 *flags |= LIMIT_SPEED;
@@ -472,7 +507,7 @@ impl RealisticWheels {
             }
             u = 0.0;
         }
-        let w1 = self.integrate(w, u, sub);
+        let w1 = self.integrate(i, w, u, sub);
         *motor += u * h;
         *friction += self.j_s * (w1 - w) - u * h;
         self.omega_rad_s[i] = w1;
@@ -559,6 +594,17 @@ impl WheelModel for RealisticWheels {
 
     fn clear_faults(&mut self) {
         self.latched = 0;
+    }
+
+    /// Wheel `i`'s friction law becomes `k_i · f(Ω)`: `F_c`, `F_s` and `c_v` all × `k_i`
+    /// (the Stribeck speed unchanged). Non-finite or negative factors are ignored (the
+    /// scenario refuses them at load).
+    fn set_friction_scale(&mut self, scale: [f64; N_WHEELS]) {
+        for (s, k) in self.friction_scale.iter_mut().zip(scale) {
+            if k.is_finite() && k >= 0.0 {
+                *s = k;
+            }
+        }
     }
 
     fn reset(&mut self) {

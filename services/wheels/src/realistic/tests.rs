@@ -546,3 +546,74 @@ fn invalid_inputs_are_flagged_and_harmless() {
     })
     .is_err());
 }
+
+#[test]
+fn a_friction_factor_scales_one_wheels_friction_law_by_k() {
+    // Truth: the closed form of the test above with F_c, F_s and c_v × k on wheel y only:
+    // J Ω̇ = u − k F_c − k c_v Ω; the friction over a step is −k (F_c + c_v Ω̄). Wheels x and z
+    // keep the configured law, and k = 1 gives back the unscaled model bit for bit.
+    let cfg = RealisticConfig {
+        coulomb_friction_nm: 5e-4,
+        static_friction_nm: 5e-4,
+        viscous_friction_nm_s: 2e-5,
+        initial_speed_rad_s: [50.0, 50.0, 50.0],
+        ..bare()
+    };
+    let u = 0.05;
+    for k in [0.0, 0.5, 3.0, 10.0] {
+        let mut w = RealisticWheels::new(cfg).unwrap();
+        let mut plain = RealisticWheels::new(cfg).unwrap();
+        w.set_friction_scale([1.0, k, 1.0]);
+        assert_eq!(w.friction_scale(), [1.0, k, 1.0]);
+        let j = w.spin_inertia_kg_m2();
+        let (fc, cv) = (k * cfg.coulomb_friction_nm, k * cfg.viscous_friction_nm_s);
+        let exact = |t: f64| {
+            if cv > 0.0 {
+                let w_inf = (u - fc) / cv;
+                w_inf + (50.0 - w_inf) * (-cv * t / j).exp()
+            } else {
+                50.0 + u * t / j
+            }
+        };
+        for s in 1..=30 {
+            let out = w.step(1.0, [-u; 3]);
+            let ref_out = plain.step(1.0, [-u; 3]);
+            let t = s as f64;
+            assert!(
+                close(out.wheel_speed_rad_s[1], exact(t), ROUNDOFF_REL * 1e3),
+                "k {k}, t {t}: {} vs {}",
+                out.wheel_speed_rad_s[1],
+                exact(t)
+            );
+            let f = if cv > 0.0 {
+                let (w_inf, k_s) = ((u - fc) / cv, cv / j);
+                let mean = w_inf + (exact(t - 1.0) - w_inf) * (-(-k_s).exp_m1()) / k_s;
+                -fc - cv * mean
+            } else {
+                0.0
+            };
+            assert!(
+                close(out.friction_nm[1], f, 1e-9),
+                "k {k}: {} vs {f}",
+                out.friction_nm[1]
+            );
+            for i in [0, 2] {
+                assert_eq!(out.friction_nm[i].to_bits(), ref_out.friction_nm[i].to_bits());
+                assert_eq!(
+                    out.wheel_speed_rad_s[i].to_bits(),
+                    ref_out.wheel_speed_rad_s[i].to_bits()
+                );
+            }
+        }
+    }
+    // Back to 1: the same law as never scaled (same speeds from the same state).
+    let mut w = RealisticWheels::new(cfg).unwrap();
+    let mut plain = RealisticWheels::new(cfg).unwrap();
+    w.set_friction_scale([2.0; 3]);
+    w.set_friction_scale([1.0; 3]);
+    let (a, b) = (w.step(1.0, [-u; 3]), plain.step(1.0, [-u; 3]));
+    assert_eq!(a.friction_nm.map(f64::to_bits), b.friction_nm.map(f64::to_bits));
+    // Invalid factors are ignored.
+    w.set_friction_scale([f64::NAN, -1.0, f64::INFINITY]);
+    assert_eq!(w.friction_scale(), [1.0; 3]);
+}
