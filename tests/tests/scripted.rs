@@ -209,8 +209,188 @@ fn bad_events_and_checks_are_refused_naming_the_file_the_entry_the_key_and_the_v
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
-        stderr.contains("role_kill event needs the processes"),
+        stderr.contains("role_kill or role_restart event needs the processes"),
         "{stderr}"
     );
     assert!(!sb.path("kill-out").exists());
+    // A restart is refused in process, in real time and for a role that answers every tick.
+    let cases = [
+        (
+            restart_events(10.0, ""),
+            true,
+            "role_restart event needs the processes",
+        ),
+        (
+            restart_events(10.0, ""),
+            false,
+            "a restart is built for lockstep only",
+        ),
+        (
+            "[[event]]\nat_s = 10.0\naction = \"role_restart\"\nrole = \"attitude\"\n".into(),
+            false,
+            "[[event]] #1 (role_restart): role = \"attitude\": only \"guidance\" can restart",
+        ),
+    ];
+    for (i, (extra, inprocess, want)) in cases.iter().enumerate() {
+        let sc = scenario_with(&sb, &format!("restart{i}"), 0.01, extra);
+        if i == 1 {
+            let text = read(&sc).replace("stop_after_days", "mode = \"realtime\"\nstop_after_days");
+            std::fs::write(&sc, text).expect("scenario");
+        }
+        let dir = sb.path(&format!("restart-out{i}"));
+        let mut c = rig();
+        c.args(["run", path_str(&sc), "--out", path_str(&dir)]);
+        if *inprocess {
+            c.arg("--inprocess");
+        }
+        let out = c.output().expect("rig run");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        assert!(stderr.contains(want), "{stderr}\nwant: {want}");
+        assert!(!dir.exists(), "no run folder for a refused scenario");
+    }
+}
+
+/// A guidance restart at `at_s` (and `extra` events after it).
+fn restart_events(at_s: f64, extra: &str) -> String {
+    format!("[[event]]\nat_s = {at_s}\naction = \"role_restart\"\nrole = \"guidance\"\n{extra}")
+}
+
+#[test]
+fn a_guidance_restart_rejoins_the_lockstep_run_bit_identical_but_the_event_bits() {
+    // Truth: the same scenario without the event, in process. After a restart the run is
+    // the same flight: guidance.csv and result.json byte for byte (but the wall time),
+    // records.csv too except its `events` column, which shows the restart's bit on the
+    // restart's ticks. Those are derived from the undisturbed run's guidance.csv: the first
+    // sampling tick at or after the trigger, and the tick before it.
+    prepare_tables();
+    let sb = Sandbox::new("scripted-restart");
+    let at_s = 10_000.0;
+    let base = scenario_with(&sb, "base", 0.3, "");
+    let rs = scenario_with(&sb, "restart", 0.3, &restart_events(at_s, ""));
+    let (ip, ls) = (sb.path("ip"), sb.path("ls"));
+    let out = rig()
+        .args([
+            "run",
+            path_str(&base),
+            "--inprocess",
+            "--out",
+            path_str(&ip),
+        ])
+        .output()
+        .expect("rig run");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = rig()
+        .args(["run", path_str(&rs), "--out", path_str(&ls)])
+        .output()
+        .expect("rig run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    // The sampling tick of the restart, from the undisturbed guidance log.
+    let glog = read(&ip.join("guidance.csv"));
+    let k_s: u64 = glog
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse::<u64>().unwrap())
+        .find(|&k| k as f64 >= at_s)
+        .expect("a sampling tick after the trigger");
+    assert!(
+        stderr.contains(&format!(
+            "guidance killed at tick {k_s} by its scripted role_restart"
+        )),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains(&format!("guidance: restarted; finished tick {k_s}")),
+        "{stderr}"
+    );
+    assert!(
+        !ls.join("fault.json").exists(),
+        "a scripted restart is not a fault"
+    );
+    let ev = read(&ls.join("events.csv"));
+    assert!(
+        ev.contains(&format!(
+            "\n{},{},0,role_restart,role=guidance,start\n",
+            k_s - 1,
+            k_s - 1
+        )),
+        "{ev}"
+    );
+    assert!(
+        ev.contains(&format!(
+            "\n{},{},0,role_restart,role=guidance,end\n",
+            k_s + 1,
+            k_s + 1
+        )),
+        "{ev}"
+    );
+    for f in ["guidance.csv"] {
+        assert!(read(&ip.join(f)) == read(&ls.join(f)), "{f} differs");
+    }
+    assert_eq!(result_without_wall(&ip), result_without_wall(&ls));
+    // records.csv: the same rows but for the events column on the restart's ticks.
+    let (a, b) = (read(&ip.join("records.csv")), read(&ls.join("records.csv")));
+    let col = a
+        .lines()
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|h| h == "events")
+        .unwrap();
+    assert_eq!(a.lines().count(), b.lines().count());
+    let mut marked = 0;
+    for (ra, rb) in a.lines().zip(b.lines()).skip(1) {
+        let (va, vb): (Vec<&str>, Vec<&str>) = (ra.split(',').collect(), rb.split(',').collect());
+        let tick: u64 = va[0].parse().unwrap();
+        let on = tick + 1 == k_s || tick == k_s;
+        assert_eq!(vb[col], if on { "1" } else { "0" }, "tick {tick}");
+        marked += usize::from(on);
+        let (mut ma, mut mb) = (va.clone(), vb.clone());
+        ma.remove(col);
+        mb.remove(col);
+        assert_eq!(ma, mb, "tick {tick}: a record differs after the restart");
+    }
+    assert!(
+        marked >= 1,
+        "the restart tick {k_s} is a recorded row (every 60 s)"
+    );
+    // Every role's deadlines held: none missed.
+    let h = json(&ls.join("health.json"));
+    for r in ["plant", "guidance", "attitude", "wheels"] {
+        assert_eq!(h[r]["missed_deadlines"], 0, "{r}: {h}");
+    }
+}
+
+#[test]
+fn a_guidance_crash_after_its_restart_is_still_a_named_fault() {
+    // Truth: the supervision rule: only a death that left a restart point one generation
+    // newer than the restarts done is a restart; a role_kill after the restart is a crash.
+    prepare_tables();
+    let sb = Sandbox::new("scripted-restart-crash");
+    let kill = "[[event]]\nat_s = 20000.0\naction = \"role_kill\"\nrole = \"guidance\"\n";
+    let sc = scenario_with(&sb, "crash", 0.3, &restart_events(10_000.0, kill));
+    let dir = sb.path("out");
+    let out = rig()
+        .args(["run", path_str(&sc), "--out", path_str(&dir)])
+        .output()
+        .expect("rig run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("guidance: restarted; finished tick"),
+        "{stderr}"
+    );
+    let f = json(&dir.join("fault.json"));
+    assert_eq!(f["role"], "guidance", "{f}");
+    assert_eq!(f["kind"], "died", "{f}");
+    assert!(f["tick"].as_u64().unwrap() >= 20_000, "{f}");
+    assert!(
+        read(&dir.join("records.csv")).lines().count() > 300,
+        "records kept"
+    );
 }

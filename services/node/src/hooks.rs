@@ -83,6 +83,19 @@ impl<R: Role> Role for Hooked<R> {
         self.inner.input_delay_ns(input)
     }
 
+    fn awaits_restart(&self, input: Option<&R::Input>) -> bool {
+        self.inner.awaits_restart(input)
+    }
+
+    fn resume(
+        &mut self,
+        dt_s: f64,
+        tick_end: u64,
+        out: &mut R::Output,
+    ) -> Result<Option<Tick>, NodeError> {
+        self.inner.resume(dt_s, tick_end, out)
+    }
+
     fn before_publish(&mut self, t: &Tick, out: &R::Output) -> Option<R::Output> {
         if self.args.inject_nan_at_tick != Some(t.tick) {
             return self.inner.before_publish(t, out);

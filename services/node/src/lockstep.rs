@@ -20,9 +20,15 @@ use ipc_types::GuidanceCommand;
 /// True when a new guidance command is due at simulation time `t_s` \[s\], given the command
 /// in force (`None` before the first). See the [module docs](self).
 pub fn command_due(current: Option<&GuidanceCommand>, t_s: f64) -> bool {
-    match current {
+    due_by(current.map(|c| (c.t_end_s, c.final_interval != 0)), t_s)
+}
+
+/// [`command_due`] on the two fields it reads: `end` = (`t_end_s` \[s\], final interval)
+/// of the command in force, `None` before the first.
+pub fn due_by(end: Option<(f64, bool)>, t_s: f64) -> bool {
+    match end {
         None => true,
-        Some(c) => c.final_interval == 0 && t_s >= c.t_end_s,
+        Some((t_end_s, last)) => !last && t_s >= t_end_s,
     }
 }
 

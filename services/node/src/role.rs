@@ -160,6 +160,28 @@ pub trait Role {
         0
     }
 
+    /// Lockstep: whether a scripted restart of a process is at hand, judged from `input`
+    /// (the input of this tick, for the command wait) or, with `None`, from what the role
+    /// saw last (for the wait for this tick's input). Then the runtime waits up to the
+    /// restart allowance instead of the input deadline, and a dead guidance publisher is
+    /// not a fault (the restarted process takes over its topic).
+    fn awaits_restart(&self, _input: Option<&Self::Input>) -> bool {
+        false
+    }
+
+    /// A restarted process (`role_restart`): the output of the tick it was killed at,
+    /// made from the state and the input it saved then: that tick (made with the control
+    /// period `dt_s` and `tick_end`), `out` filled; the runtime publishes it before its
+    /// loop. `None` for a process that was not restarted.
+    fn resume(
+        &mut self,
+        _dt_s: f64,
+        _tick_end: u64,
+        _out: &mut Self::Output,
+    ) -> Result<Option<Tick>, NodeError> {
+        Ok(None)
+    }
+
     /// Test hooks only: a message to publish, unvalidated, just before `out`.
     fn before_publish(&mut self, _t: &Tick, _out: &Self::Output) -> Option<Self::Output> {
         None

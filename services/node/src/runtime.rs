@@ -143,6 +143,9 @@ struct Run<'a, R: Role> {
     started: &'a Started,
     run_id: u64,
     tick_end: u64,
+    /// How long a lockstep wait may last while a scripted restart is at hand
+    /// ([`Role::awaits_restart`]): the start timeout, as for the first start.
+    restart_deadline: Duration,
 }
 
 impl<R: Role> Run<'_, R> {
@@ -206,6 +209,7 @@ fn serve_inner<R: Role>(
         started: &started,
         run_id: started.control.run_id,
         tick_end: started.control.tick_end,
+        restart_deadline: timeout,
     };
     // The segment check, for every role: the Start's first tick is the role file's.
     let seg_tick = segment.as_ref().map_or(0, |s| s.tick);
@@ -276,7 +280,14 @@ fn lockstep<R: Role>(
             ports.output.publish(&out)?;
             seq += 1;
         }
-        let m = match input.await_tick(proc, h, &waiter, control, run_id, tick, deadline)? {
+        let d = deadline.map(|d| {
+            if role.awaits_restart(None) {
+                r.restart_deadline
+            } else {
+                d
+            }
+        });
+        let m = match input.await_tick(proc, h, &waiter, control, run_id, tick, d)? {
             Awaited::Got(m) => m,
             Awaited::Stopped(s) => return Ok(r.stopped(h, s)),
             Awaited::UpstreamGone if R::SOURCE => {
@@ -317,7 +328,13 @@ fn lockstep<R: Role>(
                     }
                     cmd.install();
                 } else if due {
-                    let d = Some(r.started.deadline);
+                    let restart = role.awaits_restart(Some(&m));
+                    c.set_restarting(restart);
+                    let d = Some(if restart {
+                        r.restart_deadline
+                    } else {
+                        r.started.deadline
+                    });
                     match c.await_tick(proc, h, &waiter, control, run_id, tick, d)? {
                         Awaited::Got(got) => {
                             *cmd.scratch() = got;
@@ -760,6 +777,14 @@ fn when_due<R: Role>(
     let mut rate: Option<f64> = None;
     let mut was_far = false;
     let mut upstream_gone = false;
+    // A restarted process first finishes the tick it was killed at.
+    if let Some(tk) = role.resume(dt, r.tick_end, &mut out)? {
+        r.publish(role, &tk, &mut out, &mut seq, proc.now_ns())?;
+        newest = Some(tk.tick);
+        h.tick = tk.tick;
+        h.t_s = tk.t_s;
+        tracing::info!("{}: restarted; finished tick {}", R::ID.slug(), tk.tick);
+    }
     let code = loop {
         let mut advanced = None;
         // Read without sequence accounting: the states not needed are overwritten in the

@@ -303,6 +303,9 @@ pub struct Input<'s, T: WirePayload> {
     /// later call (the two can be published on either side of a drain).
     rejected_since_valid: u64,
     gone: bool,
+    /// A scripted restart of the publisher is under way: its death (the dead-node cleanup's
+    /// event) is not a fault, the restarted process takes the topic over.
+    restarting: bool,
 }
 
 /// What [`Input::await_tick`] returns.
@@ -327,7 +330,14 @@ impl<'s, T: WirePayload> Input<'s, T> {
             next_seq: None,
             rejected_since_valid: 0,
             gone: false,
+            restarting: false,
         }
+    }
+
+    /// Marks a scripted restart of the publisher as under way (or over): while it is, a
+    /// dead publisher is not a fault (see [`Self::await_tick`]).
+    pub fn set_restarting(&mut self, on: bool) {
+        self.restarting = on;
     }
 
     /// The subscriber.
@@ -443,13 +453,13 @@ impl<'s, T: WirePayload> Input<'s, T> {
                     return Ok(Awaited::Stopped(crate::process::StopReason::Abort));
                 }
             }
-            if out.publisher_dead(self.index) {
+            if out.publisher_dead(self.index) && !self.restarting {
                 return Err(NodeError::PublisherDead {
                     topic,
                     from: self.from,
                 });
             }
-            if out.publisher_dropped(self.index) {
+            if out.publisher_dropped(self.index) && !self.restarting {
                 // Drain once more: what it sent before closing is still buffered.
                 self.gone = true;
             }

@@ -205,9 +205,9 @@ pub fn run(
     let sc = Scenario::load(file)?;
     let timeline = roles::events::Timeline::new(&sc.event)
         .map_err(|e| crate::UsageError(format!("scenario {}: {e}", file.display())))?;
-    if timeline.kills_a_role() {
+    if timeline.kills_a_role() || timeline.restarts_a_role() {
         return Err(crate::UsageError(format!(
-            "scenario {}: a role_kill event needs the processes (run without --inprocess)",
+            "scenario {}: a role_kill or role_restart event needs the processes (run without --inprocess)",
             file.display()
         ))
         .into());

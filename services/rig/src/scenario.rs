@@ -382,6 +382,12 @@ impl Scenario {
                 self.run.mode
             )));
         }
+        if timeline.restarts_a_role() && self.run.mode != RunModeConfig::Lockstep {
+            return Err(Refusal::Line(format!(
+                "[[event]] role_restart: [run] mode = {:?}: a restart is built for lockstep only (mode = \"lockstep\")",
+                self.run.mode
+            )));
+        }
         if let Some(i) = timeline.friction_fault() {
             let why = if self.wheels.model != wheels::WheelModelKind::Realistic {
                 Some("the ideal wheel model has no friction; it needs [wheels] model = \"realistic\"")

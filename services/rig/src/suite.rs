@@ -102,7 +102,7 @@ fn cases(paths: &[PathBuf], quick: bool) -> anyhow::Result<Vec<Case>> {
             .into());
         }
         let kills = roles::events::Timeline::new(&sc.event)
-            .map(|t| t.kills_a_role())
+            .map(|t| t.kills_a_role() || t.restarts_a_role())
             .unwrap_or(false);
         out.push(Case {
             processes: sc.test.processes || kills,

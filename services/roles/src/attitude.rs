@@ -68,6 +68,12 @@ impl Role for AttitudeRole {
         self.timeline.link_delay_ns(s.events, Self::ID)
     }
 
+    /// The command wait of a state whose events hold a `role_restart` (guidance is being
+    /// restarted at this sampling tick).
+    fn awaits_restart(&self, s: Option<&PlantState>) -> bool {
+        s.is_some_and(|s| s.events != 0 && self.timeline.restart_at_hand(s.events))
+    }
+
     fn step(
         &mut self,
         t: &Tick,

@@ -16,6 +16,7 @@
 //! | `wheel_fault` | wheels | wheel `axis`: `stuck` (rotor seized: no torque, momentum frozen), `no_reply` (the wheel keeps the last set-point it confirmed) or `friction` (the realistic model's friction law of that wheel × `factor`) |
 //! | `guidance_hold` | guidance | open loop: no measurement; each update flies on the state its own linear law predicted (`OnlineGuidance::poll_open_loop`), no re-plan |
 //! | `link_delay` | `role` (attitude or wheels) | real time only: the role uses each input `delay_us` after its publish stamp (the loop sleeps until then) |
+//! | `role_restart` | guidance (the plant times it, every role waits for it) | active on the tick before the first sampling tick at or after the trigger and on that tick: guidance saves its state and the state of that tick and kills itself; the rig starts it again, and it finishes the tick from the saved state (through the processes, lockstep only) |
 //! | `role_kill` | the `role` named | its process kills itself (SIGKILL) at the first tick it sees the event: a crash the supervisor must name (through the processes only) |
 //!
 //! The in-process driver and the processes run the same code on the same bits, so a run
@@ -93,8 +94,12 @@ pub struct EventSpec {
     pub seed: Option<u64>,
 }
 
+/// Ticks a `role_restart` is active: the tick before the sampling tick and the sampling
+/// tick.
+pub const RESTART_TICKS: u8 = 2;
+
 /// The actions an event can take.
-pub const ACTIONS: [&str; 7] = [
+pub const ACTIONS: [&str; 8] = [
     "thrust_outage",
     "link_delay",
     "guidance_hold",
@@ -102,14 +107,12 @@ pub const ACTIONS: [&str; 7] = [
     "wheel_fault",
     "nav_error",
     "role_kill",
+    "role_restart",
 ];
 
 /// Actions of the vocabulary this build does not have (refused at load, naming
 /// why).
-pub const NOT_BUILT: [(&str, &str); 1] = [(
-    "role_restart",
-    "not built: a role cannot yet rejoin a lockstep run from a saved state",
-)];
+pub const NOT_BUILT: [(&str, &str); 0] = [];
 
 /// An event the scenario cannot hold: its index (0-based, in file order), the key, the
 /// value and why.
@@ -226,6 +229,10 @@ pub struct At {
     pub mass_kg: f64,
     /// τ of the command in force (0 before the first).
     pub tau: f64,
+    /// True when tick k + 1 is a guidance sampling tick and k is not (a new command is due
+    /// at t_{k+1} by the command in force, `node::lockstep::command_due`): where a
+    /// `role_restart` of guidance begins (see [`Action::RoleRestart`]).
+    pub before_sampling: bool,
 }
 
 /// A comparison of a `when` condition.
@@ -314,6 +321,12 @@ pub enum Action {
     RoleKill(ipc_types::Role),
     /// The guidance flies open loop (no measurement).
     GuidanceHold,
+    /// The process of a role (guidance) is killed at its first sampling tick at or after the
+    /// trigger and started again from the state it saved there. The event is active on the
+    /// tick before that sampling tick and on the sampling tick ([`RESTART_TICKS`]): every
+    /// role's lockstep waits of those ticks allow the restart time, and the restarted
+    /// process finishes the sampling tick.
+    RoleRestart(ipc_types::Role),
     /// A role uses its inputs this many ns after their stamp (real time).
     LinkDelay(ipc_types::Role, u64),
 }
@@ -374,6 +387,30 @@ impl Timeline {
             .any(|e| matches!(e.action, Action::RoleKill(_)))
     }
 
+    /// Whether an event of the timeline restarts a role (such a run needs the processes,
+    /// in lockstep).
+    pub fn restarts_a_role(&self) -> bool {
+        self.events
+            .iter()
+            .any(|e| matches!(e.action, Action::RoleRestart(_)))
+    }
+
+    /// The events (bit set) that restart `role`.
+    pub fn restart_events(&self, role: ipc_types::Role) -> u64 {
+        self.events
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| e.action == Action::RoleRestart(role))
+            .fold(0, |m, (i, _)| m | 1 << i)
+    }
+
+    /// Whether the bit set `mask` holds an active `role_restart` (of any role): the
+    /// lockstep waits of this tick allow the restart time.
+    pub fn restart_at_hand(&self, mask: u64) -> bool {
+        self.active(mask)
+            .any(|e| matches!(e.action, Action::RoleRestart(_)))
+    }
+
     /// Whether an event of the timeline delays a link (such a run needs real time).
     pub fn delays_a_link(&self) -> bool {
         self.events
@@ -415,9 +452,9 @@ impl Timeline {
 
     /// The first event (its 0-based index) that changes a wheel's friction, if any.
     pub fn friction_fault(&self) -> Option<usize> {
-        self.events.iter().position(|e| {
-            matches!(e.action, Action::WheelFault(_, WheelFault::Friction(_)))
-        })
+        self.events
+            .iter()
+            .position(|e| matches!(e.action, Action::WheelFault(_, WheelFault::Friction(_))))
     }
 
     /// The wheel faults active in the bit set `mask`: per axis, the fault (the later event
@@ -520,7 +557,7 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
         "thrust_outage" | "guidance_hold" => &[],
         "thrust_scale" => &["factor"],
         "wheel_fault" => &["axis", "fault", "factor"],
-        "role_kill" => &["role"],
+        "role_kill" | "role_restart" => &["role"],
         "link_delay" => &["role", "delay_us"],
         "nav_error" => &[
             "pos_bias_rtn_m",
@@ -648,6 +685,28 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
                 Action::LinkDelay(role, (d * 1e3).round() as u64),
             )
         }
+        "role_restart" => {
+            let r = s.role.as_deref().unwrap_or("(none)");
+            if r != "guidance" {
+                return Err(err(
+                    "role",
+                    format!("{r:?}"),
+                    "only \"guidance\" can restart: it answers at its sampling times and saves its state there; plant, attitude and wheels answer every tick of the lockstep chain (not built for them)".into(),
+                ));
+            }
+            if let Some(d) = s.duration_s {
+                return Err(err(
+                    "duration_s",
+                    d.to_string(),
+                    "a restart has no duration (it happens at the first sampling tick at or after the trigger)".into(),
+                ));
+            }
+            params = format!("role={r}");
+            (
+                "role_restart",
+                Action::RoleRestart(ipc_types::Role::Guidance),
+            )
+        }
         "role_kill" => {
             let r = s.role.as_deref().unwrap_or("(none)");
             let role = [
@@ -734,10 +793,16 @@ fn parse_when(s: &str) -> Result<Trigger, String> {
 pub fn kill_if_scripted(timeline: &Timeline, mask: u64, role: ipc_types::Role) {
     if timeline.kills(mask, role) {
         tracing::warn!("{role:?}: killed by a scripted role_kill event");
-        // SAFETY: raise(2) with a valid signal number has no memory-safety preconditions.
-        unsafe {
-            libc::raise(libc::SIGKILL);
-        }
+        kill_self();
+    }
+}
+
+/// SIGKILL to this process (a scripted crash: `role_kill`, `role_restart`).
+pub fn kill_self() {
+    node::log::flush();
+    // SAFETY: raise(2) with a valid signal number has no memory-safety preconditions.
+    unsafe {
+        libc::raise(libc::SIGKILL);
     }
 }
 
@@ -748,6 +813,10 @@ enum Phase {
     Pending,
     /// Active until the first tick with t ≥ the end \[s\].
     Active { end_s: f64 },
+    /// A `role_restart` whose trigger held: it waits for the tick before a sampling tick.
+    Armed,
+    /// A `role_restart` in progress: active for this many more ticks after this one.
+    Ticks(u8),
     /// Over.
     Done,
 }
@@ -848,7 +917,38 @@ impl EventEngine {
                     });
                 }
             }
-            if *p == Phase::Pending && e.trigger.holds(at) {
+            if let Phase::Ticks(n) = *p {
+                *p = if n > 0 {
+                    Phase::Ticks(n - 1)
+                } else {
+                    Phase::Done
+                };
+                if *p == Phase::Done {
+                    self.mask &= !(1 << i);
+                    self.transitions.push(Transition {
+                        tick: at.tick,
+                        t_s: at.t_s,
+                        index: i,
+                        started: false,
+                    });
+                }
+            }
+            let restart = matches!(e.action, Action::RoleRestart(_));
+            if *p == Phase::Pending && restart && e.trigger.holds(at) {
+                *p = Phase::Armed;
+            }
+            if *p == Phase::Armed && at.before_sampling {
+                // Active on the tick before the sampling tick and on the sampling tick.
+                *p = Phase::Ticks(RESTART_TICKS - 1);
+                self.mask |= 1 << i;
+                self.transitions.push(Transition {
+                    tick: at.tick,
+                    t_s: at.t_s,
+                    index: i,
+                    started: true,
+                });
+            }
+            if *p == Phase::Pending && !restart && e.trigger.holds(at) {
                 *p = Phase::Active {
                     end_s: at.t_s + e.duration_s,
                 };
@@ -939,6 +1039,7 @@ mod tests {
             polar: [7e6, 0.0, 0.0, 0.0, 7.5e3, 0.0],
             mass_kg: 1000.0,
             tau: tick as f64 / 100.0,
+            before_sampling: tick % 10 == 9,
         }
     }
 
@@ -964,6 +1065,42 @@ mod tests {
         // Off for ticks 10..15 (t in [10, 15)), on before and after; never again.
         let off: Vec<usize> = (0..30).filter(|&k| !on[k]).collect();
         assert_eq!(off, vec![10, 11, 12, 13, 14]);
+    }
+
+    #[test]
+    fn a_restart_is_active_on_the_tick_before_the_next_sampling_tick_and_on_it() {
+        // Truth: the rule of `Action::RoleRestart`; `at` marks ticks 9, 19, 29 as the ticks
+        // before a sampling tick. Triggered at t = 10 s: active on 19 and 20, ended at 21.
+        let s = EventSpec {
+            role: Some("guidance".into()),
+            ..spec("role_restart")
+        };
+        let mut e = EventEngine::new(Timeline::new(&[s]).unwrap());
+        let mut on = Vec::new();
+        let mut trs = Vec::new();
+        for k in 0..40 {
+            e.advance(&at(k));
+            if e.mask() != 0 {
+                on.push(k);
+            }
+            trs.extend(e.transitions().iter().map(|t| (t.tick, t.started)));
+        }
+        assert_eq!(on, vec![19, 20]);
+        assert_eq!(trs, vec![(19, true), (21, false)]);
+        assert!(e.timeline().restart_at_hand(1));
+        assert_eq!(e.timeline().restart_events(ipc_types::Role::Guidance), 1);
+        assert!(e.timeline().restarts_a_role());
+        // A duration is refused (a restart is an instant).
+        let d = EventSpec {
+            role: Some("guidance".into()),
+            duration_s: Some(5.0),
+            ..spec("role_restart")
+        };
+        let err = Timeline::new(&[d]).unwrap_err().to_string();
+        assert!(
+            err.contains("duration_s = 5: a restart has no duration"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -1020,8 +1157,11 @@ mod tests {
                 "[[event]] #2 (warp_drive): action = \"warp_drive\": unknown action",
             ),
             (
-                spec("role_restart"),
-                "[[event]] #2 (role_restart): action = \"role_restart\": not built",
+                EventSpec {
+                    role: Some("attitude".into()),
+                    ..spec("role_restart")
+                },
+                "[[event]] #2 (role_restart): role = \"attitude\": only \"guidance\" can restart",
             ),
             (
                 two,

@@ -49,6 +49,9 @@ pub struct PlantRole {
     /// The window of the command in force (t_start, t_end, τ_start, τ_end), for the τ of
     /// event conditions.
     window: [f64; 4],
+    /// (`t_end_s` \[s\], final) of the command in force (`None` before the first): when the
+    /// next one is due (`node::lockstep::due_by`).
+    due_end: Option<(f64, bool)>,
     events: EventEngine,
     /// \[m, m/s\] |published − truth| position and velocity of the tick (nav errors).
     nav_err: [f64; 2],
@@ -85,6 +88,7 @@ impl PlantRole {
             max_h_w: [0.0; 3],
             intervals: 0,
             window: [0.0; 4],
+            due_end: None,
             transitions: Vec::with_capacity(2 * timeline.events.len()),
             events: EventEngine::new(timeline),
             nav_err: [0.0; 2],
@@ -157,6 +161,8 @@ impl PlantRole {
             polar: nav.polar,
             mass_kg: nav.mass_kg,
             tau,
+            before_sampling: !node::lockstep::due_by(self.due_end, t.t_s)
+                && node::lockstep::due_by(self.due_end, node::tick_time_s(t.tick + 1, t.step_s)),
         };
         self.events.advance(&at);
         let trs = self.events.transitions();
@@ -236,6 +242,12 @@ impl Role for PlantRole {
     type Input = WheelTelemetry;
     type Output = WireState;
 
+    /// The wait for telemetry(k) of a tick whose events hold a `role_restart`.
+    fn awaits_restart(&self, _w: Option<&WheelTelemetry>) -> bool {
+        let m = self.events.mask();
+        m != 0 && self.events.timeline().restart_at_hand(m)
+    }
+
     fn lead(&mut self, t: &Tick, out: &mut WireState) -> Result<(), NodeError> {
         if !self.events.timeline().is_empty() {
             self.apply_events(t)?;
@@ -271,6 +283,7 @@ impl Role for PlantRole {
         if let Some(c) = cmd {
             self.intervals = c.interval_j + 1;
             self.window = [c.t_start_s, c.t_end_s, c.tau_start, c.tau_end];
+            self.due_end = Some((c.t_end_s, c.final_interval != 0));
         }
         for (m, tq) in self.max_torque.iter_mut().zip(w.torque_b_nm) {
             *m = m.max(tq.abs());

@@ -56,6 +56,8 @@ pub struct WheelsRole<M: WheelModel> {
     frozen: [Option<(f64, f64)>; 3],
     /// Per axis, the friction factor in force (`friction` faults; 1 without).
     friction: [f64; 3],
+    /// The event bits of the last torque command.
+    last_events: u64,
 }
 
 impl<M: WheelModel> WheelsRole<M> {
@@ -68,6 +70,7 @@ impl<M: WheelModel> WheelsRole<M> {
             last_out: ([0.0; 3], [0.0; 3]),
             frozen: [None; 3],
             friction: [1.0; 3],
+            last_events: 0,
         }
     }
     /// The model.
@@ -88,6 +91,13 @@ impl<M: WheelModel> Role for WheelsRole<M> {
         self.timeline.link_delay_ns(q.events, Self::ID)
     }
 
+    /// The wait for torque(k) after a torque whose events hold a `role_restart` (active on
+    /// the tick before the sampling tick, so the wheels know before the chain stalls).
+    fn awaits_restart(&self, q: Option<&TorqueCommand>) -> bool {
+        let events = q.map_or(self.last_events, |q| q.events);
+        events != 0 && self.timeline.restart_at_hand(events)
+    }
+
     fn step(
         &mut self,
         t: &Tick,
@@ -96,6 +106,7 @@ impl<M: WheelModel> Role for WheelsRole<M> {
         tm: &mut WheelTelemetry,
     ) -> Result<bool, NodeError> {
         crate::events::kill_if_scripted(&self.timeline, q.events, Self::ID);
+        self.last_events = q.events;
         let faults = if q.events != 0 {
             self.timeline.wheel_faults(q.events)
         } else {

@@ -169,7 +169,7 @@ impl Launch<'_> {
             let external = self.args.external.contains(&role);
             let child = if external {
                 let line: Vec<String> = std::iter::once(program.display().to_string())
-                    .chain(argv)
+                    .chain(argv.iter().cloned())
                     .map(|a| shell_quote(&a))
                     .collect();
                 info!(
@@ -180,21 +180,7 @@ impl Launch<'_> {
                 );
                 None
             } else {
-                let mut cmd = Command::new(&program);
-                cmd.args(&argv)
-                    .stdin(Stdio::null())
-                    .stdout(Stdio::null())
-                    .stderr(Stdio::inherit());
-                let rig = std::process::id();
-                // SAFETY: the closure runs in the forked child before exec and only makes
-                // two async-signal-safe system calls (node::process::die_with_parent).
-                unsafe {
-                    cmd.pre_exec(move || node::process::die_with_parent(rig));
-                }
-                Some(
-                    cmd.spawn()
-                        .with_context(|| format!("starting {}", program.display()))?,
-                )
+                Some(spawn_role(&program, &argv)?)
             };
             members.push(Member {
                 role,
@@ -204,10 +190,31 @@ impl Launch<'_> {
                 heartbeat,
                 last: None,
                 last_at: None,
+                command: (!external).then_some((program, argv)),
+                restarts: 0,
+                old_pids: Vec::new(),
+                restart_grace: None,
             });
         }
         Ok(members)
     }
+}
+
+/// Starts a role binary: stdout discarded, stderr shared with the rig, dying with the rig.
+fn spawn_role(program: &Path, argv: &[String]) -> anyhow::Result<Child> {
+    let mut cmd = Command::new(program);
+    cmd.args(argv)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit());
+    let rig = std::process::id();
+    // SAFETY: the closure runs in the forked child before exec and only makes two
+    // async-signal-safe system calls (node::process::die_with_parent).
+    unsafe {
+        cmd.pre_exec(move || node::process::die_with_parent(rig));
+    }
+    cmd.spawn()
+        .with_context(|| format!("starting {}", program.display()))
 }
 
 /// Writes `processes.json` (prefix, run id, each started role's pid) into the run folder.
@@ -239,6 +246,14 @@ pub(super) struct Member {
     heartbeat: TopicSubscriber<Heartbeat>,
     pub(super) last: Option<Heartbeat>,
     pub(super) last_at: Option<Instant>,
+    /// The program and arguments it was started with (`None` for an external role).
+    command: Option<(PathBuf, Vec<String>)>,
+    /// Scripted restarts done (`role_restart`).
+    pub(super) restarts: u32,
+    /// The pids of its processes before the restarts (their dead nodes are not faults).
+    pub(super) old_pids: Vec<u32>,
+    /// Until when its silence is the restart's, not a fault.
+    pub(super) restart_grace: Option<Instant>,
 }
 
 impl Member {
@@ -263,10 +278,30 @@ impl Member {
                 continue;
             }
             faulted |= h.state() == Some(ProcessState::Faulted);
+            if self.restart_grace.is_some() && self.child.as_ref().map(Child::id) == Some(h.pid) {
+                self.restart_grace = None; // the restarted process is back
+            }
             self.last = Some(h);
             self.last_at = Some(Instant::now());
         }
         Ok(faulted)
+    }
+
+    /// Starts the role's process again (a scripted restart) with the command line of its
+    /// first start; `grace` is how long it may take to heartbeat again.
+    pub(super) fn respawn(&mut self, grace: std::time::Duration) -> anyhow::Result<()> {
+        let (program, argv) = self.command.as_ref().ok_or_else(|| {
+            anyhow::anyhow!("{} is external: it cannot be restarted", self.role.slug())
+        })?;
+        if let Some(pid) = self.pid() {
+            self.old_pids.push(pid);
+        }
+        self.child = Some(spawn_role(program, argv)?);
+        self.status = None;
+        self.restarts += 1;
+        self.last_at = Some(Instant::now());
+        self.restart_grace = Some(Instant::now() + grace);
+        Ok(())
     }
 
     /// The child's exit status once it has exited (`None` while it runs, and for an

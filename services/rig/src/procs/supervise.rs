@@ -232,15 +232,69 @@ impl Rig {
         }
     }
 
-    /// Lists the prefix's nodes; a dead one of a role (its resources removed) is a fault.
-    fn dead_member(&self, started: Option<Instant>) -> anyhow::Result<Option<Fault>> {
+    /// A child killed by SIGKILL after the Start that left a guidance restart point one
+    /// generation newer than the restarts done ([`roles::guidance::RestartPoint`]): a
+    /// scripted `role_restart`. Starts it again (with `grace` to heartbeat again) and
+    /// returns true; any other exit returns false (a fault for the caller).
+    fn scripted_restart(
+        &mut self,
+        i: usize,
+        started: Option<Instant>,
+        grace: Duration,
+    ) -> anyhow::Result<bool> {
+        use std::os::unix::process::ExitStatusExt;
+        let m = &self.members[i];
+        let killed = m.status.is_some_and(|s| s.signal() == Some(libc::SIGKILL));
+        if started.is_none() || m.role != Role::Guidance || !killed {
+            return Ok(false);
+        }
+        let p = match roles::guidance::RestartPoint::read(&self.dir) {
+            Ok(Some(p)) if p.generation == m.restarts + 1 => p,
+            Ok(_) => return Ok(false),
+            Err(e) => {
+                warn!("rig: {e}");
+                return Ok(false);
+            }
+        };
+        tracing::info!(
+            "rig: guidance killed at tick {} by its scripted role_restart (restart {}): starting it again",
+            p.tick,
+            p.generation
+        );
+        self.members[i].respawn(grace)?;
+        let prefix = self.config.global.prefix.to_string();
+        super::spawn::write_processes_json(&self.dir, &prefix, self.params.run_id, &self.members)?;
+        Ok(true)
+    }
+
+    /// Lists the prefix's nodes; a dead one of a role (its resources removed) is a fault,
+    /// unless it is the node of a process killed by a scripted restart.
+    fn dead_member(
+        &mut self,
+        started: Option<Instant>,
+        grace: Duration,
+    ) -> anyhow::Result<Option<Fault>> {
         let s = node::stale::sweep(&self.config)?;
         for dead in s.removed.iter().chain(&s.failed) {
-            if let Some(m) = self
+            if let Some(i) = self
                 .members
                 .iter()
-                .find(|m| node::process::node_name(m.role) == dead.name)
+                .position(|m| node::process::node_name(m.role) == dead.name)
             {
+                if self.members[i]
+                    .old_pids
+                    .iter()
+                    .any(|&p| i64::from(p) == i64::from(dead.pid))
+                {
+                    continue;
+                }
+                // Died since the exits were looked at: a scripted restart is not a fault.
+                if self.members[i].poll_exit()?.is_some()
+                    && self.scripted_restart(i, started, grace)?
+                {
+                    continue;
+                }
+                let m = &self.members[i];
                 return Ok(Some(self.fault(
                     m,
                     "node-dead",
@@ -277,11 +331,18 @@ impl Rig {
             ) {
                 return Ok(Outcome::Signal);
             }
+            // A restarted process subscribed to run control after the Start: iceoryx2 hands
+            // it the Start (history) only when the publisher updates its connections.
+            if self.members.iter().any(|m| m.restart_grace.is_some()) {
+                self.control.update_connections().map_err(|e| {
+                    anyhow::anyhow!("run control: connecting a restarted process: {e:?}")
+                })?;
+            }
             // Children first: an exit is the most precise diagnosis.
-            if let Some(o) = self.check_exits(started)? {
+            if let Some(o) = self.check_exits(started, start_timeout)? {
                 return Ok(o);
             }
-            if let Some(f) = self.check_heartbeats(started, &mut last_sweep)? {
+            if let Some(f) = self.check_heartbeats(started, &mut last_sweep, start_timeout)? {
                 return Ok(Outcome::Fault(f));
             }
             let f = match started {
@@ -309,11 +370,18 @@ impl Rig {
 
     /// A child that exited: the plant's clean exit after the Start finishes the run, any
     /// other exit is a fault.
-    fn check_exits(&mut self, started: Option<Instant>) -> anyhow::Result<Option<Outcome>> {
+    fn check_exits(
+        &mut self,
+        started: Option<Instant>,
+        grace: Duration,
+    ) -> anyhow::Result<Option<Outcome>> {
         for i in 0..self.members.len() {
             let Some(status) = self.members[i].poll_exit()? else {
                 continue;
             };
+            if self.scripted_restart(i, started, grace)? {
+                continue;
+            }
             let m = &self.members[i];
             if m.role == Role::Plant && status.success() {
                 if started.is_none() {
@@ -348,6 +416,7 @@ impl Rig {
         &mut self,
         started: Option<Instant>,
         last_sweep: &mut Instant,
+        grace: Duration,
     ) -> anyhow::Result<Option<Fault>> {
         let mut rejects = std::mem::take(&mut self.rejects);
         let mut reporter = None;
@@ -364,7 +433,7 @@ impl Rig {
         // node first, so the fault names the cause.
         if reporter.is_some() || last_sweep.elapsed() >= SWEEP_PERIOD {
             *last_sweep = Instant::now();
-            if let Some(f) = self.dead_member(started)? {
+            if let Some(f) = self.dead_member(started, grace)? {
                 return Ok(Some(f));
             }
         }
@@ -515,9 +584,24 @@ impl Rig {
         Ok(None)
     }
 
-    /// After the Start: a role (not yet stopping) silent for `hb_timeout` is a fault.
+    /// After the Start: a role (not yet stopping) silent for `hb_timeout` is a fault; a
+    /// restarted one may be silent until its restart grace ends.
     fn silent_member(&self, started: Instant, hb_timeout: Duration) -> Option<Fault> {
         for m in &self.members {
+            if let Some(g) = m.restart_grace {
+                if Instant::now() < g {
+                    continue;
+                }
+                return Some(self.fault(
+                    m,
+                    "silent",
+                    format!(
+                        "no heartbeat within the start timeout after its scripted restart {}",
+                        m.restarts
+                    ),
+                    Some(started),
+                ));
+            }
             let quiet = m.last_at.map_or(started.elapsed(), |t| t.elapsed());
             let done = m
                 .last

@@ -598,7 +598,10 @@ fn a_friction_factor_scales_one_wheels_friction_law_by_k() {
                 out.friction_nm[1]
             );
             for i in [0, 2] {
-                assert_eq!(out.friction_nm[i].to_bits(), ref_out.friction_nm[i].to_bits());
+                assert_eq!(
+                    out.friction_nm[i].to_bits(),
+                    ref_out.friction_nm[i].to_bits()
+                );
                 assert_eq!(
                     out.wheel_speed_rad_s[i].to_bits(),
                     ref_out.wheel_speed_rad_s[i].to_bits()
@@ -612,7 +615,10 @@ fn a_friction_factor_scales_one_wheels_friction_law_by_k() {
     w.set_friction_scale([2.0; 3]);
     w.set_friction_scale([1.0; 3]);
     let (a, b) = (w.step(1.0, [-u; 3]), plain.step(1.0, [-u; 3]));
-    assert_eq!(a.friction_nm.map(f64::to_bits), b.friction_nm.map(f64::to_bits));
+    assert_eq!(
+        a.friction_nm.map(f64::to_bits),
+        b.friction_nm.map(f64::to_bits)
+    );
     // Invalid factors are ignored.
     w.set_friction_scale([f64::NAN, -1.0, f64::INFINITY]);
     assert_eq!(w.friction_scale(), [1.0; 3]);
