@@ -290,14 +290,15 @@ fn a_guidance_restart_rejoins_the_lockstep_run_bit_identical_but_the_event_bits(
         .expect("rig run");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    // The sampling tick of the restart, from the undisturbed guidance log.
+    // The sampling tick of the restart, from the undisturbed guidance log (its `t_s`
+    // column; Δt = 1 s, so the tick is t_s).
     let glog = read(&ip.join("guidance.csv"));
     let k_s: u64 = glog
         .lines()
         .skip(1)
-        .map(|l| l.split(',').next().unwrap().parse::<u64>().unwrap())
-        .find(|&k| k as f64 >= at_s)
-        .expect("a sampling tick after the trigger");
+        .map(|l| l.split(',').nth(1).unwrap().parse::<f64>().unwrap())
+        .find(|&t| t >= at_s)
+        .expect("a sampling tick after the trigger") as u64;
     assert!(
         stderr.contains(&format!(
             "guidance killed at tick {k_s} by its scripted role_restart"
