@@ -330,9 +330,10 @@ fn a_guidance_restart_rejoins_the_lockstep_run_bit_identical_but_the_event_bits(
         )),
         "{ev}"
     );
-    for f in ["guidance.csv"] {
-        assert!(read(&ip.join(f)) == read(&ls.join(f)), "{f} differs");
-    }
+    assert!(
+        read(&ip.join("guidance.csv")) == read(&ls.join("guidance.csv")),
+        "guidance.csv differs"
+    );
     assert_eq!(result_without_wall(&ip), result_without_wall(&ls));
     // records.csv: the same rows but for the events column on the restart's ticks.
     let (a, b) = (read(&ip.join("records.csv")), read(&ls.join("records.csv")));

@@ -148,7 +148,7 @@ impl GuidanceRole {
             message: m,
         })?;
         if let Some(p) = &resume {
-            snap = Some(p.state.clone());
+            snap = Some(p.state);
             tracing::info!(
                 "guidance: restart {} from the state saved at tick {} (t = {} s)",
                 p.generation,
