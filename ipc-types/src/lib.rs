@@ -87,7 +87,7 @@ pub use topology::{
     create_node, open_guidance_command, open_heartbeat, open_plant_state, open_run_control,
     open_topic, open_torque_command, open_wheel_telemetry, rig_config, service_name, Channel,
     ConfigError, Delivery, Notifications, OpenError, PortError, PublishError, Qos, Topic,
-    TopicPublisher, TopicSubscriber,
+    TopicObserver, TopicPublisher, TopicSubscriber,
 };
 pub use validate::{
     limits, Expected, FieldIndex, FieldValue, InvalidField, Reason, RejectCounter, Validate,

@@ -721,6 +721,69 @@ impl<T: WirePayload> Channel<T> {
     }
 }
 
+impl<T: WirePayload> Channel<T> {
+    /// A read-only observer: a subscriber (buffer [`Qos::subscriber_buffer_size`]) with **no**
+    /// listener, for tools that look at a running rig (`rig top`). The publisher's `notify`
+    /// reaches listeners only, so an observer costs the publisher no system call; with safe
+    /// overflow a slow observer only loses its oldest samples. It is read by polling.
+    pub fn observer(&self) -> Result<TopicObserver<T>, PortError> {
+        let service = self.topic.service_name();
+        let subscriber = self
+            .pubsub
+            .subscriber_builder()
+            .buffer_size(self.topic.qos().subscriber_buffer_size)
+            .create()
+            .map_err(|source| PortError::Subscriber { service, source })?;
+        Ok(TopicObserver {
+            topic: self.topic,
+            subscriber,
+        })
+    }
+}
+
+/// A subscriber without a listener ([`Channel::observer`]): polled, never woken.
+#[derive(Debug)]
+pub struct TopicObserver<T: WirePayload> {
+    topic: Topic,
+    subscriber: Subscriber<ipc::Service, T, ()>,
+}
+
+impl<T: WirePayload> TopicObserver<T> {
+    /// The topic.
+    pub const fn topic(&self) -> Topic {
+        self.topic
+    }
+
+    /// Drains the buffer and returns the newest **valid** sample (`None` when nothing new
+    /// arrived); invalid samples are dropped and counted in `rejects`.
+    pub fn newest(&self, rejects: &mut RejectCounter) -> Result<Option<T>, ReceiveError> {
+        let mut out = None;
+        while let Some(sample) = self.subscriber.receive()? {
+            let msg = *sample;
+            if accept(&msg, rejects) {
+                out = Some(msg);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Drains the buffer, calling `f` on every valid sample in order; invalid ones are
+    /// dropped and counted in `rejects`.
+    pub fn each(
+        &self,
+        rejects: &mut RejectCounter,
+        mut f: impl FnMut(T),
+    ) -> Result<(), ReceiveError> {
+        while let Some(sample) = self.subscriber.receive()? {
+            let msg = *sample;
+            if accept(&msg, rejects) {
+                f(msg);
+            }
+        }
+        Ok(())
+    }
+}
+
 /// What a publish reached.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Delivery {

@@ -50,6 +50,12 @@ wire_struct! {
         /// [ns] CPU time (user + system, all threads: `CLOCK_PROCESS_CPUTIME_ID`) the process
         /// used since it took the Start (0 before): the honest cost of a wait strategy.
         pub cpu_ns: u64,
+        /// [-] real-time misses since the Start (the role's loop statistics: the plant's
+        /// held telemetry, attitude's late commands, the wheels' skipped torques, guidance's
+        /// late updates; what each counts is in its timing report); 0 in lockstep, whose
+        /// misses are faults (`missed_deadlines`). Lets a live view (`rig top`) show the
+        /// misses of the last interval without reading the run folder.
+        pub rt_misses: u64,
         /// [-] messages rejected since start, per [`crate::Reason`] (index = `Reason as usize`),
         /// from the process's [`crate::RejectCounter`].
         pub rejected: [u64; REJECT_REASON_COUNT],
@@ -88,6 +94,7 @@ impl Heartbeat {
             missed_deadlines: 0,
             lost_messages: 0,
             cpu_ns: 0,
+            rt_misses: 0,
             rejected: [0; REJECT_REASON_COUNT],
             pid: 1234,
             role: Role::Attitude.to_wire(),

@@ -36,8 +36,8 @@ fn layout_sizes_and_alignments_match_hand_computed_c_layout() {
         (size_of::<WheelTelemetry>(), align_of::<WheelTelemetry>()),
         (144, 8)
     );
-    // 32 + 4·8 + 6·8 + 4 + 1 + 1 + 2
-    assert_eq!((size_of::<Heartbeat>(), align_of::<Heartbeat>()), (120, 8));
+    // 32 + 5·8 + 6·8 + 4 + 1 + 1 + 2
+    assert_eq!((size_of::<Heartbeat>(), align_of::<Heartbeat>()), (128, 8));
     // 32 + 4·8 + 3·8 + 1 + 1 + 6
     assert_eq!((size_of::<RunControl>(), align_of::<RunControl>()), (96, 8));
 }
@@ -60,7 +60,8 @@ fn layout_offsets_match_hand_computed_c_layout() {
     );
     assert_eq!(offset_of!(WheelTelemetry, cmd_tick), 128);
     assert_eq!(offset_of!(WheelTelemetry, saturated), 140);
-    assert_eq!(offset_of!(Heartbeat, pid), 112);
+    assert_eq!(offset_of!(Heartbeat, rt_misses), 64);
+    assert_eq!(offset_of!(Heartbeat, pid), 120);
     assert_eq!(offset_of!(RunControl, command), 88);
     // Every payload starts with the header.
     assert_eq!(offset_of!(PlantState, header), 0);

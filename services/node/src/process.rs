@@ -81,6 +81,8 @@ pub struct Health {
     pub missed_deadlines: u64,
     /// Messages lost on the inputs (gaps in `header.seq`).
     pub lost_messages: u64,
+    /// Real-time misses since the Start (the loop statistics' count; 0 in lockstep).
+    pub rt_misses: u64,
     counter: u64,
     last_beat_ns: Option<u64>,
     /// \[ns\] the process's CPU time when it took the Start ([`Health::mark_start`]).
@@ -96,6 +98,7 @@ impl Default for Health {
             rejects: RejectCounter::new(),
             missed_deadlines: 0,
             lost_messages: 0,
+            rt_misses: 0,
             counter: 0,
             last_beat_ns: None,
             cpu_at_start_ns: None,
@@ -252,6 +255,7 @@ impl Process {
             missed_deadlines: h.missed_deadlines,
             lost_messages: h.lost_messages,
             cpu_ns: h.cpu_since_start_ns(),
+            rt_misses: h.rt_misses,
             rejected: h.rejects.as_array(),
             pid: self.pid,
             role: self.role.to_wire(),

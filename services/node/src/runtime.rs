@@ -462,6 +462,7 @@ fn realtime<R: Role>(
     let mut code = None;
     loop {
         let now = clock.now_ns();
+        h.rt_misses = rec.stats.misses();
         proc.beat_if_due_at(h, now)?;
         if now >= next_ctl_ns {
             next_ctl_ns = now + hb_ns;
@@ -823,6 +824,9 @@ fn when_due<R: Role>(
             }
             last_obs = Some((k1, now));
             progress_ns = now;
+        }
+        if let Some(s) = stats.as_ref() {
+            h.rt_misses = s.rec.stats.misses();
         }
         proc.beat_if_due(h)?;
         if let Some(s) = stats.as_mut() {

@@ -40,6 +40,7 @@
 //! |---|---|
 //! | `args.rs` | [`LockstepArgs`], [`parse_role`] |
 //! | `role_file.rs` | [`RoleFileOut`] and its sections, [`stop_time_s`], [`tick_end`], [`role_file`], [`write_role_file`] |
+//! | `iox2.rs` | `config/iceoryx2.toml` of the run folder, for iceoryx2's own tools ([`write_iox2_config`], [`recipe`]) |
 //! | `cleanup.rs` | what crashed runs left: [`crashed_default_prefixes`], [`clean_crashed_default_prefixes`] |
 //! | `spawn.rs` | [`binary_dir`], [`shell_quote`], the children's command lines, `wheel-sim`, `Member` |
 //! | `supervise.rs` | the monitor: Start, faults ([`Fault`], [`RunFault`], [`heartbeat_timeout`]), Stop/Abort |
@@ -48,6 +49,7 @@
 
 mod args;
 mod cleanup;
+mod iox2;
 mod output;
 mod resources;
 mod role_file;
@@ -76,6 +78,7 @@ use crate::UsageError;
 
 pub use args::{parse_role, LockstepArgs};
 pub use cleanup::{clean_crashed_default_prefixes, crashed_default_prefixes};
+pub use iox2::{recipe, write_iox2_config, IOX2_CONFIG_FILE};
 pub use output::RoleHealth;
 pub use resources::{rss_kb, status_kb, RssKb, RunTiming, RSS_FIRST_SAMPLE, RSS_PERIOD, RSS_WARM};
 pub use role_file::{
@@ -227,6 +230,7 @@ pub fn run_processes(
     // the rig reports what it cleaned itself (IOX2_LOG_LEVEL overrides).
     node::log::set_iceoryx2_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let config = cleanup::clean_before_start(&prefix)?;
+    write_iox2_config(&plan.dir, &config)?;
     let rig_node = create_node(&config, "hil-rig")?;
     let control: TopicPublisher<RunControl> = open_run_control(&rig_node)?.publisher()?;
     let run_id = new_run_id();
@@ -247,6 +251,7 @@ pub fn run_processes(
         args.placement(sc.run.wait, realtime),
     );
     spawn::write_processes_json(&plan.dir, &prefix, run_id, &members)?;
+    tracing::info!("{}", recipe(&prefix, &plan.dir));
 
     let mut rig = Rig {
         members,
