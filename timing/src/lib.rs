@@ -67,7 +67,8 @@ pub use deadline::{DeadlineMonitor, DeadlineStatus};
 pub use pacer::{run_paced, OverrunPolicy, Pacer, Tick};
 pub use rt::{pin_current_thread_to_core, RtSetting, RtSettings, RtWarning};
 pub use stats::{
-    IntervalLog, LoopStats, LoopStatsConfig, Metric, MetricSummary, MonitorSummary, TimingReport,
+    read_intervals, IntervalLog, LoggedInterval, LoopStats, LoopStatsConfig, Metric, MetricSummary,
+    MonitorSummary, TimingReport,
 };
 pub use steal::{attribute, Attribution, MissEvent, StealSampler, StealSeries};
 

@@ -154,11 +154,22 @@ pub fn set_current_thread_affinity(cpus: &[usize]) -> Result<(), TimingError> {
 
 /// The CPUs the calling thread may run on (`sched_getaffinity(0, ..)`), ascending.
 pub fn current_thread_affinity() -> Result<Vec<usize>, TimingError> {
+    affinity_of(0)
+}
+
+/// The CPUs thread (or process) `tid` may run on (`sched_getaffinity(tid, ..)`; 0: the
+/// calling thread), ascending.
+pub fn affinity_of(tid: u32) -> Result<Vec<usize>, TimingError> {
     // SAFETY: all-zero is a valid (empty) cpu_set_t.
     let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
     // SAFETY: `set` is a valid, writable cpu_set_t of the size passed.
-    let rc =
-        unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    let rc = unsafe {
+        libc::sched_getaffinity(
+            tid as libc::pid_t,
+            std::mem::size_of::<libc::cpu_set_t>(),
+            &mut set,
+        )
+    };
     if rc != 0 {
         return Err(TimingError::last_os("sched_getaffinity"));
     }

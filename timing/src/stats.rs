@@ -583,3 +583,52 @@ impl IntervalLog {
             .map_err(|e| TimingError::IntervalLog(e.to_string()))
     }
 }
+/// One interval of an HdrHistogram interval log, decoded ([`read_intervals`]).
+#[derive(Debug, Clone)]
+pub struct LoggedInterval {
+    /// The metric's tag (`lateness`, `compute`, `e2e`).
+    pub tag: String,
+    /// \[s\] start of the interval, since the log's base time (the loop's start).
+    pub start_s: f64,
+    /// \[s\] length of the interval.
+    pub duration_s: f64,
+    /// The interval's histogram (values in ns).
+    pub hist: Histogram<u64>,
+}
+
+/// Decodes the interval lines of an interval log (the whole file, or its tail from a line
+/// start: `rig top` reads the last kilobytes of a log still being written). A line cut by
+/// the writer or otherwise unreadable is skipped, so a log being appended to reads cleanly.
+pub fn read_intervals(bytes: &[u8]) -> Vec<LoggedInterval> {
+    use base64::Engine as _;
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    use hdrhistogram::serialization::Deserializer;
+    let mut de = Deserializer::new();
+    let mut out = Vec::new();
+    // Line by line, so one bad line does not end the iteration.
+    for line in bytes.split(|b| *b == b'\n') {
+        if line.is_empty() || line[0] == b'#' || line.starts_with(b"\"StartTimestamp") {
+            continue;
+        }
+        let mut with_nl = line.to_vec();
+        with_nl.push(b'\n');
+        let Some(Ok(LogEntry::Interval(ilh))) = IntervalLogIterator::new(&with_nl).next() else {
+            continue;
+        };
+        let Ok(raw) = base64::engine::general_purpose::STANDARD.decode(ilh.encoded_histogram())
+        else {
+            continue;
+        };
+        let Ok(hist) = de.deserialize::<u64, _>(&mut raw.as_slice()) else {
+            continue;
+        };
+        out.push(LoggedInterval {
+            tag: ilh.tag().map(|t| t.as_str().to_string()).unwrap_or_default(),
+            start_s: ilh.start_timestamp().as_secs_f64(),
+            duration_s: ilh.duration().as_secs_f64(),
+            hist,
+        });
+    }
+    out
+}
+

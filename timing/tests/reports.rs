@@ -304,3 +304,42 @@ fn prewarm_leaves_the_log_unchanged_and_drain_concatenates_to_the_whole_log() {
         12
     );
 }
+
+#[test]
+fn read_intervals_gives_back_every_interval_and_skips_a_cut_line() {
+    // Truth: the histograms appended (their counts and max), in order, and a tail read from
+    // a line start (as `rig top` does) giving the same last intervals.
+    let base = 5_000_000_000u64;
+    let mut log = IntervalLog::new(SystemTime::now(), base, "read back").unwrap();
+    let mut expect = Vec::new();
+    for k in 0..4u64 {
+        let mut h = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).unwrap();
+        for v in values(k + 1, 200 + 10 * k as usize, 1_000 * (k + 1), 50_000) {
+            h.record(v).unwrap();
+        }
+        for tag in ["lateness", "e2e"] {
+            log.append(tag, base + k * P * 1000, P * 1000, &h).unwrap();
+            expect.push((tag, k as f64, h.len(), h.max()));
+        }
+    }
+    let all = timing::read_intervals(log.as_bytes());
+    assert_eq!(all.len(), expect.len());
+    for (got, (tag, start_s, n, max)) in all.iter().zip(&expect) {
+        assert_eq!(got.tag, *tag);
+        assert!((got.start_s - start_s).abs() < 1e-3, "{} vs {start_s}", got.start_s);
+        assert!((got.duration_s - 1.0).abs() < 1e-3);
+        assert_eq!((got.hist.len(), got.hist.max()), (*n, *max));
+    }
+    // A log cut in the middle of its last line (the writer is appending): that line is
+    // skipped, the others read.
+    let bytes = log.as_bytes();
+    let cut = &bytes[..bytes.len() - 20];
+    assert_eq!(timing::read_intervals(cut).len(), expect.len() - 1);
+    // The tail from the start of the third-last line.
+    let text = std::str::from_utf8(bytes).unwrap();
+    let starts: Vec<usize> = text.match_indices('\n').map(|(i, _)| i + 1).collect();
+    let tail = &bytes[starts[starts.len() - 4]..];
+    let last = timing::read_intervals(tail);
+    assert_eq!(last.len(), 3);
+    assert_eq!(last[2].hist.max(), expect[7].3);
+}

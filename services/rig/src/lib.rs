@@ -4,6 +4,7 @@
 
 pub mod bench_ipc;
 pub mod closed_loop;
+pub mod live;
 pub mod mc;
 pub mod neighboring;
 pub mod nominal;
@@ -16,6 +17,7 @@ pub mod scenario;
 pub mod serial_rig;
 pub mod soak;
 pub mod suite;
+pub mod top;
 pub mod verdict;
 
 /// An error that is the user's input (exit status 2), as opposed to a failure (1).

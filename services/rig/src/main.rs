@@ -75,6 +75,9 @@ enum Command {
     /// Real-time soak: the four processes paced for a fixed wall time, the timing table, and
     /// with --baseline cyclictest at the same rate and priority, as ratios.
     Soak(rig::soak::SoakCli),
+    /// A live, read-only terminal view of a running rig (q quits): roles, rates, guidance,
+    /// wheels, real-time lateness, and the verdict when the run ends.
+    Top(rig::top::TopCli),
     /// Run the scenarios that have [[check]] entries and judge them: a table, JUnit XML,
     /// JSON; exit status 0 only when every check passes.
     Test(rig::suite::TestCli),
@@ -128,6 +131,7 @@ fn main() -> ExitCode {
         Command::Mc(a) => rig::mc::main(a, &cache),
         Command::Test(a) => rig::suite::main(a, &cache),
         Command::Soak(a) => rig::soak::main(a, &cache),
+        Command::Top(a) => rig::top::main(a),
         Command::Report(a) => rig::report::main(a, &cache),
         Command::BenchIpc(a) => rig::bench_ipc::main(a, &cache),
         Command::RingHop(a) => rig::bench_ipc::hop_main(a),

@@ -278,7 +278,11 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
         _ => None,
     };
     let steal = timing::StealSampler::start(STEAL_PERIOD);
-    let run = run_processes(&sc, cache, &dir, None, &a.procs, t0);
+    let procs = LockstepArgs {
+        progress: !a.json && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        ..a.procs.clone()
+    };
+    let run = run_processes(&sc, cache, &dir, None, &procs, t0);
     let steal = steal.stop();
     let concurrent = concurrent
         .map(|h| {

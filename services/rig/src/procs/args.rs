@@ -41,6 +41,10 @@ pub struct LockstepArgs {
     /// Test only: the delay at the ticks that are multiples of this.
     #[arg(long, hide = true, default_value_t = 1)]
     pub inject_delay_every: u64,
+    /// Show a progress line on stderr while the run goes (set by `rig run` and `rig soak`
+    /// when stderr is a terminal and there is no `--json`; not a flag).
+    #[arg(skip)]
+    pub progress: bool,
 }
 
 impl Default for LockstepArgs {
@@ -55,6 +59,7 @@ impl Default for LockstepArgs {
             inject_nan_at_tick: None,
             inject_delay_us: 0,
             inject_delay_every: 1,
+            progress: false,
         }
     }
 }

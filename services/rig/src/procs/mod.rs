@@ -166,6 +166,10 @@ pub fn run(
     let t_total = Instant::now();
     let sc = Scenario::load(file)?;
     let dir = run_dir(file, out)?;
+    let args = &LockstepArgs {
+        progress: !json && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        ..args.clone()
+    };
     let mode = match sc.run.mode {
         RunModeConfig::Lockstep => "lockstep",
         RunModeConfig::Realtime => "realtime",
@@ -265,6 +269,10 @@ pub fn run_processes(
         rss: BTreeMap::new(),
         reported: None,
         dir: plan.dir.clone(),
+        progress: args
+            .progress
+            .then(|| supervise::ProgressLine::open(&prefix))
+            .flatten(),
     };
     let outcome = rig.supervise(args.start_timeout_s);
     let mut end = End {

@@ -4,6 +4,7 @@
 //! the escalation to SIGTERM/SIGKILL, the RunControl messages, and the memory samples.
 
 use std::collections::BTreeMap;
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitStatus;
 use std::time::{Duration, Instant};
@@ -201,6 +202,68 @@ pub(super) struct Rig {
     pub(super) reported: Option<(usize, Instant)>,
     /// The run folder (where a faulted role writes its line).
     pub(super) dir: PathBuf,
+    /// The progress line on a terminal (`rig run` without `--json`).
+    pub(super) progress: Option<ProgressLine>,
+}
+
+/// The progress line of `rig run` on a terminal: simulated days, τ, ticks/s and ETA
+/// ([`crate::live::LiveState::progress_line`]), from the heartbeats the monitor reads anyway
+/// and an observer of the guidance command and run control (no per-tick topic), redrawn
+/// every [`ProgressLine::EVERY`] on stderr.
+pub(super) struct ProgressLine {
+    watch: crate::live::Watch,
+    state: crate::live::LiveState,
+    last_seq: [Option<u64>; 4],
+    drawn: Option<Instant>,
+}
+
+impl ProgressLine {
+    /// Redraw period.
+    pub(super) const EVERY: Duration = Duration::from_millis(500);
+
+    /// Observers on `prefix`; `None` (and a warning) when they cannot be opened: the run
+    /// goes on without a progress line.
+    pub(super) fn open(prefix: &str) -> Option<Self> {
+        match crate::live::Watch::open(prefix, "rig-progress", false, false) {
+            Ok(watch) => Some(Self {
+                watch,
+                state: crate::live::LiveState::default(),
+                last_seq: [None; 4],
+                drawn: None,
+            }),
+            Err(e) => {
+                warn!("rig: no progress line: {e:#}");
+                None
+            }
+        }
+    }
+
+    fn update(&mut self, members: &[Member]) {
+        for (i, m) in members.iter().enumerate().take(4) {
+            if let (Some(h), Some(at)) = (m.last, m.last_at) {
+                if self.last_seq[i] != Some(h.header.seq) {
+                    self.last_seq[i] = Some(h.header.seq);
+                    self.state.heartbeat(m.role, h, at);
+                }
+            }
+        }
+        let _ = self.watch.poll(&mut self.state);
+        if self.drawn.is_none_or(|t| t.elapsed() >= Self::EVERY) {
+            self.drawn = Some(Instant::now());
+            let mut e = std::io::stderr().lock();
+            let _ = write!(e, "\r\x1b[2K{}", self.state.progress_line());
+            let _ = e.flush();
+        }
+    }
+
+    /// Clears the line (before anything else is printed).
+    fn clear(&mut self) {
+        if self.drawn.take().is_some() {
+            let mut e = std::io::stderr().lock();
+            let _ = write!(e, "\r\x1b[2K");
+            let _ = e.flush();
+        }
+    }
 }
 
 impl Rig {
@@ -254,6 +317,16 @@ impl Rig {
 
     /// Startup, Start, and monitoring until the plant's exit or a fault.
     pub(super) fn supervise(&mut self, start_timeout_s: f64) -> anyhow::Result<Outcome> {
+        let r = self.supervise_inner(start_timeout_s);
+        if let Some(p) = self.progress.as_mut() {
+            p.clear();
+        }
+        // Its observers leave the prefix before the rig removes the prefix's files.
+        self.progress = None;
+        r
+    }
+
+    fn supervise_inner(&mut self, start_timeout_s: f64) -> anyhow::Result<Outcome> {
         let ws = node::wait::waitset()?;
         let _tick = ws
             .attach_interval(MONITOR_PERIOD)
@@ -290,6 +363,9 @@ impl Rig {
             };
             if let Some(f) = f {
                 return Ok(Outcome::Fault(f));
+            }
+            if let (Some(p), Some(_)) = (self.progress.as_mut(), started) {
+                p.update(&self.members);
             }
         }
     }
