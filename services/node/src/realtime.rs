@@ -297,6 +297,11 @@ pub struct RoleTiming {
     /// Misses beyond [`MISS_LOG_CAPACITY`], counted but not logged.
     #[serde(default)]
     pub miss_events_dropped: u64,
+    /// \[ns\] CLOCK_MONOTONIC at the loop's start: the base of the interval log's times
+    /// (`timing-<role>.hlog`), so a miss's `t_ns` goes on the same axis (0 in files written
+    /// before the field).
+    #[serde(default)]
+    pub start_monotonic_ns: u64,
 }
 
 /// Misses one role logs with their time (allocated before the loop; 16 bytes each).
@@ -327,6 +332,7 @@ pub struct RtRecorder {
     dir: PathBuf,
     interval_ns: u64,
     next_flush_ns: u64,
+    start_ns: u64,
     misses: Vec<timing::MissEvent>,
     misses_dropped: u64,
 }
@@ -366,6 +372,7 @@ impl RtRecorder {
             dir: dir.to_path_buf(),
             interval_ns,
             next_flush_ns: start_ns.saturating_add(interval_ns),
+            start_ns,
             misses: Vec::with_capacity(MISS_LOG_CAPACITY),
             misses_dropped: 0,
         })
@@ -424,6 +431,7 @@ impl RtRecorder {
                 .collect(),
             miss_events: std::mem::take(&mut self.misses),
             miss_events_dropped: self.misses_dropped,
+            start_monotonic_ns: self.start_ns,
         };
         let p = self.dir.join(timing_file_name(self.role));
         let text = serde_json::to_string_pretty(&t)

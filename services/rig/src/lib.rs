@@ -4,6 +4,7 @@
 
 pub mod bench_ipc;
 pub mod closed_loop;
+pub mod latency;
 pub mod live;
 pub mod mc;
 pub mod neighboring;

@@ -79,6 +79,47 @@ pub struct Panel<'a> {
     /// The y range covers the points with x ≥ this (a transient before it is clipped;
     /// `f64::NEG_INFINITY`: all points).
     pub y_from_x: f64,
+    /// One legend text per run curve (each its own colour in the legend); empty: the
+    /// single `runs_label`.
+    pub run_labels: &'a [String],
+    /// Legend text of the markers; empty: "scripted event (start/end)".
+    pub markers_label: &'a str,
+    /// The curves' x values are log10 of the quantity: a log axis, ticks at the decades,
+    /// labelled with the quantity.
+    pub log_x: bool,
+    /// The same for y.
+    pub log_y: bool,
+}
+
+impl Default for Panel<'_> {
+    fn default() -> Self {
+        Self {
+            title: "",
+            x_label: "",
+            y_label: "",
+            runs: &[],
+            runs_label: "",
+            nominal: None,
+            nominal_label: "",
+            markers: &[],
+            y_from_x: f64::NEG_INFINITY,
+            run_labels: &[],
+            markers_label: "",
+            log_x: false,
+            log_y: false,
+        }
+    }
+}
+
+/// Tick label of a log10 axis value: the quantity 10^v (`1`, `10`, `1000`, `1e+06`, `0.1`).
+fn log_tick_label(v: f64) -> String {
+    let q = 10f64.powf(v);
+    if (1e-3..1e5).contains(&q) {
+        let digits = if q >= 1.0 { 0 } else { (-q.log10()).ceil() as usize };
+        format!("{q:.digits$}")
+    } else {
+        format!("{q:.0e}")
+    }
 }
 
 fn err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
@@ -159,10 +200,33 @@ fn panel<DB: DrawingBackend>(
         .configure_mesh()
         .x_desc(fig.x_label)
         .y_desc(fig.y_label)
+        // Log axes: a tick per decade (the range spans whole decades, see `latency_png`).
+        .x_labels(if fig.log_x {
+            (xs.ceil() as usize + 1).max(2)
+        } else {
+            10
+        })
+        .y_labels(if fig.log_y {
+            (ys.ceil() as usize + 1).max(2)
+        } else {
+            10
+        })
         .label_style((FAMILY, 17))
         .axis_desc_style((FAMILY, 20))
-        .x_label_formatter(&|v| tick_label(v, xs))
-        .y_label_formatter(&|v| tick_label(v, ys))
+        .x_label_formatter(&|v| {
+            if fig.log_x {
+                log_tick_label(*v)
+            } else {
+                tick_label(v, xs)
+            }
+        })
+        .y_label_formatter(&|v| {
+            if fig.log_y {
+                log_tick_label(*v)
+            } else {
+                tick_label(v, ys)
+            }
+        })
         .light_line_style(RGBColor(235, 235, 235))
         .bold_line_style(RGBColor(205, 205, 205))
         .draw()?;
@@ -179,7 +243,11 @@ fn panel<DB: DrawingBackend>(
             .filter(|(x, _)| *x >= xr.0 && *x <= xr.1)
             .map(|&(x, y)| (x, y.clamp(yr.0, yr.1)));
         let s = chart.draw_series(LineSeries::new(pts, color.stroke_width(width)))?;
-        if k == 0 && !fig.runs_label.is_empty() {
+        if let Some(label) = fig.run_labels.get(k) {
+            s.label(label.as_str()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+            });
+        } else if k == 0 && !fig.runs_label.is_empty() {
             s.label(fig.runs_label).legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
             });
@@ -211,13 +279,19 @@ fn panel<DB: DrawingBackend>(
             PathElement::new(vec![(x, y0), (x, y0 + seg)], mark.stroke_width(1))
         }))?;
         if k == 0 {
-            s.label("scripted event (start/end)").legend(move |(x, y)| {
+            let label = if fig.markers_label.is_empty() {
+                "scripted event (start/end)"
+            } else {
+                fig.markers_label
+            };
+            s.label(label).legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 24, y)], mark.stroke_width(2))
             });
         }
     }
-    let labelled =
-        (n > 0 && !fig.runs_label.is_empty()) || fig.nominal.is_some() || !shown.is_empty();
+    let labelled = (n > 0 && (!fig.runs_label.is_empty() || !fig.run_labels.is_empty()))
+        || fig.nominal.is_some()
+        || !shown.is_empty();
     if labelled {
         chart
             .configure_series_labels()
@@ -265,6 +339,10 @@ mod tests {
         assert_eq!(tick_label(&2.0e-5, 1e-4), "2.00e-5");
         assert_eq!(tick_label(&0.0, 1e-4), "0");
         assert_eq!(tick_label(&-1.1e-16, 0.3), "0");
+        assert_eq!(log_tick_label(0.0), "1");
+        assert_eq!(log_tick_label(2.0), "100");
+        assert_eq!(log_tick_label(-1.0), "0.1");
+        assert_eq!(log_tick_label(6.0), "1e6");
     }
 
     #[test]

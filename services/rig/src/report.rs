@@ -385,6 +385,7 @@ pub fn nominal_figures(tables: &GuidanceTables, plots: &Path) -> anyhow::Result<
                 nominal_label: "optimal (nominal)",
                 markers: &[],
                 y_from_x: f64::NEG_INFINITY,
+                ..Panel::default()
             }],
         )?;
         out.push(p);
@@ -528,6 +529,7 @@ pub fn run_figures(
             markers: &markers,
             // The y range follows the transfer, not the initial transient (zoomed below).
             y_from_x: if *zoom { ZOOM_DAYS } else { f64::NEG_INFINITY },
+            ..Panel::default()
         };
         if *zoom {
             let dense = zoom_curves(runs_c);
@@ -543,6 +545,7 @@ pub fn run_figures(
                 nominal_label: "",
                 markers: &markers_h,
                 y_from_x: f64::NEG_INFINITY,
+                ..Panel::default()
             };
             plots::draw(&p, &[full, zoomed])?;
         } else {
@@ -568,6 +571,8 @@ pub struct ReportOutput {
     pub summary: Option<CampaignSummary>,
     /// Plot files written.
     pub plots: Vec<String>,
+    /// `latency.png` of a real-time run folder (`crate::latency`), when written.
+    pub latency_plot: Option<String>,
     /// Report text (also in `report.txt`).
     pub text: String,
 }
@@ -628,7 +633,13 @@ fn run_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result<Repo
             &pdir,
         )?);
     }
+    let latency_plot = if with_plots {
+        crate::latency::latency_png(dir)?
+    } else {
+        None
+    };
     Ok(ReportOutput {
+        latency_plot: latency_plot.map(|p| p.display().to_string()),
         dir: dir.display().to_string(),
         kind: "run",
         table,
@@ -829,6 +840,7 @@ fn campaign_report(dir: &Path, cache: &Path, with_plots: bool) -> anyhow::Result
     Ok(ReportOutput {
         dir: dir.display().to_string(),
         kind: "campaign",
+        latency_plot: None,
         table,
         bounds,
         summary: Some(summary),
@@ -863,6 +875,9 @@ pub fn main(cli: &ReportCli, cache: &Path) -> anyhow::Result<()> {
                 out.plots.len(),
                 cli.dir.join("plots").display()
             );
+        }
+        if let Some(p) = &out.latency_plot {
+            println!("latency plot (real-time run): {p}");
         }
     }
     Ok(())

@@ -313,6 +313,7 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
                 );
             }
             let c = timing::run_cyclictest(&o)?;
+            crate::latency::write_baseline_hlog(&r.run_dir, &c.histogram, a.duration, &c.command)?;
             baseline_command = c.command.clone();
             baseline = Some(c);
         } else {
@@ -380,10 +381,14 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
         r.run_dir.join("soak.json"),
         serde_json::to_string_pretty(&out)?,
     )?;
+    let plot = crate::latency::latency_png(&r.run_dir)?;
     if a.json {
         println!("{}", serde_json::to_string(&out)?);
     } else {
         print!("{}", soak_text(&out, &timing, base_sum.as_ref()));
+        if let Some(p) = plot {
+            println!("latency plot: {}", p.display());
+        }
     }
     Ok(())
 }

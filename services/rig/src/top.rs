@@ -277,7 +277,7 @@ fn draw(
     lines.push(Line::from(
         match ctx.dir.as_deref().and_then(live::last_update) {
             Some(u) => format!(
-                "from the nominal: dr {:.3} km | dv {:.4} m/s (update {} at t = {:.3} d, tau {:.5})",
+                "from the nominal: dr (radial) {:+.3} km | |dv| {:.4} m/s (update {} at t = {:.3} d, tau {:.5})",
                 u.dr_m / 1e3,
                 u.dv_m_s,
                 u.k,

@@ -364,6 +364,11 @@ impl Rig {
             if let Some(f) = f {
                 return Ok(Outcome::Fault(f));
             }
+            if started.is_some() {
+                // A late observer (`rig top`, iceoryx2's tools) gets the Start from the
+                // history now, not at the Stop.
+                let _ = self.control.update_connections();
+            }
             if let (Some(p), Some(_)) = (self.progress.as_mut(), started) {
                 p.update(&self.members);
             }

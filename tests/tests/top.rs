@@ -1,0 +1,210 @@
+//! End-to-end tests of the operator's view (issue 17): `rig top` in a real terminal (tmux:
+//! `new-session -d`, `send-keys`, `capture-pane -p`) on a live real-time soak, asserting on
+//! what the screen shows; the progress line on a terminal and its silence on a file; and
+//! iceoryx2's own `iox2 service list` run from a run folder with no edit, when `iox2` is on
+//! the PATH (otherwise the test says it skipped that check; it never passes it by pretending).
+//!
+//! Truth: the soak's own files (its prefix in `processes.json`, the verdict in
+//! `result.json`), the topology's service names (`ipc_types::Topic::ALL`), and the
+//! prefix's shared memory being gone after everybody left.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use e2e::*;
+
+fn on_path(exe: &str) -> Option<PathBuf> {
+    std::env::var_os("PATH").and_then(|p| {
+        std::env::split_paths(&p)
+            .map(|d| d.join(exe))
+            .find(|f| f.is_file())
+    })
+}
+
+fn tmux(args: &[&str]) -> String {
+    let o = Command::new("tmux").args(args).output().expect("tmux runs");
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// One tmux server of its own (`-L`), so a user's sessions are never touched.
+struct Tmux {
+    socket: String,
+}
+
+impl Tmux {
+    fn new(name: &str, width: u32, height: u32, cmd: &str) -> Self {
+        let socket = format!("hil-e2e-{name}-{}", std::process::id());
+        let t = Self { socket };
+        let (w, h) = (width.to_string(), height.to_string());
+        let st = Command::new("tmux")
+            .args(["-L", &t.socket, "new-session", "-d", "-s", "t", "-x", &w, "-y", &h, cmd])
+            .status()
+            .expect("tmux new-session");
+        assert!(st.success(), "tmux new-session failed");
+        t
+    }
+    fn window(&self, cmd: &str) {
+        let st = Command::new("tmux")
+            .args(["-L", &self.socket, "new-window", "-t", "t", cmd])
+            .status()
+            .expect("tmux new-window");
+        assert!(st.success());
+    }
+    fn capture(&self, window: u32) -> String {
+        tmux(&["-L", &self.socket, "capture-pane", "-p", "-t", &format!("t:{window}")])
+    }
+    fn keys(&self, window: u32, keys: &str) {
+        tmux(&["-L", &self.socket, "send-keys", "-t", &format!("t:{window}"), keys]);
+    }
+    /// Waits until window `w`'s screen satisfies `ok`; returns that screen.
+    fn wait_for(&self, w: u32, what: &str, ok: impl Fn(&str) -> bool) -> String {
+        let t0 = Instant::now();
+        loop {
+            let s = self.capture(w);
+            if ok(&s) {
+                return s;
+            }
+            assert!(
+                t0.elapsed() < WATCHDOG,
+                "watchdog: {what} never shown; last screen:\n{s}"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+impl Drop for Tmux {
+    fn drop(&mut self) {
+        tmux(&["-L", &self.socket, "kill-server"]);
+    }
+}
+
+fn prefix_of(dir: &Path) -> String {
+    json(&dir.join("processes.json"))["prefix"]
+        .as_str()
+        .expect("prefix")
+        .to_string()
+}
+
+#[test]
+fn rig_top_in_a_terminal_shows_the_live_soak_and_its_verdict_and_leaves_with_q() {
+    assert!(
+        on_path("tmux").is_some(),
+        "tmux is needed for this test (apt-get install -y tmux; .ci/run installs it)"
+    );
+    prepare_tables();
+    let sb = Sandbox::new("top-tmux");
+    let run = sb.path("soak");
+    let rig_bin = bin_dir().join("rig");
+    // The soak's stderr is the terminal of window 0: its progress line shows there.
+    let soak = format!(
+        "cd {} && HIL_RIG_CACHE={} {} soak scenarios/soak.toml --duration 12s --rate 100 --out {}; echo SOAK-EXIT $?; sleep 600",
+        path_str(&workspace()),
+        path_str(&cache_dir()),
+        path_str(&rig_bin),
+        path_str(&run),
+    );
+    let t = Tmux::new("top", 132, 44, &soak);
+    wait_until("the soak's processes.json", || {
+        run.join("processes.json").is_file().then_some(())
+    });
+    let prefix = prefix_of(&run);
+    t.window(&format!(
+        "{} top {}; echo TOP-EXIT $?; sleep 600",
+        path_str(&rig_bin),
+        path_str(&run)
+    ));
+    // Live: every role running, the real-time section with a logged interval, rates.
+    let live = t.wait_for(1, "the live view", |s| {
+        ["plant", "guidance", "attitude", "wheels"]
+            .iter()
+            .all(|r| s.contains(&format!("{r:<9} Running")))
+            && s.contains("real time x100")
+            && s.contains("ticks/s")
+            && s.contains("lateness of the last logged interval")
+            && !s.contains("no interval logged yet")
+    });
+    println!("rig top during the soak:\n{live}");
+    assert!(live.contains(&format!("prefix {prefix}")), "{live}");
+    assert!(live.contains("mission time"), "{live}");
+    // The soak's own terminal shows the progress line while it runs.
+    let progress = t.capture(0);
+    assert!(
+        progress.contains("ticks/s | ETA"),
+        "no progress line on the soak's terminal:\n{progress}"
+    );
+    // The end: the verdict the rig wrote.
+    let end = t.wait_for(1, "the verdict", |s| s.contains("RUN ENDED | verdict: OK"));
+    println!("rig top after the soak:\n{end}");
+    assert!(
+        json(&run.join("result.json"))
+            .get("verdict")
+            .is_none_or(|v| v == "ok"),
+        "the folder's verdict is not ok"
+    );
+    t.wait_for(0, "the soak's exit", |s| s.contains("SOAK-EXIT 0"));
+    // q leaves, exit status 0, and nothing of the prefix is left behind.
+    t.keys(1, "q");
+    t.wait_for(1, "rig top's exit", |s| s.contains("TOP-EXIT 0"));
+    wait_until("the prefix's shared memory is gone", || {
+        shm_files(&prefix).is_empty().then_some(())
+    });
+}
+
+#[test]
+fn iox2_lists_the_live_rigs_services_from_the_run_folder_and_progress_is_silent_off_a_terminal()
+{
+    prepare_tables();
+    let sb = Sandbox::new("top-iox2");
+    let run = sb.path("soak");
+    let err = sb.path("soak.stderr");
+    let mut child = rig()
+        .args(["soak", "scenarios/soak.toml", "--duration", "6s", "--rate", "50", "--out"])
+        .arg(&run)
+        .current_dir(workspace())
+        .stdout(File::create(sb.path("soak.stdout")).expect("stdout"))
+        .stderr(File::create(&err).expect("stderr"))
+        .spawn()
+        .expect("rig soak");
+    wait_until("the soak's processes.json", || {
+        run.join("processes.json").is_file().then_some(())
+    });
+    let cfg = read(&run.join("config/iceoryx2.toml"));
+    let prefix = prefix_of(&run);
+    assert!(cfg.contains(&prefix), "config/iceoryx2.toml lacks the prefix:\n{cfg}");
+    match on_path("iox2") {
+        None => println!(
+            "SKIPPED the iox2 check: iox2 is not on the PATH \
+             (cargo install iceoryx2-cli --version 0.10.0 --locked); nothing was asserted about it"
+        ),
+        Some(iox2) => {
+            let o = Command::new(&iox2)
+                .args(["service", "list"])
+                .current_dir(&run)
+                .output()
+                .expect("iox2 runs");
+            let out = String::from_utf8_lossy(&o.stdout);
+            println!("iox2 service list in {}:\n{out}", run.display());
+            assert!(o.status.success(), "iox2 failed: {o:?}");
+            for t in ipc_types::Topic::ALL {
+                if t == ipc_types::Topic::Heartbeat(ipc_types::Role::Rig) {
+                    continue; // defined, not opened by anybody
+                }
+                assert!(
+                    out.contains(t.service_name()),
+                    "{} missing in iox2's list:\n{out}",
+                    t.service_name()
+                );
+            }
+        }
+    }
+    let st = wait_exit(&mut child, "rig soak");
+    let stderr = read(&err);
+    assert!(st.success(), "soak failed: {st}\n{stderr}");
+    // stderr is a file: the recipe line, no progress line.
+    assert!(stderr.contains("iox2 service list"), "{stderr}");
+    assert!(!stderr.contains("ETA"), "a progress line on a file:\n{stderr}");
+    assert!(shm_files(&prefix).is_empty(), "{:?}", shm_files(&prefix));
+}
