@@ -39,7 +39,19 @@ impl Tmux {
         let t = Self { socket };
         let (w, h) = (width.to_string(), height.to_string());
         let st = Command::new("tmux")
-            .args(["-L", &t.socket, "new-session", "-d", "-s", "t", "-x", &w, "-y", &h, cmd])
+            .args([
+                "-L",
+                &t.socket,
+                "new-session",
+                "-d",
+                "-s",
+                "t",
+                "-x",
+                &w,
+                "-y",
+                &h,
+                cmd,
+            ])
             .status()
             .expect("tmux new-session");
         assert!(st.success(), "tmux new-session failed");
@@ -53,10 +65,24 @@ impl Tmux {
         assert!(st.success());
     }
     fn capture(&self, window: u32) -> String {
-        tmux(&["-L", &self.socket, "capture-pane", "-p", "-t", &format!("t:{window}")])
+        tmux(&[
+            "-L",
+            &self.socket,
+            "capture-pane",
+            "-p",
+            "-t",
+            &format!("t:{window}"),
+        ])
     }
     fn keys(&self, window: u32, keys: &str) {
-        tmux(&["-L", &self.socket, "send-keys", "-t", &format!("t:{window}"), keys]);
+        tmux(&[
+            "-L",
+            &self.socket,
+            "send-keys",
+            "-t",
+            &format!("t:{window}"),
+            keys,
+        ]);
     }
     /// Waits until window `w`'s screen satisfies `ok`; returns that screen.
     fn wait_for(&self, w: u32, what: &str, ok: impl Fn(&str) -> bool) -> String {
@@ -154,14 +180,21 @@ fn rig_top_in_a_terminal_shows_the_live_soak_and_its_verdict_and_leaves_with_q()
 }
 
 #[test]
-fn iox2_lists_the_live_rigs_services_from_the_run_folder_and_progress_is_silent_off_a_terminal()
-{
+fn iox2_lists_the_live_rigs_services_from_the_run_folder_and_progress_is_silent_off_a_terminal() {
     prepare_tables();
     let sb = Sandbox::new("top-iox2");
     let run = sb.path("soak");
     let err = sb.path("soak.stderr");
     let mut child = rig()
-        .args(["soak", "scenarios/soak.toml", "--duration", "6s", "--rate", "50", "--out"])
+        .args([
+            "soak",
+            "scenarios/soak.toml",
+            "--duration",
+            "6s",
+            "--rate",
+            "50",
+            "--out",
+        ])
         .arg(&run)
         .current_dir(workspace())
         .stdout(File::create(sb.path("soak.stdout")).expect("stdout"))
@@ -173,7 +206,10 @@ fn iox2_lists_the_live_rigs_services_from_the_run_folder_and_progress_is_silent_
     });
     let cfg = read(&run.join("config/iceoryx2.toml"));
     let prefix = prefix_of(&run);
-    assert!(cfg.contains(&prefix), "config/iceoryx2.toml lacks the prefix:\n{cfg}");
+    assert!(
+        cfg.contains(&prefix),
+        "config/iceoryx2.toml lacks the prefix:\n{cfg}"
+    );
     match on_path("iox2") {
         None => println!(
             "SKIPPED the iox2 check: iox2 is not on the PATH \
@@ -205,6 +241,9 @@ fn iox2_lists_the_live_rigs_services_from_the_run_folder_and_progress_is_silent_
     assert!(st.success(), "soak failed: {st}\n{stderr}");
     // stderr is a file: the recipe line, no progress line.
     assert!(stderr.contains("iox2 service list"), "{stderr}");
-    assert!(!stderr.contains("ETA"), "a progress line on a file:\n{stderr}");
+    assert!(
+        !stderr.contains("ETA"),
+        "a progress line on a file:\n{stderr}"
+    );
     assert!(shm_files(&prefix).is_empty(), "{:?}", shm_files(&prefix));
 }

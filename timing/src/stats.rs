@@ -623,7 +623,10 @@ pub fn read_intervals(bytes: &[u8]) -> Vec<LoggedInterval> {
             continue;
         };
         out.push(LoggedInterval {
-            tag: ilh.tag().map(|t| t.as_str().to_string()).unwrap_or_default(),
+            tag: ilh
+                .tag()
+                .map(|t| t.as_str().to_string())
+                .unwrap_or_default(),
             start_s: ilh.start_timestamp().as_secs_f64(),
             duration_s: ilh.duration().as_secs_f64(),
             hist,
@@ -631,4 +634,3 @@ pub fn read_intervals(bytes: &[u8]) -> Vec<LoggedInterval> {
     }
     out
 }
-

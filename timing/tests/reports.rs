@@ -326,7 +326,11 @@ fn read_intervals_gives_back_every_interval_and_skips_a_cut_line() {
     assert_eq!(all.len(), expect.len());
     for (got, (tag, start_s, n, max)) in all.iter().zip(&expect) {
         assert_eq!(got.tag, *tag);
-        assert!((got.start_s - start_s).abs() < 1e-3, "{} vs {start_s}", got.start_s);
+        assert!(
+            (got.start_s - start_s).abs() < 1e-3,
+            "{} vs {start_s}",
+            got.start_s
+        );
         assert!((got.duration_s - 1.0).abs() < 1e-3);
         assert_eq!((got.hist.len(), got.hist.max()), (*n, *max));
     }

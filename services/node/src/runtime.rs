@@ -758,6 +758,7 @@ fn when_due<R: Role>(
     let mut newest: Option<u64> = None;
     let mut progress_ns = proc.now_ns();
     let mut last_obs: Option<(u64, u64)> = None;
+    let mut next_connect_ns = 0u64;
     let mut rate: Option<f64> = None;
     let mut was_far = false;
     let mut upstream_gone = false;
@@ -827,6 +828,12 @@ fn when_due<R: Role>(
         }
         if let Some(s) = stats.as_ref() {
             h.rt_misses = s.rec.stats.misses();
+        }
+        if now >= next_connect_ns {
+            // A late observer (`rig top`) gets the command in force from the history now,
+            // not at the next update (2 h of simulated time away).
+            next_connect_ns = now + HEARTBEAT_PERIOD.as_nanos() as u64;
+            let _ = ports.output.update_connections();
         }
         proc.beat_if_due(h)?;
         if let Some(s) = stats.as_mut() {

@@ -27,6 +27,9 @@ use crate::procs::ROLES;
 pub const BASELINE_HLOG: &str = "cyclictest.hlog";
 /// The plot's file name.
 pub const LATENCY_PNG: &str = "latency.png";
+/// A role's distribution is drawn from this many samples on (guidance wakes once per
+/// sampling time: a short soak gives it one or two).
+const MIN_SAMPLES: u64 = 10;
 /// Dashed miss lines drawn at most (a run with more misses shows the first ones).
 const MAX_MISS_LINES: usize = 400;
 
@@ -42,12 +45,7 @@ pub fn write_baseline_hlog(
         0,
         &format!("cyclictest baseline: {command}"),
     )?;
-    log.append(
-        Metric::Lateness.tag(),
-        0,
-        (duration_s * 1e9) as u64,
-        hist,
-    )?;
+    log.append(Metric::Lateness.tag(), 0, (duration_s * 1e9) as u64, hist)?;
     let p = dir.join(BASELINE_HLOG);
     let mut f = fs::File::create(&p).with_context(|| p.display().to_string())?;
     log.write_to(&mut f)?;
@@ -105,11 +103,11 @@ pub fn latency_png(dir: &Path) -> anyhow::Result<Option<PathBuf>> {
         any = true;
         let iv = timing::read_intervals(&bytes);
         let slug = role.slug();
-        if let Some(h) = sum_of(&iv, Metric::Lateness.tag()).filter(|h| h.len() > 0) {
+        if let Some(h) = sum_of(&iv, Metric::Lateness.tag()).filter(|h| h.len() >= MIN_SAMPLES) {
             late.push(percentile_curve(&h));
             late_labels.push(format!("{slug} lateness ({} ticks)", h.len()));
         }
-        if let Some(h) = sum_of(&iv, Metric::EndToEnd.tag()).filter(|h| h.len() > 0) {
+        if let Some(h) = sum_of(&iv, Metric::EndToEnd.tag()).filter(|h| h.len() >= MIN_SAMPLES) {
             e2e.push(percentile_curve(&h));
             e2e_labels.push(format!("{slug} e2e ({} samples)", h.len()));
         }
@@ -117,7 +115,7 @@ pub fn latency_png(dir: &Path) -> anyhow::Result<Option<PathBuf>> {
             .iter()
             .filter(|i| i.tag == Metric::Lateness.tag() && i.hist.len() > 0)
             .collect();
-        if !per.is_empty() {
+        if per.len() >= 2 && per.iter().map(|i| i.hist.len()).sum::<u64>() >= MIN_SAMPLES {
             let at = |i: &LoggedInterval| i.start_s + i.duration_s;
             series.push(
                 per.iter()
@@ -150,7 +148,7 @@ pub fn latency_png(dir: &Path) -> anyhow::Result<Option<PathBuf>> {
     }
     if let Ok(bytes) = fs::read(dir.join(BASELINE_HLOG)) {
         let iv = timing::read_intervals(&bytes);
-        if let Some(h) = sum_of(&iv, Metric::Lateness.tag()).filter(|h| h.len() > 0) {
+        if let Some(h) = sum_of(&iv, Metric::Lateness.tag()).filter(|h| h.len() >= MIN_SAMPLES) {
             late.push(percentile_curve(&h));
             late_labels.push(format!("cyclictest baseline ({} loops)", h.len()));
         }

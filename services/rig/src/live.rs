@@ -22,8 +22,8 @@ use iceoryx2::node::Node;
 use iceoryx2::prelude::ipc;
 use ipc_types::{
     create_node, open_guidance_command, open_heartbeat, open_plant_state, open_run_control,
-    open_wheel_telemetry, GuidanceCommand, Heartbeat, PlantState, ProcessState,
-    RejectCounter, Role, RunCommand, RunControl, RunMode, TopicObserver, WheelTelemetry,
+    open_wheel_telemetry, GuidanceCommand, Heartbeat, PlantState, ProcessState, RejectCounter,
+    Role, RunCommand, RunControl, RunMode, TopicObserver, WheelTelemetry,
 };
 
 use crate::procs::ROLES;
@@ -44,9 +44,7 @@ impl Rate {
             return;
         }
         self.samples.push_back((at, tick, t_s));
-        while self.samples.len() > 2
-            && at.duration_since(self.samples[1].0) >= RATE_WINDOW
-        {
+        while self.samples.len() > 2 && at.duration_since(self.samples[1].0) >= RATE_WINDOW {
             self.samples.pop_front();
         }
     }
@@ -84,8 +82,7 @@ impl RoleView {
         self.last = Some(h);
         self.seen_at = Some(at);
         self.misses.push_back((at, h.rt_misses));
-        while self.misses.len() > 2
-            && at.duration_since(self.misses[1].0) >= Duration::from_secs(1)
+        while self.misses.len() > 2 && at.duration_since(self.misses[1].0) >= Duration::from_secs(1)
         {
             self.misses.pop_front();
         }
@@ -232,9 +229,9 @@ impl LiveState {
     /// The progress line of `rig run`: simulated days, τ, ticks/s, ETA.
     pub fn progress_line(&self) -> String {
         let days = self.t_s().map_or(0.0, |t| t / frames::consts::DAY_S);
-        let end = self
-            .end_t_s()
-            .map_or(String::new(), |t| format!(" of {:.2}", t / frames::consts::DAY_S));
+        let end = self.end_t_s().map_or(String::new(), |t| {
+            format!(" of {:.2}", t / frames::consts::DAY_S)
+        });
         let tau = self
             .command
             .map_or("-".into(), |c| format!("{:.4}", c.tau_start));
@@ -325,7 +322,11 @@ impl Watch {
                 s.telemetry = Some(x);
             }
         }
-        if let Some(c) = self.command.newest(rejects).map_err(rx("guidance command"))? {
+        if let Some(c) = self
+            .command
+            .newest(rejects)
+            .map_err(rx("guidance command"))?
+        {
             s.command = Some(CommandView::of(&c));
         }
         let mut controls = Vec::new();
@@ -470,12 +471,18 @@ pub fn verdict(dir: &Path) -> Option<String> {
             s("role"),
             s("kind"),
             s("detail"),
-            v.get("tick").and_then(serde_json::Value::as_u64).unwrap_or(0)
+            v.get("tick")
+                .and_then(serde_json::Value::as_u64)
+                .unwrap_or(0)
         ));
     }
     let t = fs::read_to_string(dir.join("result.json")).ok()?;
     let v: serde_json::Value = serde_json::from_str(&t).ok()?;
-    let f = |k: &str| v.get(k).and_then(serde_json::Value::as_f64).unwrap_or(f64::NAN);
+    let f = |k: &str| {
+        v.get(k)
+            .and_then(serde_json::Value::as_f64)
+            .unwrap_or(f64::NAN)
+    };
     let word = v.get("verdict").and_then(|x| x.as_str()).unwrap_or("ok");
     let why = v
         .get("degraded")
@@ -492,7 +499,9 @@ pub fn verdict(dir: &Path) -> Option<String> {
         "{}{why}: t_f {:.3} d, {} ticks, final dr {:.3} km, dv_r {:.3} m/s, dv_t {:.3} m/s",
         word.to_uppercase(),
         f("tf_days"),
-        v.get("ticks").and_then(serde_json::Value::as_u64).unwrap_or(0),
+        v.get("ticks")
+            .and_then(serde_json::Value::as_u64)
+            .unwrap_or(0),
         f("dr_km"),
         f("dvr_m_s"),
         f("dvt_m_s"),
@@ -566,7 +575,10 @@ mod tests {
         // 100 000 s of simulated time left at 10 000 s/s: 10 s.
         assert!((s.eta_s().unwrap() - 10.0).abs() < 1e-6);
         let line = s.progress_line();
-        assert!(line.contains("tau 0.2500") && line.contains("10000 ticks/s"), "{line}");
+        assert!(
+            line.contains("tau 0.2500") && line.contains("10000 ticks/s"),
+            "{line}"
+        );
         assert!(line.contains("ETA 10s"), "{line}");
         assert_eq!(fmt_duration(3723.0), "1h02m03s");
         assert_eq!(fmt_duration(65.0), "1m05s");

@@ -115,7 +115,11 @@ impl Default for Panel<'_> {
 fn log_tick_label(v: f64) -> String {
     let q = 10f64.powf(v);
     if (1e-3..1e5).contains(&q) {
-        let digits = if q >= 1.0 { 0 } else { (-q.log10()).ceil() as usize };
+        let digits = if q >= 1.0 {
+            0
+        } else {
+            (-q.log10()).ceil() as usize
+        };
         format!("{q:.digits$}")
     } else {
         format!("{q:.0e}")

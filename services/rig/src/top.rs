@@ -81,8 +81,13 @@ pub fn main(cli: &TopCli) -> anyhow::Result<()> {
     }
     stay_out_of_the_way();
     node::log::set_iceoryx2_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let watch = Watch::open(&prefix, &format!("rig-top-{}", std::process::id()), true, true)
-        .with_context(|| format!("rig top: prefix {prefix}"))?;
+    let watch = Watch::open(
+        &prefix,
+        &format!("rig-top-{}", std::process::id()),
+        true,
+        true,
+    )
+    .with_context(|| format!("rig top: prefix {prefix}"))?;
     let mut ctx = Context_ {
         prefix,
         scenario: dir.as_deref().and_then(load_scenario),
@@ -140,7 +145,11 @@ fn run_view(
             let now = Instant::now();
             if !placed && s.roles.iter().all(|r| r.last.is_some()) {
                 placed = true;
-                let pids: Vec<u32> = s.roles.iter().filter_map(|r| r.last.map(|h| h.pid)).collect();
+                let pids: Vec<u32> = s
+                    .roles
+                    .iter()
+                    .filter_map(|r| r.last.map(|h| h.pid))
+                    .collect();
                 move_off_cpus_of(&pids);
                 if ctx.dir.is_none() {
                     ctx.dir = s.plant().last.and_then(|h| live::run_dir_of_pid(h.pid));
@@ -304,8 +313,13 @@ fn draw(
         (Some(w), Some(lim)) => {
             lines.push(Line::from(format!(
                 "{:<5} {:>14} {:>7} {:>16} {:>7}   limits: {:.1} rad/s, {:.1} N m s",
-                "axis", "speed rad/s", "of max", "momentum N m s", "of max",
-                lim.max_speed_rad_s, lim.max_momentum_nms
+                "axis",
+                "speed rad/s",
+                "of max",
+                "momentum N m s",
+                "of max",
+                lim.max_speed_rad_s,
+                lim.max_momentum_nms
             )));
             for (k, ax) in ["x", "y", "z"].iter().enumerate() {
                 lines.push(Line::from(format!(
