@@ -429,24 +429,25 @@ pub struct IntervalLateness {
     pub count: u64,
 }
 
-/// The last `lateness` interval of `timing-<role>.hlog` in `dir` (the last 256 KiB of the
-/// file are read: several intervals of the three tags).
+/// The last `lateness` interval of `timing-<role>.hlog` in `dir`: the last 64 KiB of the
+/// file are read and only the newest complete `Tag=lateness` line is decoded (a view that
+/// refreshes several times a second must not decode the whole log each time).
 pub fn last_lateness(dir: &Path, role: Role) -> Option<IntervalLateness> {
     let p = dir.join(node::realtime::hlog_file_name(role));
     let mut f = fs::File::open(p).ok()?;
     let len = f.metadata().ok()?.len();
-    let from = len.saturating_sub(256 * 1024);
+    let from = len.saturating_sub(64 * 1024);
     f.seek(SeekFrom::Start(from)).ok()?;
     let mut tail = Vec::new();
     f.read_to_end(&mut tail).ok()?;
-    if from > 0 {
-        let nl = tail.iter().position(|b| *b == b'\n')?;
-        tail.drain(..=nl);
-    }
-    let last = timing::read_intervals(&tail)
-        .into_iter()
+    // Complete lines only: the writer may be in the middle of the last one.
+    let end = tail.iter().rposition(|b| *b == b'\n')?;
+    let tag = format!("Tag={},", timing::Metric::Lateness.tag());
+    let last = tail[..end]
+        .split(|b| *b == b'\n')
         .rev()
-        .find(|i| i.tag == timing::Metric::Lateness.tag())?;
+        .filter(|l| l.starts_with(tag.as_bytes()))
+        .find_map(|l| timing::read_intervals(l).pop())?;
     let us = |q: f64| last.hist.value_at_quantile(q) as f64 / timing::NS_PER_US;
     Some(IntervalLateness {
         start_s: last.start_s,

@@ -76,6 +76,14 @@ pub fn main(cli: &TopCli) -> anyhow::Result<()> {
             .into())
         }
     };
+    if let Some(v) = dir.as_deref().and_then(live::verdict) {
+        return Err(UsageError(format!(
+            "rig top: the run in {} has ended (its health.json is written): {v}",
+            dir.as_deref()
+                .map_or(String::new(), |d| d.display().to_string())
+        ))
+        .into());
+    }
     if !std::io::stdout().is_terminal() {
         return Err(UsageError("rig top: stdout is not a terminal".into()).into());
     }
@@ -159,7 +167,8 @@ fn run_view(
             let newest = s.roles.iter().filter_map(|r| r.seen_at).max();
             let silent = match newest {
                 Some(t) => now.duration_since(t) >= GONE_AFTER,
-                None => now.duration_since(opened) >= 2 * GONE_AFTER && s.start.is_some(),
+                // Nobody has answered on this prefix at all.
+                None => now.duration_since(opened) >= 2 * GONE_AFTER,
             };
             if s.end.is_some() || silent {
                 // The run is over: leave the prefix (the last one out cleans it).
@@ -182,7 +191,9 @@ fn run_view(
             }
         }
     }
+    // Left with q during the run, or after it: the last one out cleans the prefix.
     drop(watch);
+    let _ = node::stale::remove_prefix_leftovers(&ctx.prefix);
     let _ = std::io::stdout().flush();
     Ok(())
 }
@@ -397,7 +408,7 @@ fn draw(
             "RUN ENDED ({}) | waiting for the rig's verdict in the run folder",
             match s.end {
                 Some(c) => c.name(),
-                None => "the rig went silent",
+                None => "no heartbeat on this prefix for 3 s",
             }
         ),
     };
