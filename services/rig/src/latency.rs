@@ -113,7 +113,7 @@ pub fn latency_png(dir: &Path) -> anyhow::Result<Option<PathBuf>> {
         }
         let per: Vec<&LoggedInterval> = iv
             .iter()
-            .filter(|i| i.tag == Metric::Lateness.tag() && i.hist.len() > 0)
+            .filter(|i| i.tag == Metric::Lateness.tag() && !i.hist.is_empty())
             .collect();
         if per.len() >= 2 && per.iter().map(|i| i.hist.len()).sum::<u64>() >= MIN_SAMPLES {
             let at = |i: &LoggedInterval| i.start_s + i.duration_s;

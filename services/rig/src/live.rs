@@ -335,12 +335,11 @@ impl Watch {
             .map_err(rx("run control"))?;
         for c in controls {
             match c.command() {
-                Some(RunCommand::Start) => {
-                    if s.start.is_none_or(|old| old.run_id != c.run_id) {
-                        s.start = Some(c);
-                        s.end = None;
-                    }
+                Some(RunCommand::Start) if s.start.is_none_or(|old| old.run_id != c.run_id) => {
+                    s.start = Some(c);
+                    s.end = None;
                 }
+                Some(RunCommand::Start) => {}
                 Some(other) if s.start.is_none_or(|st| st.run_id == c.run_id) => {
                     s.end = Some(other);
                 }
