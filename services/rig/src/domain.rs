@@ -621,6 +621,7 @@ fn trace(cli: &DomainCli, sc: &Scenario, tables: &Arc<GuidanceTables>) -> anyhow
         .collect::<Vec<_>>()
         .join("; ");
     let runs_label = format!("from {labels}");
+    let trace_labels: Vec<String> = cli.trace.iter().map(TracePoint::label).collect();
     let titles = [
         (
             "predicted final time t_k + (1 - tau_k) t_f^(k)",
@@ -649,6 +650,8 @@ fn trace(cli: &DomainCli, sc: &Scenario, tables: &Arc<GuidanceTables>) -> anyhow
             nominal_label: "",
             markers: &[],
             y_from_x: f64::NEG_INFINITY,
+            run_labels: &trace_labels,
+            ..crate::plots::Panel::default()
         })
         .collect();
     let png = cli.out.join("trace.png");

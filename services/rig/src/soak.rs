@@ -278,7 +278,11 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
         _ => None,
     };
     let steal = timing::StealSampler::start(STEAL_PERIOD);
-    let run = run_processes(&sc, cache, &dir, None, &a.procs, t0);
+    let procs = LockstepArgs {
+        progress: !a.json && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        ..a.procs.clone()
+    };
+    let run = run_processes(&sc, cache, &dir, None, &procs, t0);
     let steal = steal.stop();
     let concurrent = concurrent
         .map(|h| {
@@ -309,6 +313,7 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
                 );
             }
             let c = timing::run_cyclictest(&o)?;
+            crate::latency::write_baseline_hlog(&r.run_dir, &c.histogram, a.duration, &c.command)?;
             baseline_command = c.command.clone();
             baseline = Some(c);
         } else {
@@ -376,10 +381,14 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
         r.run_dir.join("soak.json"),
         serde_json::to_string_pretty(&out)?,
     )?;
+    let plot = crate::latency::latency_png(&r.run_dir)?;
     if a.json {
         println!("{}", serde_json::to_string(&out)?);
     } else {
         print!("{}", soak_text(&out, &timing, base_sum.as_ref()));
+        if let Some(p) = plot {
+            println!("latency plot: {}", p.display());
+        }
     }
     Ok(())
 }
