@@ -45,6 +45,12 @@ pub struct OnlineConfig {
     /// [deg] bound on each control correction |δα|, |δβ|, in (0, 180] (default 60°: well
     /// beyond the GP case's 2.3°, far below a reversal).
     pub max_du_deg: f64,
+    /// [deg] the bound on |δα|, |δβ| in the fine-sampling phase (the end game), in
+    /// [0, 180]; 0 (the default, and not written when 0): `max_du_deg` throughout. With a
+    /// tight `max_du_deg` (the saturated law of docs/vtd-nog.md §10), the end game keeps
+    /// the authority its short horizon needs.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub max_du_fine_deg: f64,
     /// [-] bound on |dt_f^(k)| as a fraction of the plan's t_f*, in (0, 1] (default 0.5).
     pub max_dtf_fraction: f64,
     /// Re-plan: when the displacement from the nominal leaves the linear regime, solve a
@@ -106,6 +112,7 @@ impl Default for OnlineConfig {
             command_samples: COMMAND_SAMPLES as u32,
             substeps_per_sample: 1,
             max_du_deg: 60.0,
+            max_du_fine_deg: 0.0,
             max_dtf_fraction: 0.5,
             replan: true,
             replan_dr_m: 50e3,
@@ -143,6 +150,9 @@ impl OnlineConfig {
         Range::open_closed(0.0, 180.0)
             .unit("deg")
             .check("max_du_deg", self.max_du_deg)?;
+        Range::closed(0.0, 180.0)
+            .unit("deg")
+            .check("max_du_fine_deg", self.max_du_fine_deg)?;
         let fraction = Range::open_closed(0.0, 1.0);
         fraction.check("max_dtf_fraction", self.max_dtf_fraction)?;
         Range::open_closed(0.0, 1e8)
@@ -163,6 +173,11 @@ impl OnlineConfig {
         Range::closed(1e-15, 1e-6).check("replan_tol", self.replan_tol)?;
         Range::closed(1.0, 1e4).check("replan_max_steps_per_tu", self.replan_max_steps_per_tu)
     }
+}
+
+/// Serde's `skip_serializing_if` for keys written only when set.
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// What one guidance update computed (for records and reports).
@@ -633,7 +648,12 @@ impl OnlineGuidance {
         let da_max = self.cfg.max_dtf_fraction * tf_star;
         let da = da_lin.clamp(-da_max, da_max);
         let tf_k = tf_star + da;
-        let du_max = self.cfg.max_du_deg.to_radians();
+        let du_max = if fine && self.cfg.max_du_fine_deg > 0.0 {
+            self.cfg.max_du_fine_deg
+        } else {
+            self.cfg.max_du_deg
+        }
+        .to_radians();
         // Step 4: τ_{k+1} (eqs. 30–31).
         let dt_can = dt_s / u.tu_s;
         let mut tau_next = tau_k + dt_can / tf_k;

@@ -1,7 +1,9 @@
 //! `rig domain`: the domain of convergence of a guidance law. The law of a scenario's
 //! `[guidance]` section (for the paper's law alone, scenarios/mc-paper-law.toml) is flown
 //! from every point of a grid of initial displacements, and the final radius error of each
-//! flight is mapped: `domain.csv` (one row per point), `domain.png` (log colour of |Δr_f|)
+//! flight is mapped: `domain.csv` (one row per point: the two axis values under their keys,
+//! then the final errors `final_dr_km` … `final_dvn_m_s`, `tf_days`, `reached_tau1`, the
+//! largest correction and the steering loss), `domain.png` (log colour of |Δr_f|)
 //! and `domain.json` (the boundary along each row of the grid).
 //!
 //! Two truths can be flown (`--model`):
@@ -721,7 +723,7 @@ pub fn main(cli: &DomainCli, cache: &Path) -> anyhow::Result<()> {
         .context("a flight thread panicked")?;
     let pts: Vec<Point> = results.iter().map(|(p, _)| *p).collect();
     let mut csv = format!(
-        "{},{},dr_km,dphi_deg,dvr_m_s,dvt_m_s,dvn_m_s,tf_days,reached_tau1,max_du_deg,steering_loss_m_s,error\n",
+        "{},{},final_dr_km,final_dphi_deg,final_dvr_m_s,final_dvt_m_s,final_dvn_m_s,tf_days,reached_tau1,max_du_deg,steering_loss_m_s,error\n",
         cli.x.component.key(),
         cli.y.component.key()
     );
@@ -808,4 +810,74 @@ pub fn main(cli: &DomainCli, cache: &Path) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_axis_reads_key_range_and_count_and_refuses_bad_ones_naming_the_value() {
+        let a: Axis = "dvt_m_s=-60:60:13".parse().unwrap();
+        assert_eq!(a.component, Component::DvtMS);
+        let v = a.values();
+        assert_eq!(v.len(), 13);
+        assert_eq!((v[0], v[6], v[12]), (-60.0, 0.0, 60.0));
+        for (bad, names) in [
+            ("dvt=-1:1:3", "`dvt`"),
+            ("dr_km=1:-1:3", "1:-1"),
+            ("dr_km=-1:1:1", "N = 1"),
+            ("dr_km=-1:nan:3", "`nan`"),
+            ("dr_km=-1:1e308:3", "`1e308`"),
+            ("dr_km=-1:1", "`-1:1`"),
+            ("dr_km", "`dr_km`"),
+        ] {
+            let e = bad.parse::<Axis>().unwrap_err();
+            assert!(e.contains(names) && !e.contains('\n'), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_trace_point_sums_its_components_in_si() {
+        let p: TracePoint = "dr_km=-13.5,dvt_m_s=-27.69,dphi_deg=0.1".parse().unwrap();
+        let dx = p.dx_si();
+        assert_eq!(dx[0], -13_500.0);
+        assert_eq!(dx[4], -27.69);
+        assert!((dx[2] - 0.1_f64.to_radians()).abs() < 1e-18);
+        assert!("dr_km=1,dr_km=2"
+            .parse::<TracePoint>()
+            .unwrap_err()
+            .contains("twice"));
+    }
+
+    #[test]
+    fn the_row_boundary_brackets_the_converged_stretch_around_zero() {
+        let pt = |x: f64, dr_km: f64| Point {
+            x,
+            y: 0.0,
+            dr_km,
+            dphi_deg: 0.0,
+            dvr_m_s: 0.0,
+            dvt_m_s: 0.0,
+            dvn_m_s: 0.0,
+            tf_days: 50.0,
+            reached_tau1: true,
+            max_du_deg: 0.0,
+            steering_loss_m_s: 0.0,
+            failed: false,
+        };
+        let row = [
+            pt(-20.0, 9e3),
+            pt(-10.0, 1e-3),
+            pt(0.0, 0.0),
+            pt(10.0, 5.0),
+            pt(20.0, 30.0),
+        ];
+        let b = row_boundary(0.0, &row);
+        assert_eq!((b.x_min_out, b.x_min_in), (Some(-20.0), Some(-10.0)));
+        assert_eq!((b.x_max_in, b.x_max_out), (Some(10.0), Some(20.0)));
+        // The point nearest 0 outside: no stretch.
+        let row = [pt(-10.0, 0.0), pt(0.0, 50.0), pt(10.0, 0.0)];
+        assert_eq!(row_boundary(0.0, &row).x_min_in, None);
+    }
 }

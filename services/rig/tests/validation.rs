@@ -111,6 +111,11 @@ fn schema_leaves() -> Vec<Leaf> {
         &["wheels", "serial", "max_offline_ticks"],
         Value::Integer(0),
     );
+    insert(
+        &mut root,
+        &["guidance", "max_du_fine_deg"],
+        Value::Float(0.0),
+    );
     let mut out = Vec::new();
     walk(&root, &mut Vec::new(), &mut out);
     out
@@ -145,7 +150,11 @@ fn value_at(s: &Scenario, leaf: &Leaf) -> f64 {
         v = match v.get(p) {
             Some(x) => x.clone(),
             // Keys written only when not 0 (see `schema_leaves`).
-            None if leaf.dotted() == "wheels.serial.max_offline_ticks" => return 0.0,
+            None if leaf.dotted() == "wheels.serial.max_offline_ticks"
+                || leaf.dotted() == "guidance.max_du_fine_deg" =>
+            {
+                return 0.0
+            }
             None => panic!("{} missing", leaf.dotted()),
         };
     }
@@ -301,6 +310,7 @@ fn the_zero_and_negative_conventions_are_the_documented_ones() {
         "wheels.realistic.dead_time_s",
         "wheels.serial.retries",
         "wheels.serial.max_offline_ticks",
+        "guidance.max_du_fine_deg",
         "dispersions.runs",
         "dispersions.r0_sigma_m",
         "dispersions.thrust_coeff_sigma",
