@@ -93,8 +93,12 @@ pub fn mean_std<'a>(results: impl IntoIterator<Item = &'a RunResult>) -> (Quanti
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Law {
-    /// VTD-NOG as the paper specifies it: no re-plan, no thrust estimate.
+    /// VTD-NOG as the paper specifies it: no re-plan, no thrust estimate, the correction
+    /// bounds open (`max_du_deg` 180°, in the end game too).
     PaperLaw,
+    /// The paper's law with its corrections bounded below 180° (the saturated law of
+    /// docs/vtd-nog.md §10, or the default 60°).
+    PaperLawBounded,
     /// VTD-NOG plus this rig's re-plans (and thrust estimate when on).
     #[default]
     Replan,
@@ -111,7 +115,15 @@ impl Law {
         match (g.enabled, g.replan, g.estimate_thrust) {
             (false, _, _) => Law::OpenLoop,
             (true, true, _) => Law::Replan,
-            (true, false, false) => Law::PaperLaw,
+            (true, false, false) => {
+                let open = |d: f64| d >= 180.0;
+                let fine_open = g.max_du_fine_deg == 0.0 || open(g.max_du_fine_deg);
+                if open(g.max_du_deg) && fine_open {
+                    Law::PaperLaw
+                } else {
+                    Law::PaperLawBounded
+                }
+            }
             (true, false, true) => Law::Other,
         }
     }
@@ -120,6 +132,7 @@ impl Law {
     pub fn label(self) -> &'static str {
         match self {
             Law::PaperLaw => "VTD-NOG, the paper's law",
+            Law::PaperLawBounded => "VTD-NOG, the paper's law, bounded corrections",
             Law::Replan => "VTD-NOG + re-plan (this rig)",
             Law::OpenLoop => "open loop (nominal angles)",
             Law::Other => "VTD-NOG, no re-plan",
@@ -295,6 +308,35 @@ impl Campaign {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_law_of_a_campaign_follows_its_guidance_section() {
+        use guidance::online::OnlineConfig;
+        let paper = OnlineConfig {
+            replan: false,
+            estimate_thrust: false,
+            max_du_deg: 180.0,
+            ..OnlineConfig::default()
+        };
+        assert_eq!(Law::of(&OnlineConfig::default()), Law::Replan);
+        assert_eq!(Law::of(&paper), Law::PaperLaw);
+        let coarse = OnlineConfig {
+            max_du_deg: 5.0,
+            max_du_fine_deg: 180.0,
+            ..paper
+        };
+        assert_eq!(Law::of(&coarse), Law::PaperLawBounded);
+        let fine = OnlineConfig {
+            max_du_fine_deg: 5.0,
+            ..paper
+        };
+        assert_eq!(Law::of(&fine), Law::PaperLawBounded);
+        let open_loop = OnlineConfig {
+            enabled: false,
+            ..paper
+        };
+        assert_eq!(Law::of(&open_loop), Law::OpenLoop);
+    }
 
     #[test]
     fn mean_std_against_hand_values() {
