@@ -116,6 +116,21 @@ pub struct Report {
     pub wall_s: f64,
 }
 
+/// The scenario's tables and the shooting options both checks re-solve with.
+fn tables_and_options(
+    scenario: Option<&Path>,
+    cache: &Path,
+) -> anyhow::Result<(tables::GuidanceTables, ShootingOptions)> {
+    let sc = crate::load_scenario(scenario)?;
+    let (t, _, _) = tables::load_or_compute(cache, &sc.mission, &sc.tables)?;
+    let opts = ShootingOptions {
+        ode_tol: 1e-12,
+        residual_tol: 1e-12,
+        ..ShootingOptions::default()
+    };
+    Ok((t, opts))
+}
+
 /// One displacement given on the command line (`--case`), against the re-solved optimum.
 #[derive(Debug, Serialize)]
 pub struct UserCase {
@@ -143,14 +158,7 @@ pub fn run_cases(
     cases: &[crate::domain::TracePoint],
     json: bool,
 ) -> anyhow::Result<()> {
-    let sc = crate::load_scenario(scenario)?;
-    let (t, _, _) = tables::load_or_compute(cache, &sc.mission, &sc.tables)?;
-    let opts = ShootingOptions {
-        ode_tol: 1e-12,
-        residual_tol: 1e-12,
-        ..ShootingOptions::default()
-    };
-    let mut rows = Vec::new();
+    let (t, opts) = tables_and_options(scenario, cache)?;
     for c in cases {
         let dx = c.dx_si();
         let g = t.gains_at(0.0).context("no gains at tau = 0")?;
@@ -191,7 +199,6 @@ pub fn run_cases(
                 row.error.as_ref().map_or(String::new(), |e| format!(" (re-solve failed: {e})"))
             );
         }
-        rows.push(row);
     }
     Ok(())
 }
@@ -199,13 +206,7 @@ pub fn run_cases(
 /// Runs the command.
 pub fn run(scenario: Option<&Path>, cache: &Path, json: bool) -> anyhow::Result<()> {
     let start = Instant::now();
-    let sc = crate::load_scenario(scenario)?;
-    let (t, _, _) = tables::load_or_compute(cache, &sc.mission, &sc.tables)?;
-    let opts = ShootingOptions {
-        ode_tol: 1e-12,
-        residual_tol: 1e-12,
-        ..ShootingOptions::default()
-    };
+    let (t, opts) = tables_and_options(scenario, cache)?;
     let mut cases = Vec::new();
     for c in CASES {
         let full: TofCheck = tof_check(&t, &c.dx0, &opts)?;
