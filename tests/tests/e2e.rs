@@ -561,13 +561,25 @@ fn pids_of(run_dir: &Path) -> Vec<(String, u32)> {
 /// dead, it only stops answering) is named as that role, not as the neighbour whose input
 /// deadline expired first. Truth: the role the test stopped.
 /// A SIGSTOP of `role` under the wait strategy `wait` (`None`: the default).
+///
+/// Guidance answers only at its sampling ticks (every `[guidance] coarse_interval_s`):
+/// stopped just after one, nothing waits for it until the next, and at the paper's 2 h
+/// (7200 ticks, about 2 s of wall time here) the heartbeat timeout (2 deadlines) and the
+/// plant's input deadline (1 deadline after its wait begins) race. With a 10 s interval the
+/// plant waits for guidance within 10 ticks of the stop, so the deadline, not the heartbeat,
+/// names it, on any machine.
 fn stop_case(role: &str, wait: Option<&str>) {
     prepare_tables();
     let sb = Sandbox::new(&format!(
         "sigstop_{role}{}",
         wait.map_or(String::new(), |w| format!("_{w}"))
     ));
-    let sc = sb.scenario("gp", "gp.toml", 5.0, &[]);
+    let sampling: &[(&str, &str, f64)] = if role == "guidance" {
+        &[("guidance", "coarse_interval_s", 10.0)]
+    } else {
+        &[]
+    };
+    let sc = sb.scenario("gp", "gp.toml", 5.0, sampling);
     let ls = sb.path("lockstep");
     let deadline = DEADLINE_S.to_string();
     let mut args = vec![
