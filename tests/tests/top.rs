@@ -247,3 +247,66 @@ fn iox2_lists_the_live_rigs_services_from_the_run_folder_and_progress_is_silent_
     );
     assert!(shm_files(&prefix).is_empty(), "{:?}", shm_files(&prefix));
 }
+
+/// Issue 17 item 1: `rig top` only reads. A lockstep run through the four processes that
+/// `rig top` watches from its start to its verdict is the same run, bit for bit, as the
+/// scenario flown in one process. Truth: the in-process run (records, guidance log, events,
+/// resolved scenario, result without the wall time, `final_polar` bits). The tick rates of
+/// runs with and without the view are figures, measured in the issue's note, not asserted
+/// here (a shared machine's timing is no test).
+#[test]
+fn a_run_watched_by_rig_top_is_the_same_run_as_in_one_process() {
+    assert!(
+        on_path("tmux").is_some(),
+        "tmux is needed for this test (apt-get install -y tmux; .ci/run installs it)"
+    );
+    prepare_tables();
+    let sb = Sandbox::new("top-same-run");
+    let sc = sb.scenario("gp", "gp.toml", 1.0, &[]);
+    let ip = sb.path("inprocess");
+    let st = rig()
+        .args(["run", path_str(&sc), "--inprocess", "--json", "--out"])
+        .arg(&ip)
+        .stdout(File::create(sb.path("inprocess.stdout")).expect("stdout"))
+        .stderr(File::create(sb.path("inprocess.stderr")).expect("stderr"))
+        .status()
+        .expect("rig run --inprocess");
+    assert!(st.success(), "{}", read(&sb.path("inprocess.stderr")));
+    let ls = sb.path("lockstep");
+    let err = sb.path("lockstep.stderr");
+    let mut child = rig()
+        .args(["run", path_str(&sc), "--json", "--out"])
+        .arg(&ls)
+        .stdout(File::create(sb.path("lockstep.stdout")).expect("stdout"))
+        .stderr(File::create(&err).expect("stderr"))
+        .spawn()
+        .expect("rig run");
+    wait_until("the run's processes.json", || {
+        ls.join("processes.json").is_file().then_some(())
+    });
+    let t = Tmux::new(
+        "same-run",
+        132,
+        44,
+        &format!(
+            "{} top {}; echo TOP-EXIT $?; sleep 600",
+            path_str(&bin_dir().join("rig")),
+            path_str(&ls)
+        ),
+    );
+    // The view watched the live run: every role running, a tick rate.
+    let live = t.wait_for(0, "the live view", |s| {
+        ["plant", "guidance", "attitude", "wheels"]
+            .iter()
+            .all(|r| s.contains(&format!("{r:<9} Running")))
+            && s.contains("ticks/s")
+    });
+    println!("rig top during the lockstep run:\n{live}");
+    let st = wait_exit(&mut child, "the watched run");
+    assert!(st.success(), "{}", read(&err));
+    let end = t.wait_for(0, "the verdict", |s| s.contains("RUN ENDED | verdict: OK"));
+    println!("rig top after the run:\n{end}");
+    t.keys(0, "q");
+    t.wait_for(0, "rig top's exit", |s| s.contains("TOP-EXIT 0"));
+    assert_same_run(&ip, &ls);
+}

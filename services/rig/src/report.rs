@@ -95,8 +95,10 @@ pub fn fmt_num(v: f64) -> String {
 /// outcome counts.
 #[derive(Clone, Debug, Serialize)]
 pub struct McRows {
-    /// The law ([`Law::label`] is the row label).
+    /// The law ([`McRows::label`] is the row label).
     pub law: Law,
+    /// No thrust fluctuation in any run (the label says "steady thrust").
+    pub steady_thrust: bool,
     /// Mean of each quantity.
     pub mean: Quantities,
     /// Sample standard deviation of each quantity.
@@ -120,6 +122,7 @@ impl McRows {
     pub fn of(s: &CampaignSummary) -> Self {
         Self {
             law: s.law,
+            steady_thrust: s.steady_thrust,
             mean: s.mean,
             std: s.std,
             runs: s.completed,
@@ -128,6 +131,16 @@ impl McRows {
             within_20km: s.within_20km,
             beyond_20km: s.beyond_20km,
             reached_tau1: s.reached_tau1,
+        }
+    }
+
+    /// The row label: the law's ([`Law::label`]), with ", steady thrust" when no run had
+    /// a thrust fluctuation.
+    pub fn label(&self) -> String {
+        if self.steady_thrust {
+            format!("{}, steady thrust", self.law.label())
+        } else {
+            self.law.label().to_string()
         }
     }
 }
@@ -154,14 +167,14 @@ impl Table1 {
         }
         for m in &self.mc {
             rows.push((
-                format!("MC mean   {} ({} runs)", m.law.label(), m.runs),
+                format!("MC mean   {} ({} runs)", m.label(), m.runs),
                 m.mean,
             ));
         }
         rows.push(("MC mean   paper (100 runs)".into(), PAPER_MC_MEAN));
         for m in &self.mc {
             rows.push((
-                format!("MC σ      {} ({} runs)", m.law.label(), m.runs),
+                format!("MC σ      {} ({} runs)", m.label(), m.runs),
                 m.std,
             ));
         }
@@ -208,7 +221,7 @@ impl Table1 {
             .map(|m| {
                 format!(
                     "{}: {} runs{}, within 1 km {}, within 20 km {}, beyond 20 km or failed {}, reached tau = 1 {}",
-                    m.law.label(),
+                    m.label(),
                     m.runs + m.failed,
                     if m.failed > 0 {
                         format!(" ({} failed, not in the mean and σ rows)", m.failed)
@@ -263,7 +276,7 @@ impl Table1 {
                 let v = get(&m.std);
                 let verdict = if v <= *max { "ok" } else { "EXCEEDED" };
                 let prefix = if self.mc.len() > 1 {
-                    format!("{}: ", m.law.label())
+                    format!("{}: ", m.label())
                 } else {
                     String::new()
                 };
@@ -1025,6 +1038,7 @@ mod tests {
             gp: Some(("rig".into(), PAPER_GP)),
             mc: vec![McRows {
                 law: Law::PaperLaw,
+                steady_thrust: false,
                 mean: PAPER_MC_MEAN,
                 std: PAPER_MC_STD,
                 runs: 100,
@@ -1063,6 +1077,7 @@ mod tests {
     fn two_laws_give_a_row_each_beside_the_papers() {
         let row = |law, runs, w1, w20| McRows {
             law,
+            steady_thrust: false,
             mean: PAPER_MC_MEAN,
             std: PAPER_MC_STD,
             runs,
@@ -1077,11 +1092,24 @@ mod tests {
             mc: vec![
                 row(Law::PaperLaw, 100, 53, 53),
                 row(Law::Replan, 100, 100, 100),
+                McRows {
+                    steady_thrust: true,
+                    ..row(Law::PaperLaw, 100, 70, 70)
+                },
             ],
         };
         let s = t.text();
-        // Header, 2 mean rows and the paper's, 2 σ rows and the paper's, 3 count lines.
-        assert_eq!(s.lines().count(), 10, "{s}");
+        // Header, 3 mean rows and the paper's, 3 σ rows and the paper's, 4 count lines.
+        assert_eq!(s.lines().count(), 13, "{s}");
+        // The same law without thrust fluctuations is a row of its own, labelled so.
+        assert!(
+            s.contains("MC mean   VTD-NOG, the paper's law, steady thrust (100 runs)"),
+            "{s}"
+        );
+        assert!(
+            s.contains("the paper's law, steady thrust: 100 runs, within 1 km 70"),
+            "{s}"
+        );
         assert!(
             s.contains("MC mean   VTD-NOG, the paper's law (100 runs)"),
             "{s}"
@@ -1093,7 +1121,7 @@ mod tests {
         assert!(s.contains("the paper's law: 100 runs, within 1 km 53, within 20 km 53, beyond 20 km or failed 47"), "{s}");
         // Every law is judged on its own σ row, and says which it is.
         let b = t.bound_lines();
-        assert_eq!(b.len(), 2 * STD_BOUNDS.len());
+        assert_eq!(b.len(), 3 * STD_BOUNDS.len());
         assert!(b[0].starts_with("VTD-NOG, the paper's law: "), "{b:?}");
     }
 }

@@ -733,6 +733,23 @@ mod tests {
     }
 
     #[test]
+    fn the_steady_thrust_campaign_is_the_paper_law_campaign_without_its_fluctuations() {
+        // docs/vtd-nog.md §10 compares the two campaigns run by run: they may differ in
+        // nothing but the σ of the thrust coefficients (the draws then differ only there,
+        // mc::draws::tests::a_zero_sigma_leaves_the_other_draws_unchanged).
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios");
+        let paper = Scenario::load(&dir.join("mc-paper-law.toml")).unwrap();
+        let mut steady = Scenario::load(&dir.join("mc-paper-law-steady-thrust.toml")).unwrap();
+        assert_eq!(steady.dispersions.thrust_coeff_sigma, 0.0);
+        assert!(paper.dispersions.thrust_coeff_sigma > 0.0);
+        steady.dispersions.thrust_coeff_sigma = paper.dispersions.thrust_coeff_sigma;
+        assert_eq!(
+            steady.resolved_toml().unwrap(),
+            paper.resolved_toml().unwrap()
+        );
+    }
+
+    #[test]
     fn every_shipped_scenario_loads() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios");
         for (dir, least) in [(dir.clone(), 1), (dir.join("tests"), 8)] {

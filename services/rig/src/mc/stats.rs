@@ -182,6 +182,11 @@ pub struct CampaignSummary {
     /// The guidance law of the campaign ([`Law::of`]).
     #[serde(default)]
     pub law: Law,
+    /// The plant's thrust is the nominal one in every run: no fluctuation of eq. 54 drawn
+    /// (`thrust_coeff_sigma` = 0) nor set (`[plant.thrust] fluctuation_coeffs` all 0), as in
+    /// scenarios/mc-paper-law-steady-thrust.toml.
+    #[serde(default)]
+    pub steady_thrust: bool,
     /// Ok runs that reached τ = 1 within 1 km of GEO's radius (|Δr_f| ≤ 1 km).
     #[serde(default)]
     pub within_1km: u32,
@@ -231,6 +236,8 @@ pub struct Campaign {
     pub gp: Option<RunEntry>,
     /// The guidance law of its base scenario (`base.resolved.toml`).
     pub law: Law,
+    /// No thrust fluctuation in any run ([`CampaignSummary::steady_thrust`]).
+    pub steady_thrust: bool,
 }
 
 impl Campaign {
@@ -244,8 +251,11 @@ impl Campaign {
         })?;
         let (entries, gp) = read_entries(&dir.join("runs.jsonl"))?;
         let base = crate::scenario::Scenario::load(&dir.join("base.resolved.toml"))?;
+        let steady_thrust = base.dispersions.thrust_coeff_sigma == 0.0
+            && base.plant.thrust.fluctuation_coeffs.iter().all(|a| *a == 0.0);
         Ok(Self {
             law: Law::of(&base.guidance),
+            steady_thrust,
             dir: dir.to_path_buf(),
             id,
             entries,
@@ -283,6 +293,7 @@ impl Campaign {
             beyond_20km: beyond_ok + failures.iter().filter(|f| f.index.is_some()).count() as u32,
             reached_tau1: results.iter().filter(|r| r.reached_tau1).count() as u32,
             law,
+            steady_thrust: self.steady_thrust,
             within_1km,
             within_20km,
             mean,
