@@ -34,7 +34,7 @@ use timing::{
 };
 
 use crate::error::NodeError;
-use crate::wait::{WaitOutcome, Wakeable, MAX_INPUTS};
+use crate::wait::{Idle, IdleStep, WaitOutcome, WaitStrategy, Wakeable, MAX_INPUTS};
 
 /// Real-time settings of a run: the scenario's `[realtime]` table (every default below).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -52,6 +52,14 @@ pub struct RealtimeConfig {
     pub input_deadline_periods: f64,
     /// \[s\] wall time between two intervals of the HdrHistogram interval logs (default 1).
     pub interval_log_s: f64,
+    /// How a role passes the time until its input is there ([`wait_inputs_until`]):
+    /// `"block"` (ppoll at once) or `"backoff"` (spin [`crate::wait::BACKOFF_SPINS`] polls,
+    /// yield [`crate::wait::BACKOFF_YIELDS`] times, then ppoll; default [`DEFAULT_INPUT_WAIT`]).
+    /// `"yield"` is refused: it never blocks, and under `SCHED_FIFO` a yielding role keeps
+    /// its CPU from every lower-priority thread for the whole period. Written only when not
+    /// the default.
+    #[serde(skip_serializing_if = "is_default_input_wait")]
+    pub input_wait: WaitStrategy,
     /// Real-time knobs of the plant process (default: none).
     pub plant: RtSettings,
     /// Real-time knobs of the guidance process.
@@ -69,12 +77,20 @@ impl Default for RealtimeConfig {
             command_wait_fraction: 0.25,
             input_deadline_periods: 1.5,
             interval_log_s: 1.0,
+            input_wait: DEFAULT_INPUT_WAIT,
             plant: RtSettings::default(),
             guidance: RtSettings::default(),
             attitude: RtSettings::default(),
             wheels: RtSettings::default(),
         }
     }
+}
+
+/// The real-time input wait of a run that does not choose one (`[realtime] input_wait`).
+pub const DEFAULT_INPUT_WAIT: WaitStrategy = WaitStrategy::Block;
+
+fn is_default_input_wait(w: &WaitStrategy) -> bool {
+    *w == DEFAULT_INPUT_WAIT
 }
 
 impl RealtimeConfig {
@@ -113,6 +129,13 @@ impl RealtimeConfig {
             Range::closed(0.01, 3600.0)
                 .unit("s")
                 .check("interval_log_s", self.interval_log_s)?;
+            if self.input_wait == WaitStrategy::Yield {
+                return Err(InvalidValue::relation(
+                    "input_wait",
+                    Value::Text("\"yield\""),
+                    "\"block\" or \"backoff\" (a real-time wait must block in the end)",
+                ));
+            }
             for (name, s) in [
                 ("plant", &self.plant),
                 ("guidance", &self.guidance),
@@ -216,17 +239,24 @@ pub fn prepare_thread(role: ipc_types::Role, settings: &RtSettings) -> Vec<Strin
     out
 }
 
-/// Waits until one of `inputs` has a notification or the clock reaches `deadline_ns`
-/// (CLOCK_MONOTONIC, ns precision through `ppoll`); consumes the notifications of the inputs
-/// that fired (as [`crate::Waiter::wait`] does). Returns at once when the deadline has
-/// passed. Signals are not reported here (`signal` stays false): the caller polls its
-/// control waiter at heartbeat rate. Allocation-free.
+/// One idle step of a real-time wait after an empty poll of `inputs`, under `idle`'s
+/// strategy (`[realtime] input_wait`): a spin or a yield returns at once with nothing fired
+/// (the caller polls again); once the strategy blocks, waits until one of `inputs` has a
+/// notification or the clock reaches `deadline_ns` (CLOCK_MONOTONIC, ns precision through
+/// `ppoll`) and consumes the notifications of the inputs that fired (as
+/// [`crate::Waiter::wait`] does). Returns at once when the deadline has passed. Signals are
+/// not reported here (`signal` stays false): the caller polls its control waiter at
+/// heartbeat rate. Allocation-free.
 pub fn wait_inputs_until(
     inputs: &[&dyn Wakeable],
+    idle: &mut Idle,
     now_ns: u64,
     deadline_ns: u64,
 ) -> Result<WaitOutcome, NodeError> {
     let mut out = WaitOutcome::default();
+    if idle.step() == IdleStep::Poll {
+        return Ok(out);
+    }
     if inputs.len() > MAX_INPUTS {
         return Err(NodeError::Protocol(format!(
             "{} inputs on one wait, at most {MAX_INPUTS}",
@@ -463,9 +493,19 @@ mod tests {
             e.contains("realtime.attitude") && e.contains("sched_fifo_priority") && e.contains('0'),
             "{e}"
         );
-        let mut b = c;
+        let mut b = c.clone();
         b.wheels.cpu_affinity = Some(vec![]);
         assert!(b.validate().unwrap_err().contains("cpu_affinity"));
+        // A real-time wait must block in the end: yield is refused, the others are fine.
+        let mut b = c;
+        b.input_wait = WaitStrategy::Yield;
+        let e = b.validate().unwrap_err();
+        assert!(
+            e.starts_with("[realtime] input_wait = \"yield\": must be \"block\" or \"backoff\""),
+            "{e}"
+        );
+        b.input_wait = WaitStrategy::Backoff;
+        assert_eq!(b.validate(), Ok(()));
     }
 
     #[test]
@@ -494,6 +534,16 @@ mod tests {
             config: c,
         };
         let text = toml::to_string(&s).expect("toml");
+        assert!(
+            !text.contains("input_wait"),
+            "the default is not written:\n{text}"
+        );
+        let back: RealtimeSection = toml::from_str(&text).expect("parse");
+        assert_eq!(back, s);
+        let mut s = s;
+        s.config.input_wait = WaitStrategy::Backoff;
+        let text = toml::to_string(&s).expect("toml");
+        assert!(text.contains("input_wait = \"backoff\""), "{text}");
         let back: RealtimeSection = toml::from_str(&text).expect("parse");
         assert_eq!(back, s);
     }

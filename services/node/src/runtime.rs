@@ -35,7 +35,7 @@ use crate::lockstep::{command_due, refresh_command, tick_time_s, CommandSlot, HE
 use crate::process::{Health, Process, Started, StopReason};
 use crate::realtime::{prepare_thread, wait_inputs_until, RealtimeSection, RtRecorder};
 use crate::role::{CommandUse, InputUse, Role, RunEnd, Tick};
-use crate::wait::{waitset, Awaited, Input, Waiter};
+use crate::wait::{waitset, Awaited, Idle, Input, Waiter};
 use crate::NodeArgs;
 
 /// Guidance: switch to per-state wake-ups when the next sampling tick is expected within this.
@@ -477,6 +477,9 @@ fn realtime<R: Role>(
     let mut next_ctl_ns = start_ns;
     let wall = Instant::now();
     let mut code = None;
+    // The follower's wait for its next input, across the loop's turns (a spin or a yield of
+    // `[realtime] input_wait` goes round the loop; a taken input starts a fresh wait).
+    let mut follow_idle = Idle::new(rt.config.input_wait);
     loop {
         let now = clock.now_ns();
         h.rt_misses = rec.stats.misses();
@@ -512,6 +515,7 @@ fn realtime<R: Role>(
             seq += 1;
             let budget_end = tk.deadline_ns.saturating_add(budget_ns);
             let (mut got, mut waited) = (false, 0u64);
+            let mut idle = Idle::new(rt.config.input_wait);
             let applied_ns = loop {
                 while let Some(m) = input.try_take(h)? {
                     monitor.on_input(m.header().stamp_ns);
@@ -528,7 +532,7 @@ fn realtime<R: Role>(
                 if got || now >= budget_end {
                     break now;
                 }
-                let _ = wait_inputs_until(&[&ports.input], now, budget_end)?;
+                let _ = wait_inputs_until(&[&ports.input], &mut idle, now, budget_end)?;
                 waited += clock.now_ns().saturating_sub(now);
             };
             if got {
@@ -554,13 +558,14 @@ fn realtime<R: Role>(
                 newest = Some(m);
             }
             let Some(m) = newest else {
-                let o = wait_inputs_until(&[&ports.input], now, now + hb_ns)?;
+                let o = wait_inputs_until(&[&ports.input], &mut follow_idle, now, now + hb_ns)?;
                 if o.publisher_dropped(0) || o.publisher_dead(0) {
                     break; // the upstream is gone: wait for the rig's Stop
                 }
                 continue;
             };
             held = m;
+            follow_idle = Idle::new(rt.config.input_wait);
             let hd = *m.header();
             let delay_ns = role.input_delay_ns(&held);
             if delay_ns > 0 {
@@ -598,13 +603,14 @@ fn realtime<R: Role>(
                 take(h, cmd)?;
                 if command_due(cmd.get(), t) {
                     let until = in_stamp.saturating_add(cmd_wait_ns);
+                    let mut idle = Idle::new(rt.config.input_wait);
                     loop {
                         let now = clock.now_ns();
                         if !command_due(cmd.get(), t) || now >= until {
                             break;
                         }
                         if let Some(s) = ports.command.as_ref() {
-                            let _ = wait_inputs_until(&[s], now, until)?;
+                            let _ = wait_inputs_until(&[s], &mut idle, now, until)?;
                         }
                         waited_ns += clock.now_ns().saturating_sub(now);
                         take(h, cmd)?;

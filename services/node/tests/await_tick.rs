@@ -230,3 +230,64 @@ fn a_publisher_that_closes_cleanly_ends_the_wait_as_upstream_gone() {
     assert_eq!(got, Awaited::UpstreamGone);
     assert_eq!(h.missed_deadlines, 0);
 }
+
+/// The real-time input wait (`node::realtime::wait_inputs_until`, `[realtime] input_wait`)
+/// against real ports. Truth: the strategy's definition (`BACKOFF_SPINS` spins and
+/// `BACKOFF_YIELDS` yields return at once, then the wait blocks) and what the test sent.
+/// Times are only bounded from below (a wait is at least its deadline), never from above.
+#[test]
+fn the_real_time_wait_spins_and_yields_then_blocks_until_its_deadline_or_an_input() {
+    use node::realtime::wait_inputs_until;
+    use node::wait::{Idle, WaitStrategy, BACKOFF_SPINS, BACKOFF_YIELDS};
+    use timing::Clock as _;
+    let p = Prefix::new("rtwait");
+    let proc = Process::open(Role::Wheels, &args(&p.0)).expect("process");
+    let sub = open_torque_command(proc.node())
+        .expect("topic")
+        .subscriber()
+        .expect("sub");
+    let other = create_node(&rig_config(&p.0).expect("cfg"), "test-attitude").expect("node");
+    let publ = open_torque_command(&other)
+        .expect("topic")
+        .publisher()
+        .expect("pub");
+    let clock = timing::MonotonicClock::new().expect("clock");
+    let short = SHORT_DEADLINE.as_nanos() as u64;
+    // Consume what the port set-up notified (a zero-length blocking step: ppoll, timeout 0).
+    let now = clock.now_ns();
+    let _ =
+        wait_inputs_until(&[&sub], &mut Idle::new(WaitStrategy::Block), now, now).expect("drain");
+
+    // Backoff, nothing sent: the first spins and yields return at once with nothing fired,
+    // however far the deadline; the next step blocks until the deadline.
+    let mut idle = Idle::new(WaitStrategy::Backoff);
+    let far = clock.now_ns() + LONG_DEADLINE.as_nanos() as u64;
+    for _ in 0..BACKOFF_SPINS + BACKOFF_YIELDS {
+        let o = wait_inputs_until(&[&sub], &mut idle, clock.now_ns(), far).expect("wait");
+        assert!(!o.fired(0));
+    }
+    let t0 = clock.now_ns();
+    let o = wait_inputs_until(&[&sub], &mut idle, t0, t0 + short).expect("wait");
+    assert!(!o.fired(0));
+    assert!(
+        clock.now_ns() - t0 >= short,
+        "the blocking step ended early"
+    );
+
+    // Block: the first step blocks; a pending input ends it at once (fired, consumed).
+    publ.publish(&torque(1, 0, 0.1)).expect("send");
+    let mut idle = Idle::new(WaitStrategy::Block);
+    let o = wait_inputs_until(&[&sub], &mut idle, clock.now_ns(), far).expect("wait");
+    assert!(o.fired(0), "the pending input did not end the wait");
+    assert!(
+        sub.receive_unchecked().expect("receive").is_some(),
+        "the message is still there"
+    );
+
+    // Block with nothing pending: the first step waits its whole deadline.
+    let mut idle = Idle::new(WaitStrategy::Block);
+    let t0 = clock.now_ns();
+    let o = wait_inputs_until(&[&sub], &mut idle, t0, t0 + short).expect("wait");
+    assert!(!o.fired(0));
+    assert!(clock.now_ns() - t0 >= short);
+}

@@ -166,17 +166,11 @@ impl Table1 {
             return rows;
         }
         for m in &self.mc {
-            rows.push((
-                format!("MC mean   {} ({} runs)", m.label(), m.runs),
-                m.mean,
-            ));
+            rows.push((format!("MC mean   {} ({} runs)", m.label(), m.runs), m.mean));
         }
         rows.push(("MC mean   paper (100 runs)".into(), PAPER_MC_MEAN));
         for m in &self.mc {
-            rows.push((
-                format!("MC σ      {} ({} runs)", m.label(), m.runs),
-                m.std,
-            ));
+            rows.push((format!("MC σ      {} ({} runs)", m.label(), m.runs), m.std));
         }
         rows.push(("MC σ      paper (100 runs)".into(), PAPER_MC_STD));
         rows

@@ -252,7 +252,12 @@ impl Campaign {
         let (entries, gp) = read_entries(&dir.join("runs.jsonl"))?;
         let base = crate::scenario::Scenario::load(&dir.join("base.resolved.toml"))?;
         let steady_thrust = base.dispersions.thrust_coeff_sigma == 0.0
-            && base.plant.thrust.fluctuation_coeffs.iter().all(|a| *a == 0.0);
+            && base
+                .plant
+                .thrust
+                .fluctuation_coeffs
+                .iter()
+                .all(|a| *a == 0.0);
         Ok(Self {
             law: Law::of(&base.guidance),
             steady_thrust,
