@@ -22,7 +22,7 @@ use guidance::tables::GuidanceTables;
 use serde::Serialize;
 
 use crate::closed_loop::RunResult;
-use crate::mc::{sample_run, Campaign, CampaignSummary, Law, Quantities, RunStatus};
+use crate::mc::{sample_run, Campaign, CampaignSummary, Law, Paired, Quantities, RunStatus};
 use crate::plots::{self, Curve, Panel};
 use crate::run::tables_for;
 use crate::scenario::Scenario;
@@ -985,6 +985,47 @@ pub fn combined_table(reports: &[ReportOutput]) -> Table1 {
     }
 }
 
+/// The first campaign folder of `dirs` against each other campaign folder of the same seed
+/// and runs, run by run ([`Paired`]): `(first, other, comparison)`.
+fn paired_campaigns(dirs: &[PathBuf]) -> anyhow::Result<Vec<(String, String, Paired)>> {
+    let mut campaigns = Vec::new();
+    for d in dirs {
+        if d.join("campaign.json").is_file() {
+            campaigns.push(Campaign::load(d)?);
+        }
+    }
+    let Some((first, rest)) = campaigns.split_first() else {
+        return Ok(Vec::new());
+    };
+    Ok(rest
+        .iter()
+        .filter_map(|c| {
+            Paired::of(first, c).map(|p| {
+                (
+                    first.dir.display().to_string(),
+                    c.dir.display().to_string(),
+                    p,
+                )
+            })
+        })
+        .collect())
+}
+
+/// One line of a run-by-run comparison of two campaigns.
+pub fn paired_line(a: &str, b: &str, p: &Paired) -> String {
+    let list = |v: &[u32]| {
+        let items: Vec<String> = v.iter().map(u32::to_string).collect();
+        format!("{} [{}]", v.len(), items.join(", "))
+    };
+    format!(
+        "run by run, {a} and {b}: within 20 km in both {}; only in {a} {}; only in {b} {}; in neither {}",
+        p.both,
+        list(&p.only_first),
+        list(&p.only_second),
+        list(&p.neither)
+    )
+}
+
 /// `rig report DIR...`.
 pub fn main(cli: &ReportCli, cache: &Path) -> anyhow::Result<()> {
     let mut outs = Vec::new();
@@ -992,13 +1033,25 @@ pub fn main(cli: &ReportCli, cache: &Path) -> anyhow::Result<()> {
         outs.push(write_report(d, cache, !cli.no_plots)?);
     }
     let combined = (outs.len() > 1).then(|| combined_table(&outs));
+    let paired = paired_campaigns(&cli.dirs)?;
     if cli.json {
         match &combined {
             None => println!("{}", serde_json::to_string(&outs[0])?),
-            Some(t) => println!(
-                "{}",
-                serde_json::json!({ "reports": outs, "table": t, "bounds": t.bound_lines() })
-            ),
+            Some(t) => {
+                let paired: Vec<serde_json::Value> = paired
+                    .iter()
+                    .map(|(a, b, p)| serde_json::json!({ "first": a, "second": b, "runs": p }))
+                    .collect();
+                println!(
+                    "{}",
+                    serde_json::json!({
+                        "reports": outs,
+                        "table": t,
+                        "bounds": t.bound_lines(),
+                        "paired": paired
+                    })
+                )
+            }
         }
         return Ok(());
     }
@@ -1017,6 +1070,9 @@ pub fn main(cli: &ReportCli, cache: &Path) -> anyhow::Result<()> {
         print!("{}", t.text());
         for b in t.bound_lines() {
             println!("{b}");
+        }
+        for (a, b, p) in &paired {
+            println!("{}", paired_line(a, b, p));
         }
     }
     Ok(())

@@ -59,4 +59,7 @@ pub use hashing::scenario_hash;
 pub use merge::merge;
 pub use runlog::{read_entries, RunEntry, RunStatus};
 pub use sharding::{CampaignId, Shard};
-pub use stats::{mean_std, outcome_counts, Campaign, CampaignSummary, Failure, Law, Quantities};
+pub use stats::{
+    mean_std, outcome_counts, within_km, Campaign, CampaignSummary, Failure, Law, Paired,
+    Quantities,
+};

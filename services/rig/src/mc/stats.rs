@@ -146,17 +146,68 @@ impl Law {
 pub fn outcome_counts<'a>(results: impl IntoIterator<Item = &'a RunResult>) -> (u32, u32, u32) {
     let (mut w1, mut w20, mut beyond) = (0, 0, 0);
     for r in results {
-        let ok = r.reached_tau1 && r.dr_km.abs().is_finite();
-        if ok && r.dr_km.abs() <= 1.0 {
+        if within_km(r, 1.0) {
             w1 += 1;
         }
-        if ok && r.dr_km.abs() <= 20.0 {
+        if within_km(r, 20.0) {
             w20 += 1;
         } else {
             beyond += 1;
         }
     }
     (w1, w20, beyond)
+}
+
+/// The rule of Table 1's outcome counts: the run reached τ = 1 and ended within `km` of
+/// GEO's radius.
+pub fn within_km(r: &RunResult, km: f64) -> bool {
+    r.reached_tau1 && r.dr_km.abs().is_finite() && r.dr_km.abs() <= km
+}
+
+/// Two campaigns of the same seed and runs compared run by run (the same index is the same
+/// draw of every dispersion whose σ both share, [`super::draw`]): which runs end within
+/// 20 km at τ = 1 in both, in only one, or in neither (a failed run is never within).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Paired {
+    /// Runs within 20 km in both.
+    pub both: u32,
+    /// Indices within 20 km in the first campaign only.
+    pub only_first: Vec<u32>,
+    /// Indices within 20 km in the second campaign only.
+    pub only_second: Vec<u32>,
+    /// Indices within 20 km in neither.
+    pub neither: Vec<u32>,
+}
+
+impl Paired {
+    /// `a` and `b` run by run over the indices both hold; `None` unless they have the same
+    /// seed and the same number of runs.
+    pub fn of(a: &Campaign, b: &Campaign) -> Option<Self> {
+        if a.id.seed != b.id.seed || a.id.runs != b.id.runs {
+            return None;
+        }
+        let within = |c: &Campaign, i: u32| {
+            c.entries
+                .get(&i)
+                .and_then(|e| e.result.as_ref().filter(|_| e.status == RunStatus::Ok))
+                .is_some_and(|r| within_km(r, 20.0))
+        };
+        let mut p = Self {
+            both: 0,
+            only_first: Vec::new(),
+            only_second: Vec::new(),
+            neither: Vec::new(),
+        };
+        for &i in a.entries.keys().filter(|i| b.entries.contains_key(i)) {
+            match (within(a, i), within(b, i)) {
+                (true, true) => p.both += 1,
+                (true, false) => p.only_first.push(i),
+                (false, true) => p.only_second.push(i),
+                (false, false) => p.neither.push(i),
+            }
+        }
+        Some(p)
+    }
 }
 
 /// A failed run, for the summary.
@@ -378,5 +429,101 @@ mod tests {
         let (m, s) = mean_std(&rs);
         assert_eq!(m.dr_km, 2.5);
         assert!((s.tf_days - (5.0f64 / 3.0).sqrt()).abs() < 1e-15);
+    }
+
+    /// A campaign of `runs` with the given outcomes per index: `Some(dr_km)` an ok run that
+    /// reached τ = 1, `None` a failed run; `seed` its seed.
+    fn campaign(seed: u64, runs: u32, outcomes: &[(u32, Option<f64>)]) -> Campaign {
+        let entries = outcomes
+            .iter()
+            .map(|&(i, dr)| {
+                let result = dr.map(|dr_km| RunResult {
+                    dr_km,
+                    dphi_deg: 0.0,
+                    dvr_m_s: 0.0,
+                    dvt_m_s: 0.0,
+                    dvn_m_s: 0.0,
+                    tf_days: 50.3,
+                    wall_s: 0.0,
+                    ticks: 0,
+                    guidance_intervals: 0,
+                    reached_tau1: true,
+                    max_torque_nm: [0.0; 3],
+                    max_pointing_err_deg_after_1h: 0.0,
+                    max_wheel_momentum_nms: [0.0; 3],
+                    mass_final_kg: 0.0,
+                    final_polar: [0.0; 6],
+                });
+                let e = RunEntry {
+                    index: Some(i),
+                    status: if dr.is_some() {
+                        RunStatus::Ok
+                    } else {
+                        RunStatus::Failed
+                    },
+                    result,
+                    error: dr.is_none().then(|| "diverged".to_string()),
+                    run_dir: format!("runs/{i:04}"),
+                };
+                (i, e)
+            })
+            .collect();
+        Campaign {
+            dir: PathBuf::from(format!("c{seed}")),
+            id: CampaignId {
+                scenario_file: "x.toml".into(),
+                scenario_hash: "0".into(),
+                seed,
+                runs,
+                shard: None,
+            },
+            entries,
+            gp: None,
+            law: Law::PaperLaw,
+            steady_thrust: false,
+        }
+    }
+
+    #[test]
+    fn two_campaigns_of_one_seed_compare_run_by_run_with_table_1s_rule() {
+        // By hand: run 0 within in both; 1 within only in b (a: 25 km, beyond 20; b: 20 km,
+        // the bound included); 2 only in a (b failed); 3 in neither (a 10 000 km off, b
+        // failed); run 4 is only in a (b has not run it yet), so it is not compared.
+        let a = campaign(
+            7,
+            5,
+            &[
+                (0, Some(0.1)),
+                (1, Some(25.0)),
+                (2, Some(-19.9)),
+                (3, Some(1e4)),
+                (4, Some(0.0)),
+            ],
+        );
+        let b = campaign(
+            7,
+            5,
+            &[(0, Some(-3.0)), (1, Some(20.0)), (2, None), (3, None)],
+        );
+        let p = Paired::of(&a, &b).expect("same seed and runs");
+        assert_eq!(p.both, 1);
+        assert_eq!(p.only_first, vec![2]);
+        assert_eq!(p.only_second, vec![1]);
+        assert_eq!(p.neither, vec![3]);
+        // Another seed, or another number of runs, is not the same draws.
+        assert!(Paired::of(&a, &campaign(8, 5, &[(0, Some(0.0))])).is_none());
+        assert!(Paired::of(&a, &campaign(7, 6, &[(0, Some(0.0))])).is_none());
+        // A run short of τ = 1 is never within, however close: c's run 0 (0 km, τ < 1)
+        // against b's (3 km) is within only in b.
+        let mut c = campaign(7, 5, &[(0, Some(0.0))]);
+        c.entries
+            .get_mut(&0)
+            .unwrap()
+            .result
+            .as_mut()
+            .unwrap()
+            .reached_tau1 = false;
+        let p = Paired::of(&c, &b).unwrap();
+        assert_eq!((p.both, p.only_second.clone()), (0, vec![0]));
     }
 }
