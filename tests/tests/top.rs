@@ -249,11 +249,12 @@ fn iox2_lists_the_live_rigs_services_from_the_run_folder_and_progress_is_silent_
 }
 
 /// Issue 17 item 1: `rig top` only reads. A lockstep run through the four processes that
-/// `rig top` watches from its start to its verdict is the same run, bit for bit, as the
-/// scenario flown in one process. Truth: the in-process run (records, guidance log, events,
-/// resolved scenario, result without the wall time, `final_polar` bits). The tick rates of
-/// runs with and without the view are figures, measured in the issue's note, not asserted
-/// here (a shared machine's timing is no test).
+/// `rig top` watches from before its first tick to its verdict is the same run, bit for bit,
+/// as the scenario flown in one process. The wheels are external (`--external wheels`), so
+/// the run cannot start before the view is up, however fast the machine. Truth: the
+/// in-process run (records, guidance log, events, resolved scenario, result without the wall
+/// time, `final_polar` bits). The tick rates with and without the view are figures,
+/// measured in docs/architecture.md ("Watching a run"), not asserted here.
 #[test]
 fn a_run_watched_by_rig_top_is_the_same_run_as_in_one_process() {
     assert!(
@@ -275,14 +276,21 @@ fn a_run_watched_by_rig_top_is_the_same_run_as_in_one_process() {
     let ls = sb.path("lockstep");
     let err = sb.path("lockstep.stderr");
     let mut child = rig()
-        .args(["run", path_str(&sc), "--json", "--out"])
+        .args([
+            "run",
+            path_str(&sc),
+            "--json",
+            "--external",
+            "wheels",
+            "--out",
+        ])
         .arg(&ls)
         .stdout(File::create(sb.path("lockstep.stdout")).expect("stdout"))
         .stderr(File::create(&err).expect("stderr"))
         .spawn()
         .expect("rig run");
-    wait_until("the run's processes.json", || {
-        ls.join("processes.json").is_file().then_some(())
+    let cmd = wait_until("the rig prints the external command", || {
+        external_command(&read(&err), "wheels")
     });
     let t = Tmux::new(
         "same-run",
@@ -294,16 +302,24 @@ fn a_run_watched_by_rig_top_is_the_same_run_as_in_one_process() {
             path_str(&ls)
         ),
     );
-    // The view watched the live run: every role running, a tick rate.
-    let live = t.wait_for(0, "the live view", |s| {
-        ["plant", "guidance", "attitude", "wheels"]
+    // The view is up before the first tick: the three started roles beat, the wheels not yet.
+    let before = t.wait_for(0, "the view before the Start", |s| {
+        ["plant", "guidance", "attitude"]
             .iter()
-            .all(|r| s.contains(&format!("{r:<9} Running")))
-            && s.contains("ticks/s")
+            .all(|r| s.contains(&format!("{r:<9} Starting")))
+            && s.contains(&format!("{:<9} -", "wheels"))
     });
-    println!("rig top during the lockstep run:\n{live}");
+    println!("rig top before the Start:\n{before}");
+    let mut wheels = Command::new(&cmd[0])
+        .args(&cmd[1..])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(File::create(sb.path("wheels.stderr")).expect("stderr file"))
+        .spawn()
+        .expect("the external wheels");
     let st = wait_exit(&mut child, "the watched run");
     assert!(st.success(), "{}", read(&err));
+    assert!(wait_exit(&mut wheels, "the external wheels").success());
     let end = t.wait_for(0, "the verdict", |s| s.contains("RUN ENDED | verdict: OK"));
     println!("rig top after the run:\n{end}");
     t.keys(0, "q");
