@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use ipc_types::{
     create_node, open_run_control, open_torque_command, rig_config, Header, Reason, Role,
-    RunCommand, RunControl, RunMode, TorqueCommand,
+    RunCommand, RunControl, RunMode, TopicPublisher, TopicSubscriber, TorqueCommand,
 };
 use node::cli::Cpu;
 use node::wait::{waitset, Awaited, Input, Waiter};
@@ -69,10 +69,18 @@ fn torque(tick: u64, seq: u64, x: f64) -> TorqueCommand {
     }
 }
 
-#[test]
-fn await_tick_takes_its_tick_drops_stale_rejects_invalid_and_counts_gaps() {
-    let p = Prefix::new("take");
-    let proc = Process::open(Role::Wheels, &args(&p.0)).expect("process");
+/// A process of `role` on `p` subscribed to the torque command, and a torque publisher on a
+/// second node of the prefix (the attitude's side). The node is returned to keep it alive.
+fn torque_link(
+    p: &Prefix,
+    role: Role,
+) -> (
+    Process,
+    TopicSubscriber<TorqueCommand>,
+    iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    TopicPublisher<TorqueCommand>,
+) {
+    let proc = Process::open(role, &args(&p.0)).expect("process");
     let sub = open_torque_command(proc.node())
         .expect("topic")
         .subscriber()
@@ -82,6 +90,13 @@ fn await_tick_takes_its_tick_drops_stale_rejects_invalid_and_counts_gaps() {
         .expect("topic")
         .publisher()
         .expect("pub");
+    (proc, sub, other, publ)
+}
+
+#[test]
+fn await_tick_takes_its_tick_drops_stale_rejects_invalid_and_counts_gaps() {
+    let p = Prefix::new("take");
+    let (proc, sub, _other, publ) = torque_link(&p, Role::Wheels);
     let ws = waitset().expect("ws");
     let waiter = Waiter::new(&ws, &[&sub, proc.control()]).expect("waiter");
     let mut input = Input::new(&sub, 0, Role::Attitude);
@@ -241,16 +256,7 @@ fn the_real_time_wait_spins_and_yields_then_blocks_until_its_deadline_or_an_inpu
     use node::wait::{Idle, WaitStrategy, BACKOFF_SPINS, BACKOFF_YIELDS};
     use timing::Clock as _;
     let p = Prefix::new("rtwait");
-    let proc = Process::open(Role::Wheels, &args(&p.0)).expect("process");
-    let sub = open_torque_command(proc.node())
-        .expect("topic")
-        .subscriber()
-        .expect("sub");
-    let other = create_node(&rig_config(&p.0).expect("cfg"), "test-attitude").expect("node");
-    let publ = open_torque_command(&other)
-        .expect("topic")
-        .publisher()
-        .expect("pub");
+    let (_proc, sub, _other, publ) = torque_link(&p, Role::Wheels);
     let clock = timing::MonotonicClock::new().expect("clock");
     let short = SHORT_DEADLINE.as_nanos() as u64;
     // Consume what the port set-up notified (a zero-length blocking step: ppoll, timeout 0).

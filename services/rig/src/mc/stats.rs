@@ -405,11 +405,10 @@ mod tests {
         assert_eq!(Law::of(&open_loop), Law::OpenLoop);
     }
 
-    #[test]
-    fn mean_std_against_hand_values() {
-        // Values 1, 2, 3, 4: mean 2.5, sample variance 5/3 (by hand).
-        let mk = |v: f64| RunResult {
-            dr_km: v,
+    /// A run that reached τ = 1 with every Table 1 quantity `v` and `dr_km`.
+    fn result(v: f64, dr_km: f64) -> RunResult {
+        RunResult {
+            dr_km,
             dphi_deg: v,
             dvr_m_s: v,
             dvt_m_s: v,
@@ -424,7 +423,13 @@ mod tests {
             max_wheel_momentum_nms: [0.0; 3],
             mass_final_kg: 0.0,
             final_polar: [0.0; 6],
-        };
+        }
+    }
+
+    #[test]
+    fn mean_std_against_hand_values() {
+        // Values 1, 2, 3, 4: mean 2.5, sample variance 5/3 (by hand).
+        let mk = |v: f64| result(v, v);
         let rs: Vec<RunResult> = [1.0, 2.0, 3.0, 4.0].map(mk).to_vec();
         let (m, s) = mean_std(&rs);
         assert_eq!(m.dr_km, 2.5);
@@ -437,23 +442,7 @@ mod tests {
         let entries = outcomes
             .iter()
             .map(|&(i, dr)| {
-                let result = dr.map(|dr_km| RunResult {
-                    dr_km,
-                    dphi_deg: 0.0,
-                    dvr_m_s: 0.0,
-                    dvt_m_s: 0.0,
-                    dvn_m_s: 0.0,
-                    tf_days: 50.3,
-                    wall_s: 0.0,
-                    ticks: 0,
-                    guidance_intervals: 0,
-                    reached_tau1: true,
-                    max_torque_nm: [0.0; 3],
-                    max_pointing_err_deg_after_1h: 0.0,
-                    max_wheel_momentum_nms: [0.0; 3],
-                    mass_final_kg: 0.0,
-                    final_polar: [0.0; 6],
-                });
+                let result = dr.map(|dr_km| result(0.0, dr_km));
                 let e = RunEntry {
                     index: Some(i),
                     status: if dr.is_some() {
