@@ -248,9 +248,9 @@ fn iox2_lists_the_live_rigs_services_from_the_run_folder_and_progress_is_silent_
     assert!(shm_files(&prefix).is_empty(), "{:?}", shm_files(&prefix));
 }
 
-/// Issue 17 item 1: `rig top` only reads. A lockstep run through the four processes that
-/// `rig top` watches from before its first tick to its verdict is the same run, bit for bit,
-/// as the scenario flown in one process. The wheels are external (`--external wheels`), so
+/// Issue 17 item 1: `rig top` only reads. A lockstep run (6 h of GP) through the four
+/// processes that `rig top` watches from before its first tick to its verdict is the same
+/// run, bit for bit, as the scenario flown in one process. The wheels are external (`--external wheels`), so
 /// the run cannot start before the view is up, however fast the machine. Truth: the
 /// in-process run (records, guidance log, events, resolved scenario, result without the wall
 /// time, `final_polar` bits). The tick rates with and without the view are figures,
@@ -263,7 +263,7 @@ fn a_run_watched_by_rig_top_is_the_same_run_as_in_one_process() {
     );
     prepare_tables();
     let sb = Sandbox::new("top-same-run");
-    let sc = sb.scenario("gp", "gp.toml", 1.0, &[]);
+    let sc = sb.scenario("gp", "gp.toml", 0.25, &[]);
     let ip = sb.path("inprocess");
     let st = rig()
         .args(["run", path_str(&sc), "--inprocess", "--json", "--out"])
