@@ -213,27 +213,38 @@ fn bad_events_and_checks_are_refused_naming_the_file_the_entry_the_key_and_the_v
         "{stderr}"
     );
     assert!(!sb.path("kill-out").exists());
-    // A restart is refused in process, in real time and for a role that answers every tick.
+    // A restart is refused in process, in real time and for plant and wheels, one line
+    // naming the file, the entry, the key and the value.
     let cases = [
         (
-            restart_events(10.0, ""),
+            restart_events("guidance", 10.0, ""),
             true,
             "role_restart event needs the processes",
         ),
         (
-            restart_events(10.0, ""),
+            restart_events("attitude", 10.0, ""),
+            true,
+            "role_restart event needs the processes",
+        ),
+        (
+            restart_events("attitude", 10.0, ""),
             false,
             "a restart is built for lockstep only",
         ),
         (
-            "[[event]]\nat_s = 10.0\naction = \"role_restart\"\nrole = \"attitude\"\n".into(),
+            restart_events("wheels", 10.0, ""),
             false,
-            "[[event]] #1 (role_restart): role = \"attitude\": only \"guidance\" can restart",
+            "[[event]] #1 (role_restart): role = \"wheels\": only \"guidance\" and \"attitude\" can restart",
+        ),
+        (
+            restart_events("plant", 10.0, ""),
+            false,
+            "[[event]] #1 (role_restart): role = \"plant\": only \"guidance\" and \"attitude\" can restart",
         ),
     ];
     for (i, (extra, inprocess, want)) in cases.iter().enumerate() {
         let sc = scenario_with(&sb, &format!("restart{i}"), 0.01, extra);
-        if i == 1 {
+        if i == 2 {
             let text = read(&sc).replace("stop_after_days", "mode = \"realtime\"\nstop_after_days");
             std::fs::write(&sc, text).expect("scenario");
         }
@@ -247,27 +258,59 @@ fn bad_events_and_checks_are_refused_naming_the_file_the_entry_the_key_and_the_v
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{stderr}");
         assert!(stderr.contains(want), "{stderr}\nwant: {want}");
+        if want.starts_with("[[event]]") {
+            assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+            assert!(stderr.contains(path_str(&sc)), "{stderr}");
+        }
         assert!(!dir.exists(), "no run folder for a refused scenario");
     }
+    // The rig cannot restart a process it did not start.
+    let sc = scenario_with(
+        &sb,
+        "restart-ext",
+        0.01,
+        &restart_events("attitude", 10.0, ""),
+    );
+    let out = rig()
+        .args(["run", path_str(&sc), "--external", "attitude"])
+        .args(["--out", path_str(&sb.path("restart-ext-out"))])
+        .output()
+        .expect("rig run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr
+            .contains("--external attitude: a role_restart event needs the rig to start attitude"),
+        "{stderr}"
+    );
 }
 
-/// A guidance restart at `at_s` (and `extra` events after it).
-fn restart_events(at_s: f64, extra: &str) -> String {
-    format!("[[event]]\nat_s = {at_s}\naction = \"role_restart\"\nrole = \"guidance\"\n{extra}")
+/// A restart of `role` at `at_s` (and `extra` events after it).
+fn restart_events(role: &str, at_s: f64, extra: &str) -> String {
+    format!("[[event]]\nat_s = {at_s}\naction = \"role_restart\"\nrole = \"{role}\"\n{extra}")
 }
 
 #[test]
 fn a_guidance_restart_rejoins_the_lockstep_run_bit_identical_but_the_event_bits() {
-    // Truth: the same scenario without the event, in process. After a restart the run is
-    // the same flight: guidance.csv and result.json byte for byte (but the wall time),
-    // records.csv too except its `events` column, which shows the restart's bit on the
-    // restart's ticks. Those are derived from the undisturbed run's guidance.csv: the first
-    // sampling tick at or after the trigger, and the tick before it.
+    restart_rejoins_the_run_bit_identical("guidance");
+}
+
+#[test]
+fn an_attitude_restart_rejoins_the_lockstep_run_bit_identical_but_the_event_bits() {
+    restart_rejoins_the_run_bit_identical("attitude");
+}
+
+/// Truth: the same scenario without the event, in process. After a restart of `role` the
+/// run is the same flight: guidance.csv and result.json byte for byte (but the wall time),
+/// records.csv too except its `events` column, which shows the restart's bit on the
+/// restart's ticks. Those are derived from the undisturbed run's guidance.csv: the first
+/// sampling tick at or after the trigger, and the tick before it.
+fn restart_rejoins_the_run_bit_identical(role: &str) {
     prepare_tables();
-    let sb = Sandbox::new("scripted-restart");
+    let sb = Sandbox::new(&format!("scripted-restart-{role}"));
     let at_s = 10_000.0;
     let base = scenario_with(&sb, "base", 0.3, "");
-    let rs = scenario_with(&sb, "restart", 0.3, &restart_events(at_s, ""));
+    let rs = scenario_with(&sb, "restart", 0.3, &restart_events(role, at_s, ""));
     let (ip, ls) = (sb.path("ip"), sb.path("ls"));
     let out = rig()
         .args([
@@ -301,14 +344,16 @@ fn a_guidance_restart_rejoins_the_lockstep_run_bit_identical_but_the_event_bits(
         .expect("a sampling tick after the trigger") as u64;
     assert!(
         stderr.contains(&format!(
-            "guidance killed at tick {k_s} by its scripted role_restart"
+            "{role} killed at tick {k_s} by its scripted role_restart"
         )),
         "{stderr}"
     );
     assert!(
-        stderr.contains(&format!("guidance: restarted; finished tick {k_s}")),
+        stderr.contains(&format!("{role}: restarted; finished tick {k_s}")),
         "{stderr}"
     );
+    let procs = json(&ls.join("processes.json"));
+    assert!(procs["pids"][role].as_u64().is_some(), "{procs}");
     assert!(
         !ls.join("fault.json").exists(),
         "a scripted restart is not a fault"
@@ -316,7 +361,7 @@ fn a_guidance_restart_rejoins_the_lockstep_run_bit_identical_but_the_event_bits(
     let ev = read(&ls.join("events.csv"));
     assert!(
         ev.contains(&format!(
-            "\n{},{},0,role_restart,role=guidance,start\n",
+            "\n{},{},0,role_restart,role={role},start\n",
             k_s - 1,
             k_s - 1
         )),
@@ -324,7 +369,7 @@ fn a_guidance_restart_rejoins_the_lockstep_run_bit_identical_but_the_event_bits(
     );
     assert!(
         ev.contains(&format!(
-            "\n{},{},0,role_restart,role=guidance,end\n",
+            "\n{},{},0,role_restart,role={role},end\n",
             k_s + 1,
             k_s + 1
         )),
@@ -370,12 +415,22 @@ fn a_guidance_restart_rejoins_the_lockstep_run_bit_identical_but_the_event_bits(
 
 #[test]
 fn a_guidance_crash_after_its_restart_is_still_a_named_fault() {
-    // Truth: the supervision rule: only a death that left a restart point one generation
-    // newer than the restarts done is a restart; a role_kill after the restart is a crash.
+    crash_after_restart_is_a_fault("guidance");
+}
+
+#[test]
+fn an_attitude_crash_after_its_restart_is_still_a_named_fault() {
+    crash_after_restart_is_a_fault("attitude");
+}
+
+/// Truth: the supervision rule: only a death that left a restart point one generation
+/// newer than the restarts done is a restart; a role_kill of `role` after its restart is a
+/// crash.
+fn crash_after_restart_is_a_fault(role: &str) {
     prepare_tables();
-    let sb = Sandbox::new("scripted-restart-crash");
-    let kill = "[[event]]\nat_s = 20000.0\naction = \"role_kill\"\nrole = \"guidance\"\n";
-    let sc = scenario_with(&sb, "crash", 0.3, &restart_events(10_000.0, kill));
+    let sb = Sandbox::new(&format!("scripted-restart-crash-{role}"));
+    let kill = format!("[[event]]\nat_s = 20000.0\naction = \"role_kill\"\nrole = \"{role}\"\n");
+    let sc = scenario_with(&sb, "crash", 0.3, &restart_events(role, 10_000.0, &kill));
     let dir = sb.path("out");
     let out = rig()
         .args(["run", path_str(&sc), "--out", path_str(&dir)])
@@ -384,11 +439,11 @@ fn a_guidance_crash_after_its_restart_is_still_a_named_fault() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     assert!(
-        stderr.contains("guidance: restarted; finished tick"),
+        stderr.contains(&format!("{role}: restarted; finished tick")),
         "{stderr}"
     );
     let f = json(&dir.join("fault.json"));
-    assert_eq!(f["role"], "guidance", "{f}");
+    assert_eq!(f["role"], role, "{f}");
     assert_eq!(f["kind"], "died", "{f}");
     assert!(f["tick"].as_u64().unwrap() >= 20_000, "{f}");
     assert!(

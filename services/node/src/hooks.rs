@@ -91,9 +91,10 @@ impl<R: Role> Role for Hooked<R> {
         &mut self,
         dt_s: f64,
         tick_end: u64,
+        cmd: &mut crate::lockstep::CommandSlot,
         out: &mut R::Output,
     ) -> Result<Option<Tick>, NodeError> {
-        self.inner.resume(dt_s, tick_end, out)
+        self.inner.resume(dt_s, tick_end, cmd, out)
     }
 
     fn before_publish(&mut self, t: &Tick, out: &R::Output) -> Option<R::Output> {

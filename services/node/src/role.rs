@@ -171,12 +171,14 @@ pub trait Role {
 
     /// A restarted process (`role_restart`): the output of the tick it was killed at,
     /// made from the state and the input it saved then: that tick (made with the control
-    /// period `dt_s` and `tick_end`), `out` filled; the runtime publishes it before its
-    /// loop. `None` for a process that was not restarted.
+    /// period `dt_s` and `tick_end`), `out` filled, and `cmd` holding the command in force
+    /// at that tick when the role uses one; the runtime publishes `out` before its loop
+    /// and goes on from the next tick. `None` for a process that was not restarted.
     fn resume(
         &mut self,
         _dt_s: f64,
         _tick_end: u64,
+        _cmd: &mut crate::lockstep::CommandSlot,
         _out: &mut Self::Output,
     ) -> Result<Option<Tick>, NodeError> {
         Ok(None)

@@ -179,6 +179,28 @@ impl<R: Role> Run<'_, R> {
     }
 }
 
+impl<R: Role> Run<'_, R> {
+    /// A restarted process first finishes the tick it was killed at ([`Role::resume`]):
+    /// publishes that tick's output and returns the tick (`None`: not a restarted process).
+    fn resume(
+        &self,
+        role: &mut R,
+        h: &mut Health,
+        cmd: &mut CommandSlot,
+        out: &mut R::Output,
+        seq: &mut u64,
+    ) -> Result<Option<Tick>, NodeError> {
+        let Some(tk) = role.resume(self.run.control_period_s, self.tick_end, cmd, out)? else {
+            return Ok(None);
+        };
+        self.publish(role, &tk, out, seq, self.proc.now_ns())?;
+        h.tick = tk.tick;
+        h.t_s = tk.t_s;
+        tracing::info!("{}: restarted; finished tick {}", R::ID.slug(), tk.tick);
+        Ok(Some(tk))
+    }
+}
+
 fn serve_inner<R: Role>(
     args: &NodeArgs,
     build: impl FnOnce(&RoleFile, &RunSection) -> Result<R, NodeError>,
@@ -263,6 +285,13 @@ fn lockstep<R: Role>(
     let mut seq = 0u64;
     let mut tick = r.started.control.tick_start;
     let mut deadline = None; // armed after the first tick
+    if let Some(tk) = r.resume(role, h, cmd, &mut out, &mut seq)? {
+        if tk.last {
+            return Ok(proc.wait_for_stop(run_id, h));
+        }
+        tick = tk.tick + 1;
+        deadline = Some(r.started.deadline);
+    }
     let mut rejected_before = 0u64;
     let mut reached_cutoff = false;
     let wall = Instant::now();
@@ -280,13 +309,10 @@ fn lockstep<R: Role>(
             ports.output.publish(&out)?;
             seq += 1;
         }
-        let d = deadline.map(|d| {
-            if role.awaits_restart(None) {
-                r.restart_deadline
-            } else {
-                d
-            }
-        });
+        // A restart up the chain: its death is not a fault, its silence allowed for.
+        let restart = role.awaits_restart(None);
+        input.set_restarting(restart);
+        let d = deadline.map(|d| if restart { r.restart_deadline } else { d });
         let m = match input.await_tick(proc, h, &waiter, control, run_id, tick, d)? {
             Awaited::Got(m) => m,
             Awaited::Stopped(s) => return Ok(r.stopped(h, s)),
@@ -312,7 +338,7 @@ fn lockstep<R: Role>(
                 // A command still buffered for another tick was published after that tick
                 // was answered: guidance and attitude disagree on the sampling times.
                 let due = command_due(cmd.get(), t);
-                if c.take_into(h, cmd.scratch())? {
+                if take_new_command(c, h, cmd)? {
                     let got = cmd.scratch();
                     if got.header.tick != tick || !due {
                         return Err(NodeError::Protocol(format!(
@@ -376,6 +402,26 @@ fn lockstep<R: Role>(
     h.state = ProcessState::Stopping;
     proc.beat(h)?;
     Ok(exit::OK)
+}
+
+/// Takes a buffered command newer than the one in force into `cmd`'s scratch buffer (true)
+/// without waiting. A command not newer than the one in force is the history of the
+/// command topic replayed to a subscriber that joined late (a restarted attitude, which
+/// has the command in force from its restart point): dropped as stale.
+fn take_new_command(
+    c: &mut Input<'_, GuidanceCommand>,
+    h: &mut Health,
+    cmd: &mut CommandSlot,
+) -> Result<bool, NodeError> {
+    let in_force = cmd.get().map(|f| f.header.tick);
+    while c.take_into(h, cmd.scratch())? {
+        if in_force.is_some_and(|k| cmd.scratch().header.tick <= k) {
+            h.rejects.record_stale();
+            continue;
+        }
+        return Ok(true);
+    }
+    Ok(false)
 }
 
 /// What the real-time metrics mean, per kind of loop (written into the timing report).
@@ -779,13 +825,8 @@ fn when_due<R: Role>(
     let mut rate: Option<f64> = None;
     let mut was_far = false;
     let mut upstream_gone = false;
-    // A restarted process first finishes the tick it was killed at.
-    if let Some(tk) = role.resume(dt, r.tick_end, &mut out)? {
-        r.publish(role, &tk, &mut out, &mut seq, proc.now_ns())?;
+    if let Some(tk) = r.resume(role, h, &mut CommandSlot::new(None), &mut out, &mut seq)? {
         newest = Some(tk.tick);
-        h.tick = tk.tick;
-        h.t_s = tk.t_s;
-        tracing::info!("{}: restarted; finished tick {}", R::ID.slug(), tk.tick);
     }
     let code = loop {
         let mut advanced = None;
@@ -866,13 +907,18 @@ fn when_due<R: Role>(
         }
         let due = role.due_s().filter(|_| !upstream_gone);
         let stalled = Duration::from_nanos(now.saturating_sub(progress_ns));
-        if due.is_some() && newest.is_some() && stalled >= r.started.deadline {
+        let deadline = if role.awaits_restart(None) {
+            r.restart_deadline
+        } else {
+            r.started.deadline
+        };
+        if due.is_some() && newest.is_some() && stalled >= deadline {
             h.missed_deadlines += 1;
             return Err(NodeError::Deadline {
                 topic: R::INPUT_TOPIC.service_name(),
                 from: publisher_of(R::INPUT_TOPIC),
                 tick: newest.map_or(0, |k| k + 1),
-                deadline_s: r.started.deadline.as_secs_f64(),
+                deadline_s: deadline.as_secs_f64(),
             });
         }
         let sleep = match due {
@@ -897,7 +943,7 @@ fn when_due<R: Role>(
                     continue;
                 }
                 wakes.near += 1;
-                let left = r.started.deadline.saturating_sub(stalled);
+                let left = deadline.saturating_sub(stalled);
                 let o = near.wait(left.clamp(FAR_SLEEP_MIN, HEARTBEAT_PERIOD))?;
                 if o.publisher_dead(0) {
                     return Err(NodeError::PublisherDead {

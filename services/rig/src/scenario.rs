@@ -389,13 +389,11 @@ impl Scenario {
             )));
         }
         if let Some(i) = timeline.friction_fault() {
-            let why = if self.wheels.model != wheels::WheelModelKind::Realistic {
-                Some("the ideal wheel model has no friction; it needs [wheels] model = \"realistic\"")
-            } else if self.wheels.backend == wheels::WheelBackend::Serial {
-                Some("not built for [wheels] backend = \"serial\": the driver cannot change a wheel's bearing friction, and wheel-sim's fault injection is fixed at its start ([wheels.sim])")
-            } else {
-                None
-            };
+            // With backend = "serial" the driver sends the factor to wheel-sim (SIM-FAULT),
+            // whose wheels are the realistic model.
+            let why = (self.wheels.model != wheels::WheelModelKind::Realistic).then_some(
+                "the ideal wheel model has no friction; it needs [wheels] model = \"realistic\"",
+            );
             if let Some(why) = why {
                 return Err(Refusal::Line(format!(
                     "[[event]] #{} (wheel_fault): fault = \"friction\": {why}",

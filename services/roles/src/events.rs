@@ -16,7 +16,7 @@
 //! | `wheel_fault` | wheels | wheel `axis`: `stuck` (rotor seized: no torque, momentum frozen), `no_reply` (the wheel keeps the last set-point it confirmed) or `friction` (the realistic model's friction law of that wheel × `factor`) |
 //! | `guidance_hold` | guidance | open loop: no measurement; each update flies on the state its own linear law predicted (`OnlineGuidance::poll_open_loop`), no re-plan |
 //! | `link_delay` | `role` (attitude or wheels) | real time only: the role uses each input `delay_us` after its publish stamp (the loop sleeps until then) |
-//! | `role_restart` | guidance (the plant times it, every role waits for it) | active on the tick before the first sampling tick at or after the trigger and on that tick: guidance saves its state and the state of that tick and kills itself; the rig starts it again, and it finishes the tick from the saved state (through the processes, lockstep only) |
+//! | `role_restart` | guidance or attitude (the plant times it, every role waits for it) | active on the tick before the first sampling tick at or after the trigger and on that tick: at the sampling tick the role saves its state and the part of that tick's input it reads and kills itself; the rig starts it again, and it finishes the tick from the saved state (`crate::restart`; through the processes, lockstep only) |
 //! | `role_kill` | the `role` named | its process kills itself (SIGKILL) at the first tick it sees the event: a crash the supervisor must name (through the processes only) |
 //!
 //! The in-process driver and the processes run the same code on the same bits, so a run
@@ -231,7 +231,7 @@ pub struct At {
     pub tau: f64,
     /// True when tick k + 1 is a guidance sampling tick and k is not (a new command is due
     /// at t_{k+1} by the command in force, `node::lockstep::command_due`): where a
-    /// `role_restart` of guidance begins (see [`Action::RoleRestart`]).
+    /// `role_restart` begins (see [`Action::RoleRestart`]).
     pub before_sampling: bool,
 }
 
@@ -321,8 +321,8 @@ pub enum Action {
     RoleKill(ipc_types::Role),
     /// The guidance flies open loop (no measurement).
     GuidanceHold,
-    /// The process of a role (guidance) is killed at its first sampling tick at or after the
-    /// trigger and started again from the state it saved there. The event is active on the
+    /// The process of a role (guidance or attitude) is killed at the first sampling tick at
+    /// or after the trigger and started again from the state it saved there. The event is active on the
     /// tick before that sampling tick and on the sampling tick ([`RESTART_TICKS`]): every
     /// role's lockstep waits of those ticks allow the restart time, and the restarted
     /// process finishes the sampling tick.
@@ -687,13 +687,17 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
         }
         "role_restart" => {
             let r = s.role.as_deref().unwrap_or("(none)");
-            if r != "guidance" {
-                return Err(err(
-                    "role",
-                    format!("{r:?}"),
-                    "only \"guidance\" can restart: it answers at its sampling times and saves its state there; plant, attitude and wheels answer every tick of the lockstep chain (not built for them)".into(),
-                ));
-            }
+            let role = match r {
+                "guidance" => ipc_types::Role::Guidance,
+                "attitude" => ipc_types::Role::Attitude,
+                _ => {
+                    return Err(err(
+                        "role",
+                        format!("{r:?}"),
+                        "only \"guidance\" and \"attitude\" can restart (they save their state at the sampling tick and finish it after the restart); a restart of plant or wheels is not built (the plant is the tick source and holds the truth, the wheels the only copy of the wheel state between ticks)".into(),
+                    ));
+                }
+            };
             if let Some(d) = s.duration_s {
                 return Err(err(
                     "duration_s",
@@ -702,10 +706,7 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
                 ));
             }
             params = format!("role={r}");
-            (
-                "role_restart",
-                Action::RoleRestart(ipc_types::Role::Guidance),
-            )
+            ("role_restart", Action::RoleRestart(role))
         }
         "role_kill" => {
             let r = s.role.as_deref().unwrap_or("(none)");
@@ -1158,10 +1159,10 @@ mod tests {
             ),
             (
                 EventSpec {
-                    role: Some("attitude".into()),
+                    role: Some("wheels".into()),
                     ..spec("role_restart")
                 },
-                "[[event]] #2 (role_restart): role = \"attitude\": only \"guidance\" can restart",
+                "[[event]] #2 (role_restart): role = \"wheels\": only \"guidance\" and \"attitude\" can restart",
             ),
             (
                 two,

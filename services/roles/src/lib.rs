@@ -11,6 +11,7 @@
 //! |---|---|
 //! | [`sections`] | the role file's sections (one schema for the rig that writes it and the roles that read it) |
 //! | [`record`] | the per-tick record and the guidance-update row: their CSV formats, written once |
+//! | [`restart`] | scripted restarts (`role_restart`): the restart point, one mechanism for guidance and attitude |
 //! | [`result`] | the final errors against GEO (`result.json`) |
 //! | [`plant`], [`guidance`], [`attitude`], [`wheels`] | the roles |
 //! | [`inprocess`] | the driver that runs the four roles in one process; the run checkpoint |
@@ -22,6 +23,7 @@ pub mod guidance;
 pub mod inprocess;
 pub mod plant;
 pub mod record;
+pub mod restart;
 pub mod result;
 pub mod sections;
 pub mod wheels;

@@ -9,6 +9,13 @@
 //! 2. APP-TELEMETRY, standard block: speed, momentum, mean motor and friction torque over the
 //!    hold, limit and fault bits, and the `seq` of the last set-point the wheel applied.
 //!
+//! Before the set-point of wheel `i`, when its friction factor was changed
+//! ([`WheelModel::set_friction_scale`], the scripted `friction` fault), one SIM-FAULT
+//! friction exchange ([`crate::protocol::message`]) tells the simulated wheel the new factor
+//! (it applies it from that set-point on); an exchange without a reply is tried again at the
+//! next tick, a NACK (a flight wheel, which has no fault injector) is counted
+//! ([`SerialStats::friction_refused`]) and not repeated.
+//!
 //! Each exchange waits `reply_timeout_s` for its reply and is retried up to `retries` times
 //! (the set-point's `seq` makes the retry idempotent); replies that fail the CRC or the
 //! framing are counted and ignored, as are replies that do not match the request (wrong
@@ -60,7 +67,8 @@ use serde::{Deserialize, Serialize};
 use timing::{Clock, MetricSummary, MonotonicClock};
 
 use crate::protocol::message::{
-    Reply, Request, SetPoint, BLOCK_STANDARD, WHEEL_FAULT_OVERSPEED, WHEEL_FAULT_STALL,
+    friction_scale_units, Reply, Request, SetPoint, BLOCK_STANDARD, FRICTION_SCALE_UNITS,
+    WHEEL_FAULT_OVERSPEED, WHEEL_FAULT_STALL,
 };
 use crate::protocol::{Decoder, Frame, FrameError, MASTER_ADDRESS};
 use crate::serial::{path_cstring, termios_speed, SerialError, SerialPort};
@@ -223,6 +231,12 @@ pub struct SerialStats {
     pub offline_ticks: u64,
     /// Confirmed ticks that carried the impulse of earlier unconfirmed ticks (module doc).
     pub catch_ups: u64,
+    /// SIM-FAULT friction changes the wheels acknowledged (module doc).
+    #[serde(default)]
+    pub friction_changes: u64,
+    /// SIM-FAULT friction changes a wheel refused (NACK: no fault injector).
+    #[serde(default)]
+    pub friction_refused: u64,
     /// \[µs\] serial round trip of one successful exchange (request written → reply decoded).
     pub round_trip_us: MetricSummary,
     /// \[µs\] duration of a whole `step` (all exchanges of the three wheels).
@@ -276,6 +290,8 @@ struct Counters {
     faulted_ticks: u64,
     offline_ticks: u64,
     catch_ups: u64,
+    friction_changes: u64,
+    friction_refused: u64,
 }
 
 /// How an exchange ended.
@@ -332,6 +348,7 @@ fn matching_reply(f: &Frame, master: u8, addr: u8, req: &Request) -> Option<Repl
     }
     match (req, &r) {
         (Request::SetPoint(sp), Reply::SetPointAck { seq }) if *seq != sp.seq => None,
+        (Request::SimFriction { scale: a }, Reply::SimFrictionAck { scale: b }) if a != b => None,
         _ => Some(r),
     }
 }
@@ -358,6 +375,9 @@ pub struct SerialWheels {
     confirmed_momentum_nms: [Option<f64>; N_WHEELS],
     /// A tick was reported unconfirmed (0 torque) since then.
     unconfirmed: [bool; N_WHEELS],
+    /// Per wheel, the friction factor (SIM-FAULT units) the wheel has, and the one wanted.
+    friction: [u32; N_WHEELS],
+    friction_want: [u32; N_WHEELS],
     last_reconnect_try_ns: u64,
     c: Counters,
     round_trip: Latency,
@@ -406,6 +426,8 @@ impl SerialWheels {
             last_momentum_nms: [0.0; N_WHEELS],
             confirmed_momentum_nms: [None; N_WHEELS],
             unconfirmed: [false; N_WHEELS],
+            friction: [FRICTION_SCALE_UNITS as u32; N_WHEELS],
+            friction_want: [FRICTION_SCALE_UNITS as u32; N_WHEELS],
             last_reconnect_try_ns: 0,
             c: Counters::default(),
             round_trip: Latency::new()?,
@@ -458,6 +480,8 @@ impl SerialWheels {
             faulted_ticks: c.faulted_ticks,
             offline_ticks: c.offline_ticks,
             catch_ups: c.catch_ups,
+            friction_changes: c.friction_changes,
+            friction_refused: c.friction_refused,
             round_trip_us: self.round_trip.summary(),
             tick_us: self.tick.summary(),
         }
@@ -642,6 +666,21 @@ impl SerialWheels {
                     out.fault_bits |= FAULT_INVALID_COMMAND;
                     m = 0.0;
                 }
+                if self.friction_want[i] != self.friction[i] {
+                    let scale = self.friction_want[i];
+                    match self.exchange(i, &Request::SimFriction { scale }, full) {
+                        Outcome::Offline => break,
+                        Outcome::Reply(_) => {
+                            self.friction[i] = scale;
+                            self.c.friction_changes += 1;
+                        }
+                        Outcome::Nack => {
+                            self.friction[i] = scale;
+                            self.c.friction_refused += 1;
+                        }
+                        Outcome::NoReply { .. } => {} // again at the next tick
+                    }
+                }
                 let sp = SetPoint::torque(-m, dt_s, seq);
                 let set = self.exchange(i, &Request::SetPoint(sp), full);
                 let mut corrupt = matches!(set, Outcome::NoReply { corrupt: true });
@@ -734,6 +773,17 @@ impl WheelModel for SerialWheels {
     /// Last known wheel momenta (N m s, body axes).
     fn wheel_momentum_nms(&self) -> [f64; N_WHEELS] {
         self.last_momentum_nms
+    }
+
+    /// The factors go to the wheels (SIM-FAULT friction, to 1e-6) before their next
+    /// set-points (module doc). Non-finite or negative factors are ignored (the scenario
+    /// refuses them at load).
+    fn set_friction_scale(&mut self, scale: [f64; N_WHEELS]) {
+        for (w, k) in self.friction_want.iter_mut().zip(scale) {
+            if k.is_finite() && k >= 0.0 {
+                *w = friction_scale_units(k);
+            }
+        }
     }
 
     fn serial_stats(&self) -> Option<SerialStats> {

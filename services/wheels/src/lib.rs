@@ -156,8 +156,10 @@ pub trait WheelModel {
     /// [N m s] body axes — current wheel momenta.
     fn wheel_momentum_nms(&self) -> [f64; N_WHEELS];
     /// Per wheel, a factor `k` on the friction law from the next step on (1: as
-    /// configured); the scripted `friction` wheel fault. Only [`RealisticWheels`] has
-    /// friction; the others ignore it (a friction fault on them is refused at load).
+    /// configured); the scripted `friction` wheel fault. [`RealisticWheels`] scales its
+    /// law; [`driver::SerialWheels`] sends the factor to the wheels (SIM-FAULT, which
+    /// `wheel-sim` applies to its realistic model); the ideal model ignores it (a friction
+    /// fault on it is refused at load).
     fn set_friction_scale(&mut self, _scale: [f64; N_WHEELS]) {}
     /// Bus counters and latencies when the wheels are hardware behind a serial driver
     /// (`None` for a model stepped in process). Not for the per-tick path (it allocates).

@@ -19,6 +19,13 @@
 //! (a proportional speed loop of time constant `speed_loop_time_constant_s`, evaluated at the
 //! start of the hold); idle — `u = 0` (through the model's dead time and lag).
 //!
+//! **Fault injection over the bus** (SIM-FAULT, [`crate::protocol::message`]): a friction
+//! request to wheel `i` sets its friction factor `k` ([`WheelModel::set_friction_scale`]
+//! on wheel `i`'s model: `F_c`, `F_s` and `c_v` × `k`) from its next set-point on, and is
+//! acknowledged with the factor applied. This is how a run's scripted `friction` fault
+//! reaches the simulated hardware (the serial driver sends it when the fault starts and
+//! ends).
+//!
 //! A *stuck* wheel (seized rotor, `stuck[i]`) keeps its initial speed: the motor torque after
 //! the clip and deadband is reported with an equal and opposite friction (no torque reaches
 //! the body) and [`WHEEL_FAULT_STALL`] is set while `|u|` exceeds the breakaway friction.
@@ -28,9 +35,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::protocol::message::SetPoint;
 use crate::protocol::message::{
-    to_fixed, Mode, Reply, Request, StandardTelemetry, MOMENTUM_UNITS_PER_NMS, PROTOCOL_VERSION,
-    SPEED_UNITS_PER_RAD_S, TEMPERATURE_UNITS_PER_DEG_C, TORQUE_UNITS_PER_NM, WHEEL_FAULT_OVERSPEED,
-    WHEEL_FAULT_STALL,
+    to_fixed, Mode, Reply, Request, StandardTelemetry, FRICTION_SCALE_UNITS,
+    MOMENTUM_UNITS_PER_NMS, PROTOCOL_VERSION, SPEED_UNITS_PER_RAD_S, TEMPERATURE_UNITS_PER_DEG_C,
+    TORQUE_UNITS_PER_NM, WHEEL_FAULT_OVERSPEED, WHEEL_FAULT_STALL,
 };
 use crate::protocol::Frame;
 use crate::{
@@ -75,6 +82,8 @@ pub struct SimCounters {
     pub duplicates: u64,
     /// Requests refused with a NACK.
     pub nacks: u64,
+    /// SIM-FAULT friction requests applied.
+    pub friction_changes: u64,
 }
 
 /// Per-wheel state of the last applied step (SI).
@@ -173,6 +182,13 @@ impl WheelSim {
                 self.wheels[i].clear_faults();
                 Reply::ClearFaultAck
             }
+            Ok(Request::SimFriction { scale }) => {
+                // Wheel i is the axis-i wheel of its own model: only that factor matters.
+                let k = f64::from(scale) / FRICTION_SCALE_UNITS;
+                self.wheels[i].set_friction_scale([k; N_WHEELS]);
+                self.counters.friction_changes += 1;
+                Reply::SimFrictionAck { scale }
+            }
             Ok(Request::SetPoint(sp)) => {
                 if self.last_seq[i] == Some(sp.seq) {
                     self.counters.duplicates += 1;
@@ -257,6 +273,11 @@ impl WheelSim {
         }
     }
 
+    /// The friction factor of wheel `i` (SIM-FAULT friction; 1 without).
+    pub fn friction_scale(&self, i: usize) -> f64 {
+        self.wheels[i].friction_scale()[i]
+    }
+
     /// What the bus did so far.
     pub fn counters(&self) -> SimCounters {
         self.counters
@@ -329,6 +350,53 @@ mod tests {
             speed < ideal && speed > 0.5 * ideal,
             "speed {speed}, ideal {ideal}"
         );
+    }
+
+    #[test]
+    fn sim_fault_friction_scales_one_wheels_friction_by_k_from_its_next_set_point() {
+        // Truth: the model's friction law with Coulomb friction only (F_s = F_c, c_v = 0):
+        // a wheel turning one way has friction −sgn(Ω)·k·F_c over a step, k the SIM-FAULT
+        // factor; in the telemetry to the 1e-7 N m LSB (`to_fixed`). The other wheels keep
+        // k = 1, and k = 1 again gives the unscaled friction.
+        let fc = 5e-4;
+        let cfg = SimConfig {
+            realistic: RealisticConfig {
+                coulomb_friction_nm: fc,
+                static_friction_nm: fc,
+                viscous_friction_nm_s: 0.0,
+                initial_speed_rad_s: [100.0; 3],
+                ..RealisticConfig::default()
+            },
+            ..SimConfig::default()
+        };
+        let mut sim = WheelSim::new(cfg, [false; 3]).unwrap();
+        let friction = |sim: &WheelSim, i: usize| sim.telemetry(i).friction;
+        let mut seq = 0u16;
+        let mut step_all = |sim: &mut WheelSim| {
+            seq += 1;
+            for a in 1..=3 {
+                ask(sim, a, Request::SetPoint(SetPoint::torque(0.0, 1.0, seq)));
+            }
+        };
+        for k in [0.0, 0.5, 3.0, 10.0, 1.0] {
+            let scale = crate::protocol::message::friction_scale_units(k);
+            assert_eq!(
+                ask(&mut sim, 2, Request::SimFriction { scale }),
+                Reply::SimFrictionAck { scale }
+            );
+            assert_eq!(sim.friction_scale(1), k);
+            step_all(&mut sim);
+            assert_eq!(
+                friction(&sim, 1),
+                to_fixed(-k * fc, TORQUE_UNITS_PER_NM),
+                "k {k}"
+            );
+            for i in [0, 2] {
+                assert_eq!(friction(&sim, i), to_fixed(-fc, TORQUE_UNITS_PER_NM));
+                assert_eq!(sim.friction_scale(i), 1.0);
+            }
+        }
+        assert_eq!(sim.counters().friction_changes, 5);
     }
 
     #[test]

@@ -172,6 +172,53 @@ fn serial_wheels_equal_the_in_process_model_to_the_payload_rounding() {
 }
 
 #[test]
+fn a_friction_factor_reaches_wheel_sim_over_the_bus_and_equals_the_scaled_model() {
+    // Truth: the in-process model with the same factor ([`WheelModel::set_friction_scale`],
+    // its closed form for k = 0, 0.5, 3, 10 in `realistic/tests.rs`) fed the wire-rounded
+    // requests: the driver sends the factor as SIM-FAULT friction before the set-point of the
+    // tick it was set on, wheel-sim applies it from that set-point, so each tick equals the
+    // scaled model to the payload rounding. k = 1 afterwards puts the law back.
+    let _w = Watchdog::new("friction");
+    let sim = Sim::start(&[]);
+    let mut hw = open(&sim, patient());
+    let mut exact = reference();
+    let mut unscaled = reference(); // the same requests, k = 1 throughout
+    let per_k = 20;
+    let ks = [0.0, 0.5, 3.0, 10.0, 1.0];
+    let mut k_tick = 0;
+    for k in ks {
+        hw.set_friction_scale([1.0, k, 1.0]);
+        exact.set_friction_scale([1.0, k, 1.0]);
+        let mut apart = 0.0f64;
+        for _ in 0..per_k {
+            let m = request(k_tick, DT_S);
+            let got = hw.step(DT_S, m);
+            let want = exact.step(DT_S, wire_request(m));
+            let plain = unscaled.step(DT_S, wire_request(m));
+            assert_eq!(got.fault_bits, want.fault_bits, "tick {k_tick} fault bits");
+            for i in 0..3 {
+                assert_wheel_matches(k_tick, i, &got, &want);
+            }
+            apart = apart.max((got.friction_nm[1] - plain.friction_nm[1]).abs());
+            k_tick += 1;
+        }
+        // The factor is seen: y's friction leaves the unscaled law by far more than the
+        // rounding (but for k = 1, where only the speed history differs).
+        if k != 1.0 {
+            assert!(apart > 100.0 * HALF_TORQUE_LSB_NM, "k {k}: {apart:e} N m");
+        }
+    }
+    let st = hw.stats();
+    assert_eq!((st.friction_changes, st.friction_refused), (5, 0), "{st:?}");
+    assert_eq!(st.faulted_ticks, 0);
+    // One SIM-FAULT per change (y only) plus the set-point and the telemetry of each wheel.
+    assert_eq!(st.replies, 6 * k_tick + 5);
+    let s = sim.stop();
+    assert_eq!(s["bus"]["friction_changes"], 5, "{s}");
+    assert_eq!(s["bus"]["set_points"], 3 * k_tick);
+}
+
+#[test]
 fn corrupted_and_dropped_replies_are_counted_and_the_run_continues() {
     let _w = Watchdog::new("corruption");
     let sim = Sim::start(&[

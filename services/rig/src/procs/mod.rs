@@ -312,12 +312,14 @@ fn check_args(sc: &Scenario, args: &LockstepArgs) -> anyhow::Result<()> {
     if sc.run.checkpoint_at_tau > 0.0 {
         warn!("rig: note: [run] checkpoint_at_tau is written by --inprocess runs only");
     }
-    let restarts = roles::events::Timeline::new(&sc.event).is_ok_and(|t| t.restarts_a_role());
-    if restarts && args.external.contains(&ipc_types::Role::Guidance) {
-        return Err(UsageError(
-            "--external guidance: a role_restart event needs the rig to start guidance (it cannot restart a process it did not start)".into(),
-        )
-        .into());
+    if let Ok(t) = roles::events::Timeline::new(&sc.event) {
+        if let Some(r) = args.external.iter().find(|r| t.restart_events(**r) != 0) {
+            let r = r.slug();
+            return Err(UsageError(format!(
+                "--external {r}: a role_restart event needs the rig to start {r} (it cannot restart a process it did not start)"
+            ))
+            .into());
+        }
     }
     Ok(())
 }

@@ -295,8 +295,8 @@ impl Rig {
         }
     }
 
-    /// A child killed by SIGKILL after the Start that left a guidance restart point one
-    /// generation newer than the restarts done ([`roles::guidance::RestartPoint`]): a
+    /// A child killed by SIGKILL after the Start that left a restart point of its role one
+    /// generation newer than the restarts done ([`roles::restart::read_head`]): a
     /// scripted `role_restart`. Starts it again (with `grace` to heartbeat again) and
     /// returns true; any other exit returns false (a fault for the caller).
     fn scripted_restart(
@@ -308,10 +308,10 @@ impl Rig {
         use std::os::unix::process::ExitStatusExt;
         let m = &self.members[i];
         let killed = m.status.is_some_and(|s| s.signal() == Some(libc::SIGKILL));
-        if started.is_none() || m.role != Role::Guidance || !killed {
+        if started.is_none() || !killed {
             return Ok(false);
         }
-        let p = match roles::guidance::RestartPoint::read(&self.dir) {
+        let p = match roles::restart::read_head(&self.dir, m.role) {
             Ok(Some(p)) if p.generation == m.restarts + 1 => p,
             Ok(_) => return Ok(false),
             Err(e) => {
@@ -320,7 +320,8 @@ impl Rig {
             }
         };
         tracing::info!(
-            "rig: guidance killed at tick {} by its scripted role_restart (restart {}): starting it again",
+            "rig: {} killed at tick {} by its scripted role_restart (restart {}): starting it again",
+            m.role.slug(),
             p.tick,
             p.generation
         );

@@ -6,6 +6,8 @@ fn main() -> std::process::ExitCode {
     node::runtime::main(
         "PD-RM attitude-controller process of the HIL rig",
         |q: &mut ipc_types::TorqueCommand| q.torque_b_nm[0] = f64::NAN,
-        |_: &node::runtime::NoArgs, _, file, _| roles::attitude::AttitudeRole::from_role_file(file),
+        |_: &node::runtime::NoArgs, _, file, run| {
+            roles::attitude::AttitudeRole::from_role_file(file, run)
+        },
     )
 }

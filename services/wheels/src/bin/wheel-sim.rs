@@ -33,6 +33,10 @@
 //!   removed first; the driver sees a hang-up: `POLLHUP`, `read` → `EIO`), and MS ms later a
 //!   new pty is opened (a new `/dev/pts/M`, the link re-pointed, a new `PTY` line). The
 //!   wheels keep their state. The set-point that triggered the unplug is lost.
+//!
+//! Faults the driver asks for during a run, over the bus: SIM-FAULT friction (command 0x1E,
+//! [`wheels::protocol::message`]) sets a wheel's friction factor from its next set-point
+//! on (the scripted `friction` wheel fault; counted as `friction_changes` in `STATS`).
 
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;

@@ -7,6 +7,14 @@
 //! | 0x07 | APP-TELEMETRY | `block: u8` ([`BLOCK_STANDARD`]) | `block: u8`, then the block (standard: 24 bytes, below) |
 //! | 0x08 | APP-COMMAND | `mode: u8, value: i32, hold_us: u32, seq: u16` (11 bytes) | `seq: u16` (the set-point taken) |
 //! | 0x09 | CLEAR-FAULT | — | — |
+//! | 0x1E | SIM-FAULT (test equipment: the simulator's fault injection) | `kind: u8, value: u32` (5 bytes) | the same 5 bytes (what the simulator applied) |
+//!
+//! SIM-FAULT is not a wheel command: it is how the rig reaches the fault injector of the
+//! simulated wheels (`wheel-sim`) during a run, over the same bus and in the same tick
+//! order as the set-points. Kinds: [`SIM_FAULT_FRICTION`] (1): the wheel's friction law
+//! × `value` / [`FRICTION_SCALE_UNITS`] from its next set-point on (`value` in 1e-6,
+//! 0 … 100 000 000, i.e. a factor k in [0, 100]; 1 000 000 puts the law back). A flight
+//! wheel does not know the code and NACKs it (unknown command).
 //!
 //! A NACK (ACK bit clear) carries one [`NackReason`] byte.
 //!
@@ -68,6 +76,14 @@ pub const TORQUE_UNITS_PER_NM: f64 = 1e7;
 pub const TEMPERATURE_UNITS_PER_DEG_C: f64 = 100.0;
 /// Fixed-point units per second of hold time (LSB 1 µs).
 pub const HOLD_UNITS_PER_S: f64 = 1e6;
+/// Fixed-point units per unit of friction factor in SIM-FAULT friction (LSB 1e-6).
+pub const FRICTION_SCALE_UNITS: f64 = 1e6;
+/// Largest SIM-FAULT friction value (a factor of 100).
+pub const FRICTION_SCALE_MAX: u32 = 100_000_000;
+/// SIM-FAULT kind: the wheel's friction law × value / [`FRICTION_SCALE_UNITS`].
+pub const SIM_FAULT_FRICTION: u8 = 1;
+/// Length of a SIM-FAULT request's (and its ACK's) data.
+pub const SIM_FAULT_LEN: usize = 5;
 
 /// Wheel fault bit: over-speed, latched until CLEAR-FAULT (motor disabled meanwhile).
 pub const WHEEL_FAULT_OVERSPEED: u16 = 1 << 0;
@@ -113,6 +129,8 @@ pub enum Command {
     AppCommand = 0x08,
     /// Clear latched faults.
     ClearFault = 0x09,
+    /// The simulator's fault injection (test equipment; module doc).
+    SimFault = 0x1E,
 }
 
 impl Command {
@@ -128,6 +146,7 @@ impl Command {
             0x07 => Some(Command::AppTelemetry),
             0x08 => Some(Command::AppCommand),
             0x09 => Some(Command::ClearFault),
+            0x1E => Some(Command::SimFault),
             _ => None,
         }
     }
@@ -232,6 +251,14 @@ pub enum MessageError {
     UnknownBlock {
         /// The block id.
         block: u8,
+    },
+    /// A SIM-FAULT of an unknown kind, or its value out of range.
+    #[error("SIM-FAULT kind {kind} value {value}: unknown kind or value out of range")]
+    BadSimFault {
+        /// The kind byte.
+        kind: u8,
+        /// The value.
+        value: u32,
     },
     /// A set-point with hold time 0.
     #[error("set-point with hold time 0")]
@@ -435,6 +462,11 @@ pub enum Request {
     SetPoint(SetPoint),
     /// CLEAR-FAULT.
     ClearFault,
+    /// SIM-FAULT friction: the wheel's friction law × `scale` / [`FRICTION_SCALE_UNITS`].
+    SimFriction {
+        /// The factor in 1e-6 (≤ [`FRICTION_SCALE_MAX`]).
+        scale: u32,
+    },
 }
 
 /// A reply (wheel → master, poll bit clear).
@@ -454,6 +486,11 @@ pub enum Reply {
     },
     /// ACK to CLEAR-FAULT.
     ClearFaultAck,
+    /// ACK to SIM-FAULT friction: the factor applied (1e-6).
+    SimFrictionAck {
+        /// The factor in 1e-6.
+        scale: u32,
+    },
     /// NACK to any command.
     Nack {
         /// Command code refused.
@@ -475,6 +512,30 @@ fn expect_len(code: u8, d: &[u8], expected: usize) -> Result<(), MessageError> {
     }
 }
 
+/// The SIM-FAULT friction data (request and ACK) in `d`: kind, then the value big-endian.
+fn sim_friction_bytes(scale: u32, d: &mut [u8]) -> &[u8] {
+    d[0] = SIM_FAULT_FRICTION;
+    d[1..SIM_FAULT_LEN].copy_from_slice(&scale.to_be_bytes());
+    &d[..SIM_FAULT_LEN]
+}
+
+/// The value of SIM-FAULT friction data (request or ACK of command `code`).
+fn read_sim_friction(code: u8, d: &[u8]) -> Result<u32, MessageError> {
+    expect_len(code, d, SIM_FAULT_LEN)?;
+    let value = u32::from_be_bytes([d[1], d[2], d[3], d[4]]);
+    if d[0] != SIM_FAULT_FRICTION || value > FRICTION_SCALE_MAX {
+        return Err(MessageError::BadSimFault { kind: d[0], value });
+    }
+    Ok(value)
+}
+
+/// A friction factor `k` (in [0, 100]) as SIM-FAULT friction units: nearest 1e-6.
+pub fn friction_scale_units(k: f64) -> u32 {
+    (k * FRICTION_SCALE_UNITS)
+        .round()
+        .clamp(0.0, f64::from(FRICTION_SCALE_MAX)) as u32
+}
+
 fn frame_of(dest: u8, src: u8, ctrl: u8, data: &[u8]) -> Frame {
     debug_assert!(data.len() <= MAX_DATA);
     let mut d = [0u8; MAX_DATA];
@@ -490,6 +551,7 @@ impl Request {
             Request::Telemetry { .. } => Command::AppTelemetry,
             Request::SetPoint(_) => Command::AppCommand,
             Request::ClearFault => Command::ClearFault,
+            Request::SimFriction { .. } => Command::SimFault,
         }
     }
 
@@ -507,6 +569,7 @@ impl Request {
                 sp.write(&mut d);
                 &d[..]
             }
+            Request::SimFriction { scale } => sim_friction_bytes(*scale, &mut d),
         };
         frame_of(dest, src, ctrl, data)
     }
@@ -535,6 +598,9 @@ impl Request {
                 expect_len(code, d, SET_POINT_LEN)?;
                 SetPoint::read(d).map(Request::SetPoint)
             }
+            Some(Command::SimFault) => {
+                read_sim_friction(code, d).map(|scale| Request::SimFriction { scale })
+            }
             None => Err(MessageError::UnknownCommand { code }),
         }
     }
@@ -548,6 +614,7 @@ impl Reply {
             Reply::Telemetry(_) => Command::AppTelemetry.code(),
             Reply::SetPointAck { .. } => Command::AppCommand.code(),
             Reply::ClearFaultAck => Command::ClearFault.code(),
+            Reply::SimFrictionAck { .. } => Command::SimFault.code(),
             Reply::Nack { code, .. } => *code,
         }
     }
@@ -572,6 +639,7 @@ impl Reply {
                 &d[..2]
             }
             Reply::ClearFaultAck => &[],
+            Reply::SimFrictionAck { scale } => sim_friction_bytes(*scale, &mut d),
             Reply::Nack { reason, .. } => {
                 d[0] = *reason as u8;
                 &d[..1]
@@ -603,6 +671,9 @@ impl Reply {
                 Ok(Reply::Ping { version: d[0] })
             }
             Some(Command::ClearFault) => expect_len(code, d, 0).map(|_| Reply::ClearFaultAck),
+            Some(Command::SimFault) => {
+                read_sim_friction(code, d).map(|scale| Reply::SimFrictionAck { scale })
+            }
             Some(Command::AppCommand) => {
                 expect_len(code, d, 2)?;
                 Ok(Reply::SetPointAck {
@@ -688,6 +759,36 @@ mod tests {
             Reply::from_frame(&Request::Ping.to_frame(1, 0x11)),
             Err(MessageError::NotAReply)
         );
+    }
+
+    #[test]
+    fn sim_friction_is_kind_then_the_factor_in_millionths_big_endian() {
+        // Worked by hand: k = 3 → 3 000 000 = 0x002DC6C0; k = 0.5 → 500 000 = 0x0007A120.
+        let f = Request::SimFriction {
+            scale: friction_scale_units(3.0),
+        }
+        .to_frame(2, 0x11);
+        assert_eq!(f.ctrl, ctrl_byte(true, false, 0x1E));
+        assert_eq!(f.data(), &[1, 0x00, 0x2D, 0xC6, 0xC0]);
+        assert_eq!(
+            Request::from_frame(&f),
+            Ok(Request::SimFriction { scale: 3_000_000 })
+        );
+        assert_eq!(friction_scale_units(0.5), 0x0007_A120);
+        let a = Reply::SimFrictionAck { scale: 500_000 }.to_frame(0x11, 2);
+        assert_eq!(a.data(), &[1, 0x00, 0x07, 0xA1, 0x20]);
+        assert_eq!(
+            Reply::from_frame(&a),
+            Ok(Reply::SimFrictionAck { scale: 500_000 })
+        );
+        // Another kind, or a factor above 100, is refused.
+        for d in [[2u8, 0, 0, 0, 1], [1, 0x05, 0xF5, 0xE1, 0x01]] {
+            let f = Frame::new(2, 0x11, ctrl_byte(true, false, 0x1E), &d).unwrap();
+            assert!(matches!(
+                Request::from_frame(&f),
+                Err(MessageError::BadSimFault { .. })
+            ));
+        }
     }
 
     #[test]
