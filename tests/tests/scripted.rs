@@ -292,25 +292,34 @@ fn restart_events(role: &str, at_s: f64, extra: &str) -> String {
 
 #[test]
 fn a_guidance_restart_rejoins_the_lockstep_run_bit_identical_but_the_event_bits() {
-    restart_rejoins_the_run_bit_identical("guidance");
+    restart_rejoins_the_run_bit_identical("guidance", "");
 }
 
 #[test]
 fn an_attitude_restart_rejoins_the_lockstep_run_bit_identical_but_the_event_bits() {
-    restart_rejoins_the_run_bit_identical("attitude");
+    // With the rate feedforward, PD-RM's torque depends on its state (the previous
+    // commanded attitude): a restart that lost it would change the torque of the tick it
+    // finishes and the flight after it (`roles::attitude` tests show that it does).
+    restart_rejoins_the_run_bit_identical("attitude", "[attitude]\nrate_feedforward = true\n");
 }
 
 /// Truth: the same scenario without the event, in process. After a restart of `role` the
 /// run is the same flight: guidance.csv and result.json byte for byte (but the wall time),
 /// records.csv too except its `events` column, which shows the restart's bit on the
 /// restart's ticks. Those are derived from the undisturbed run's guidance.csv: the first
-/// sampling tick at or after the trigger, and the tick before it.
-fn restart_rejoins_the_run_bit_identical(role: &str) {
+/// sampling tick at or after the trigger, and the tick before it. `config`: TOML for both
+/// runs.
+fn restart_rejoins_the_run_bit_identical(role: &str, config: &str) {
     prepare_tables();
     let sb = Sandbox::new(&format!("scripted-restart-{role}"));
     let at_s = 10_000.0;
-    let base = scenario_with(&sb, "base", 0.3, "");
-    let rs = scenario_with(&sb, "restart", 0.3, &restart_events(role, at_s, ""));
+    let base = scenario_with(&sb, "base", 0.3, config);
+    let rs = scenario_with(
+        &sb,
+        "restart",
+        0.3,
+        &format!("{config}{}", restart_events(role, at_s, "")),
+    );
     let (ip, ls) = (sb.path("ip"), sb.path("ls"));
     let out = rig()
         .args([

@@ -322,3 +322,100 @@ fn killing_wheel_sim_mid_run_is_a_fault_naming_the_wheels_and_the_bus() {
     let st = wait_exit(&mut child, "rig run after wheel-sim was killed");
     assert_bus_fault(&sb, "killed", st, 10);
 }
+
+/// A scripted `friction` fault on wheel y (×10 from t = 1 s for 1 s) with the serial
+/// backend (issue 15): the driver sends the factor to wheel-sim over the bus (SIM-FAULT
+/// friction) on the tick the fault starts and k = 1 on the tick it ends, wheel-sim applies
+/// it to its wheel, no wheel fault is flagged.
+///
+/// Truth: wheel-sim's own `STATS` (the friction changes it applied) against the driver's
+/// counters; for the effect, the in-process realistic emulator with the same event (its
+/// friction law × k has a closed form, `services/wheels/src/realistic/tests.rs`): what the
+/// fault changes — the run with the event minus the run without, wheel y's momentum and
+/// the body torque — agrees between the two backends to the payload rounding. Bounds: two
+/// telemetry momenta each rounded to half of 1e-6 N m s, plus the requests' wire rounding
+/// (1e-7 N m) over the 30 ticks of 0.1 s; two body torques each within 1e-7 N m
+/// (`services/wheels/tests/serial_sim.rs`). Measured: 9.0e-7 N m s and 7.0e-8 N m.
+#[test]
+fn a_friction_fault_reaches_wheel_sim_over_the_bus_as_the_emulator_applies_it() {
+    let sb = Sandbox::new("serial-friction");
+    let _bus = one_at_a_time();
+    let event = "\n[[event]]\nat_s = 1.0\nduration_s = 1.0\naction = \"wheel_fault\"\naxis = \"y\"\nfault = \"friction\"\nfactor = 10.0\n";
+    let every_tick = |p: PathBuf, extra: &str| {
+        let text = read(&p).replace("record_every_s = 1.0", "record_every_s = 0.1");
+        std::fs::write(&p, format!("{text}{extra}")).expect("scenario");
+        p
+    };
+    let fric = every_tick(scenario(&sb, "fric", "seed = 1", false), event);
+    let base = every_tick(scenario(&sb, "base", "seed = 1", false), "");
+    let v = run_file(&sb, "fric", &fric);
+    assert_eq!(v["wheel_backend"], "serial", "{v}");
+    assert_eq!(u(&v, &["serial", "friction_changes"]), 2, "{v}");
+    assert_eq!(u(&v, &["serial", "friction_refused"]), 0, "{v}");
+    assert_eq!(u(&v, &["wheel_sim", "bus", "friction_changes"]), 2, "{v}");
+    assert_eq!(u(&v, &["serial", "faulted_ticks"]), 0, "{v}");
+    assert_eq!(v["verdict"], "ok", "{v}");
+    run_file(&sb, "base", &base);
+    // The emulator: the same files in process.
+    for (name, file) in [("fric-emul", &fric), ("base-emul", &base)] {
+        let out = rig()
+            .args(["run", path_str(file), "--inprocess", "--out"])
+            .arg(sb.path(name))
+            .output()
+            .expect("rig run");
+        assert!(
+            out.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let column = |name: &str, col: &str| -> Vec<(f64, f64)> {
+        let text = read(&sb.path(name).join("records.csv"));
+        let mut lines = text.lines();
+        let h: Vec<&str> = lines.next().expect("header").split(',').collect();
+        let i = h.iter().position(|c| *c == col).expect(col);
+        lines
+            .map(|l| {
+                let v: Vec<f64> = l
+                    .split(',')
+                    .map(|x| x.parse().unwrap_or(f64::NAN))
+                    .collect();
+                (v[0], v[i])
+            })
+            .collect()
+    };
+    let momentum_tol = 1e-6 + TICKS as f64 * 1e-7 * 0.1;
+    for (col, tol) in [("hy_nms", momentum_tol), ("my_nm", 2e-7)] {
+        let (fs, bs) = (column("fric", col), column("base", col));
+        let (fe, be) = (column("fric-emul", col), column("base-emul", col));
+        assert_eq!(fs.len() as u64, TICKS, "{col}: a row per tick");
+        let mut largest = 0.0f64;
+        for i in 0..fs.len() {
+            let t = fs[i].0;
+            let (ds, de) = (fs[i].1 - bs[i].1, fe[i].1 - be[i].1);
+            if t < 1.0 {
+                assert_eq!(ds, 0.0, "{col} at t = {t}: changed before the fault");
+            }
+            assert!(
+                (ds - de).abs() <= tol,
+                "{col} at t = {t}: serial change {ds:e}, emulator change {de:e}, tol {tol:e}"
+            );
+            largest = largest.max(de.abs());
+        }
+        // The fault is seen: far above the rounding.
+        assert!(largest > 100.0 * tol, "{col}: largest change {largest:e}");
+    }
+    // While active the extra friction of wheel y is on the body (torque change ≈ −9 F);
+    // once the fault ends (t ≥ 2 s) k = 1 again: the torque change falls back to the
+    // rounding level plus the effect of the slower wheel.
+    let (fs, bs) = (column("fric", "my_nm"), column("base", "my_nm"));
+    let active = (fs[15].1 - bs[15].1).abs();
+    for i in 20..fs.len() {
+        let after = (fs[i].1 - bs[i].1).abs();
+        assert!(
+            after < 1e-3 * active,
+            "t = {}: {after:e} vs {active:e}",
+            fs[i].0
+        );
+    }
+}

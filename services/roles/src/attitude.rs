@@ -177,3 +177,125 @@ impl Role for AttitudeRole {
         Ok(Some(t))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::restart::{RestartHead, RestartPoint};
+    use ipc_types::{CommandWindow, Header};
+
+    /// State of tick `k`: a body turning about z at 1 mrad/s with small rates, the
+    /// spacecraft moving in longitude (so the commanded attitude moves too).
+    fn state(k: u64) -> PlantState {
+        let t = k as f64;
+        let (c, s) = ((1e-3 * t).cos(), (1e-3 * t).sin());
+        let mut p = PlantState {
+            dcm_body_eci: [c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0],
+            omega_b_rad_s: [1e-4, -2e-4, 1e-3],
+            nav_polar: [7.0e6, 1.1e-3 * t, 1e-4, 0.0, 7.5e3, 0.0],
+            ..PlantState::default()
+        };
+        p.header = Header::new(k, t, 0, k);
+        p
+    }
+
+    /// One command from tick 0 over 100 s, steering angles varying in time.
+    fn command() -> GuidanceCommand {
+        let w = CommandWindow {
+            interval_j: 0,
+            t_start_s: 0.0,
+            t_end_s: 100.0,
+            tau_start: 0.0,
+            tau_end: 0.1,
+            tf_s: 1.0e6,
+            n_samples: 64,
+            final_interval: false,
+            cutoff_t_s: 0.0,
+        };
+        GuidanceCommand::sampled(Header::new(0, 0.0, 0, 0), &w, |t| {
+            (0.2 + 3e-3 * t, -0.1 + 1e-3 * t)
+        })
+        .expect("valid")
+    }
+
+    /// The torques of `role` over ticks `from..to` with the command `cmd`.
+    fn torques(
+        role: &mut AttitudeRole,
+        cmd: &GuidanceCommand,
+        from: u64,
+        to: u64,
+    ) -> Vec<[u64; 3]> {
+        (from..to)
+            .map(|k| {
+                let s = state(k);
+                let t = Tick::new(k, s.header.t_s, 1.0, 1000, Some(cmd));
+                let mut out = TorqueCommand::default();
+                assert!(role.step(&t, &s, Some(cmd), &mut out).unwrap());
+                out.torque_b_nm.map(f64::to_bits)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_resumed_attitude_gives_the_uninterrupted_torques_and_needs_the_saved_controller() {
+        // Truth: the uninterrupted role over the same states and command. Resumed at tick j
+        // from what a restart saves there (the controller before step j, the part of
+        // state(j) the step reads, the command in force), the role makes torque(j) and every
+        // later torque bit for bit. With the rate feedforward the controller's state (the
+        // previous commanded attitude) matters: a resume without it gives other torques.
+        let cfg = AttitudeConfig {
+            rate_feedforward: true,
+            ..AttitudeConfig::default()
+        };
+        let tl = crate::events::Timeline::new(&[]).unwrap();
+        let cmd = command();
+        let (j, end) = (40, 60);
+        let mut straight = AttitudeRole::new(cfg, tl.clone(), None).unwrap();
+        let want = torques(&mut straight, &cmd, 0, end);
+        let mut first = AttitudeRole::new(cfg, tl.clone(), None).unwrap();
+        torques(&mut first, &cmd, 0, j);
+        let s = state(j);
+        let point = |controller| RestartPoint {
+            head: RestartHead {
+                generation: 1,
+                done: 0,
+                tick: j,
+                t_s: s.header.t_s,
+            },
+            state: AttitudeResume {
+                dcm_body_eci: s.dcm_body_eci,
+                omega_b_rad_s: s.omega_b_rad_s,
+                nav_polar: s.nav_polar,
+                events: s.events,
+                controller,
+                cmd: CommandSnapshot::of(&cmd),
+            },
+        };
+        let resume = |p: RestartPoint<AttitudeResume>| {
+            let mut r = AttitudeRole::new(cfg, tl.clone(), Some(&p.state.controller)).unwrap();
+            r.restart = Restarter::resuming_from(ipc_types::Role::Attitude, p);
+            let mut slot = CommandSlot::new(None);
+            let mut out = TorqueCommand::default();
+            let t = r
+                .resume(1.0, 1000, &mut slot, &mut out)
+                .unwrap()
+                .expect("resumed");
+            assert_eq!(t.tick, j);
+            let c = slot.get().expect("the saved command in force");
+            assert_eq!(
+                c.alpha_rad.map(f64::to_bits),
+                cmd.alpha_rad.map(f64::to_bits)
+            );
+            let mut got = vec![out.torque_b_nm.map(f64::to_bits)];
+            got.extend(torques(&mut r, c, j + 1, end));
+            got
+        };
+        assert_eq!(resume(point(first.save())), want[j as usize..], "resumed");
+        let fresh = AttitudeRole::new(cfg, tl.clone(), None).unwrap().save();
+        assert_ne!(
+            resume(point(fresh)),
+            want[j as usize..],
+            "without the controller state"
+        );
+    }
+}

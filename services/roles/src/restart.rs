@@ -150,6 +150,15 @@ impl<S: Serialize + DeserializeOwned> Restarter<S> {
         Ok(r)
     }
 
+    /// A restarter that resumes from `point`, as [`Self::from_run_dir`] finds one (tests).
+    #[cfg(test)]
+    pub(crate) fn resuming_from(role: ipc_types::Role, point: RestartPoint<S>) -> Self {
+        let mut r = Self::in_process(role);
+        (r.generation, r.done) = (point.head.generation, point.head.done);
+        r.resume = Some(point);
+        r
+    }
+
     /// The saved state this process resumes from, until [`Self::take_resume`] takes it.
     pub fn resuming(&self) -> Option<&RestartPoint<S>> {
         self.resume.as_ref()
