@@ -454,7 +454,10 @@ fn crash_after_restart_is_a_fault(role: &str) {
     let f = json(&dir.join("fault.json"));
     assert_eq!(f["role"], role, "{f}");
     assert_eq!(f["kind"], "died", "{f}");
-    assert!(f["tick"].as_u64().unwrap() >= 20_000, "{f}");
+    // The kill is at tick 20 000 at the earliest (Δt = 1 s; attitude: that tick, guidance:
+    // its next sampling tick), long after the restart (tick 14 400); the fault names the
+    // newest tick the heartbeats had completed, one before at least.
+    assert!(f["tick"].as_u64().unwrap() >= 19_999, "{f}");
     assert!(
         read(&dir.join("records.csv")).lines().count() > 300,
         "records kept"
