@@ -217,7 +217,9 @@ fn spawn_role(program: &Path, argv: &[String]) -> anyhow::Result<Child> {
         .with_context(|| format!("starting {}", program.display()))
 }
 
-/// Writes `processes.json` (prefix, run id, each started role's pid) into the run folder.
+/// Writes `processes.json` (prefix, run id, each started role's pid) into the run folder,
+/// through a temporary file renamed over it: `rig top`, the tests and a user's script look
+/// for the file while the run starts, and must never find it half written.
 pub(super) fn write_processes_json(
     dir: &Path,
     prefix: &str,
@@ -228,12 +230,13 @@ pub(super) fn write_processes_json(
         .iter()
         .map(|m| (m.role.slug(), m.child.as_ref().map(Child::id)))
         .collect();
-    fs::write(
-        dir.join("processes.json"),
-        serde_json::to_string_pretty(&serde_json::json!({
-            "prefix": prefix, "run_id": run_id, "pids": pids,
-        }))?,
-    )?;
+    let text = serde_json::to_string_pretty(&serde_json::json!({
+        "prefix": prefix, "run_id": run_id, "pids": pids,
+    }))?;
+    let tmp = dir.join("processes.json.tmp");
+    fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
+    fs::rename(&tmp, dir.join("processes.json"))
+        .with_context(|| format!("renaming {} to processes.json", tmp.display()))?;
     Ok(())
 }
 
