@@ -346,6 +346,11 @@ pub struct Event {
     pub params: String,
 }
 
+/// The role of `allowed` whose name ([`ipc_types::Role::slug`]) is `name`.
+fn role_named(name: &str, allowed: &[ipc_types::Role]) -> Option<ipc_types::Role> {
+    allowed.iter().copied().find(|r| r.slug() == name)
+}
+
 /// A scenario's events, checked.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Timeline {
@@ -654,16 +659,13 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
         }
         "link_delay" => {
             let r = s.role.as_deref().unwrap_or("(none)");
-            let role = match r {
-                "attitude" => ipc_types::Role::Attitude,
-                "wheels" => ipc_types::Role::Wheels,
-                _ => {
-                    return Err(err(
-                        "role",
-                        format!("{r:?}"),
-                        "\"attitude\" or \"wheels\" (the roles that answer every tick)".into(),
-                    ))
-                }
+            let Some(role) = role_named(r, &[ipc_types::Role::Attitude, ipc_types::Role::Wheels])
+            else {
+                return Err(err(
+                    "role",
+                    format!("{r:?}"),
+                    "\"attitude\" or \"wheels\" (the roles that answer every tick)".into(),
+                ));
             };
             let d = s.delay_us.ok_or_else(|| {
                 err(
@@ -687,16 +689,13 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
         }
         "role_restart" => {
             let r = s.role.as_deref().unwrap_or("(none)");
-            let role = match r {
-                "guidance" => ipc_types::Role::Guidance,
-                "attitude" => ipc_types::Role::Attitude,
-                _ => {
-                    return Err(err(
-                        "role",
-                        format!("{r:?}"),
+            let Some(role) = role_named(r, &[ipc_types::Role::Guidance, ipc_types::Role::Attitude])
+            else {
+                return Err(err(
+                    "role",
+                    format!("{r:?}"),
                         "only \"guidance\" and \"attitude\" can restart (they save their state at the sampling tick and finish it after the restart); a restart of plant or wheels is not built (the plant is the tick source and holds the truth, the wheels the only copy of the wheel state between ticks)".into(),
-                    ));
-                }
+                ));
             };
             if let Some(d) = s.duration_s {
                 return Err(err(
@@ -710,15 +709,15 @@ fn compile(index: usize, s: &EventSpec) -> Result<Event, EventError> {
         }
         "role_kill" => {
             let r = s.role.as_deref().unwrap_or("(none)");
-            let role = [
-                ("plant", ipc_types::Role::Plant),
-                ("guidance", ipc_types::Role::Guidance),
-                ("attitude", ipc_types::Role::Attitude),
-                ("wheels", ipc_types::Role::Wheels),
-            ]
-            .iter()
-            .find(|(n, _)| *n == r)
-            .map(|(_, x)| *x)
+            let role = role_named(
+                r,
+                &[
+                    ipc_types::Role::Plant,
+                    ipc_types::Role::Guidance,
+                    ipc_types::Role::Attitude,
+                    ipc_types::Role::Wheels,
+                ],
+            )
             .ok_or_else(|| {
                 err(
                     "role",
