@@ -155,6 +155,52 @@ fn wheel_sim_of(rig_pid: u32) -> Option<u32> {
     None
 }
 
+/// The scenario file `p` recording every tick (0.1 s), with `extra` (e.g. an `[[event]]`)
+/// appended.
+fn every_tick(p: PathBuf, extra: &str) -> PathBuf {
+    let text = read(&p).replace("record_every_s = 1.0", "record_every_s = 0.1");
+    std::fs::write(&p, format!("{text}{extra}")).expect("scenario");
+    p
+}
+
+/// `(t_s, col)` of every row of the run `name`'s records.csv.
+fn column(sb: &Sandbox, name: &str, col: &str) -> Vec<(f64, f64)> {
+    let text = read(&sb.path(name).join("records.csv"));
+    let mut lines = text.lines();
+    let h: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let i = h.iter().position(|c| *c == col).expect(col);
+    lines
+        .map(|l| {
+            let v: Vec<f64> = l
+                .split(',')
+                .map(|x| x.parse().unwrap_or(f64::NAN))
+                .collect();
+            (v[0], v[i])
+        })
+        .collect()
+}
+
+/// `rig run FILE --inprocess --out <sandbox>/<name>` (the emulator), which must succeed.
+fn run_emulator(sb: &Sandbox, name: &str, file: &Path) {
+    let out = rig()
+        .args(["run", path_str(file), "--inprocess", "--out"])
+        .arg(sb.path(name))
+        .output()
+        .expect("rig run");
+    assert!(
+        out.status.success(),
+        "{name}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A scripted wheel fault of wheel y from t = 1 s for 1 s (ticks 10 … 19).
+fn wheel_y_event(fault: &str) -> String {
+    format!(
+        "\n[[event]]\nat_s = 1.0\nduration_s = 1.0\naction = \"wheel_fault\"\naxis = \"y\"\n{fault}\n"
+    )
+}
+
 fn u(v: &serde_json::Value, path: &[&str]) -> u64 {
     let mut x = v;
     for k in path {
@@ -340,50 +386,21 @@ fn killing_wheel_sim_mid_run_is_a_fault_naming_the_wheels_and_the_bus() {
 fn a_friction_fault_reaches_wheel_sim_over_the_bus_as_the_emulator_applies_it() {
     let sb = Sandbox::new("serial-friction");
     let _bus = one_at_a_time();
-    let event = "\n[[event]]\nat_s = 1.0\nduration_s = 1.0\naction = \"wheel_fault\"\naxis = \"y\"\nfault = \"friction\"\nfactor = 10.0\n";
-    let every_tick = |p: PathBuf, extra: &str| {
-        let text = read(&p).replace("record_every_s = 1.0", "record_every_s = 0.1");
-        std::fs::write(&p, format!("{text}{extra}")).expect("scenario");
-        p
-    };
-    let fric = every_tick(scenario(&sb, "fric", "seed = 1", false), event);
+    let event = wheel_y_event("fault = \"friction\"\nfactor = 10.0");
+    let fric = every_tick(scenario(&sb, "fric", "seed = 1", false), &event);
     let base = every_tick(scenario(&sb, "base", "seed = 1", false), "");
     let v = run_file(&sb, "fric", &fric);
     assert_eq!(v["wheel_backend"], "serial", "{v}");
-    assert_eq!(u(&v, &["serial", "friction_changes"]), 2, "{v}");
-    assert_eq!(u(&v, &["serial", "friction_refused"]), 0, "{v}");
-    assert_eq!(u(&v, &["wheel_sim", "bus", "friction_changes"]), 2, "{v}");
+    assert_eq!(u(&v, &["serial", "sim_faults"]), 2, "{v}");
+    assert_eq!(u(&v, &["serial", "sim_faults_refused"]), 0, "{v}");
+    assert_eq!(u(&v, &["wheel_sim", "bus", "sim_faults"]), 2, "{v}");
     assert_eq!(u(&v, &["serial", "faulted_ticks"]), 0, "{v}");
     assert_eq!(v["verdict"], "ok", "{v}");
     run_file(&sb, "base", &base);
     // The emulator: the same files in process.
-    for (name, file) in [("fric-emul", &fric), ("base-emul", &base)] {
-        let out = rig()
-            .args(["run", path_str(file), "--inprocess", "--out"])
-            .arg(sb.path(name))
-            .output()
-            .expect("rig run");
-        assert!(
-            out.status.success(),
-            "{name}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    let column = |name: &str, col: &str| -> Vec<(f64, f64)> {
-        let text = read(&sb.path(name).join("records.csv"));
-        let mut lines = text.lines();
-        let h: Vec<&str> = lines.next().expect("header").split(',').collect();
-        let i = h.iter().position(|c| *c == col).expect(col);
-        lines
-            .map(|l| {
-                let v: Vec<f64> = l
-                    .split(',')
-                    .map(|x| x.parse().unwrap_or(f64::NAN))
-                    .collect();
-                (v[0], v[i])
-            })
-            .collect()
-    };
+    run_emulator(&sb, "fric-emul", &fric);
+    run_emulator(&sb, "base-emul", &base);
+    let column = |name: &str, col: &str| column(&sb, name, col);
     let momentum_tol = 1e-6 + TICKS as f64 * 1e-7 * 0.1;
     for (col, tol) in [("hy_nms", momentum_tol), ("my_nm", 2e-7)] {
         let (fs, bs) = (column("fric", col), column("base", col));
@@ -418,4 +435,133 @@ fn a_friction_fault_reaches_wheel_sim_over_the_bus_as_the_emulator_applies_it() 
             fs[i].0
         );
     }
+}
+
+/// A scripted `stuck` fault of wheel y (t = 1 s for 1 s, ticks 10 … 19) with the serial
+/// backend (issue 15): the driver tells wheel-sim over the bus (SIM-FAULT stuck, on and off),
+/// wheel-sim seizes its wheel y, and what the run records is what the bus showed.
+///
+/// Truth: wheel-sim's own `STATS` (the faults it applied) against the driver's counters; for
+/// the effect, the in-process emulator with the same event. While seized, the wheel keeps
+/// the momentum it had at tick 9 and passes no torque to the body, with both backends; and
+/// what the fault changes (the run with the event minus the run without, before the wheel is
+/// freed) agrees between the backends to the payload rounding (bounds as in the friction
+/// test). After it is freed the two differ by design: the emulator's model ran on with no
+/// torque asked (docs/architecture.md, scripted events), wheel-sim's rotor did not move.
+#[test]
+fn a_stuck_wheel_fault_reaches_wheel_sim_over_the_bus_and_seizes_its_wheel() {
+    let sb = Sandbox::new("serial-stuck");
+    let _bus = one_at_a_time();
+    let event = wheel_y_event("fault = \"stuck\"");
+    let stuck = every_tick(scenario(&sb, "stuck", "seed = 1", false), &event);
+    let base = every_tick(scenario(&sb, "base", "seed = 1", false), "");
+    let v = run_file(&sb, "stuck", &stuck);
+    assert_eq!(v["wheel_backend"], "serial", "{v}");
+    assert_eq!(u(&v, &["serial", "sim_faults"]), 2, "{v}");
+    assert_eq!(u(&v, &["serial", "sim_faults_refused"]), 0, "{v}");
+    assert_eq!(u(&v, &["wheel_sim", "bus", "sim_faults"]), 2, "{v}");
+    assert_eq!(u(&v, &["serial", "faulted_ticks"]), 0, "no bus fault: {v}");
+    run_file(&sb, "base", &base);
+    run_emulator(&sb, "stuck-emul", &stuck);
+    run_emulator(&sb, "base-emul", &base);
+    let column = |name: &str, col: &str| column(&sb, name, col);
+    for name in ["stuck", "stuck-emul"] {
+        let (h, m) = (column(name, "hy_nms"), column(name, "my_nm"));
+        assert_eq!(h.len() as u64, TICKS, "{name}: a row per tick");
+        for k in 10..20 {
+            assert_eq!(h[k].1, h[9].1, "{name} tick {k}: momentum frozen");
+            assert_eq!(m[k].1, 0.0, "{name} tick {k}: no torque on the body");
+        }
+        assert_ne!(h[20].1, h[9].1, "{name}: the wheel turns again once freed");
+    }
+    let momentum_tol = 1e-6 + TICKS as f64 * 1e-7 * 0.1;
+    for (col, tol) in [("hy_nms", momentum_tol), ("my_nm", 2e-7)] {
+        let (fs, bs) = (column("stuck", col), column("base", col));
+        let (fe, be) = (column("stuck-emul", col), column("base-emul", col));
+        let mut largest = 0.0f64;
+        for i in 0..20 {
+            let (ds, de) = (fs[i].1 - bs[i].1, fe[i].1 - be[i].1);
+            if i < 10 {
+                assert_eq!(ds, 0.0, "{col} at tick {i}: changed before the fault");
+            }
+            assert!(
+                (ds - de).abs() <= tol,
+                "{col} at tick {i}: serial change {ds:e}, emulator change {de:e}, tol {tol:e}"
+            );
+            largest = largest.max(de.abs());
+        }
+        assert!(largest > 100.0 * tol, "{col}: largest change {largest:e}");
+    }
+}
+
+/// A scripted `no_reply` fault of wheel y (t = 1 s for 1 s, ticks 10 … 19) with the serial
+/// backend (issue 15): the driver tells wheel-sim over the bus (SIM-FAULT no reply), wheel-sim
+/// stops answering wheel y's commands and keeps running its last set-point; the driver finds
+/// the silence itself (timeouts), flags `no_reply` on each of the 10 ticks and reports no
+/// torque for them, and on the first tick the wheel answers again passes the impulse it
+/// missed to the plant (the catch-up).
+///
+/// Truth: wheel-sim's own `STATS` (it applied 2 faults and left 10 × 3 requests unanswered:
+/// per tick the set-point and its one retry, then one telemetry request; the driver's
+/// documented worst case) against the driver's counters; the wheels role's fault events; and
+/// the conservation of angular momentum the catch-up exists for: the body impulse recorded
+/// over ticks 10 … 20 is minus the change of wheel y's momentum from tick 9 to tick 20. The
+/// catch-up is built to make this hold to floating point (driver doc, "No momentum is
+/// lost"); the test shows it reaches the records, and that the silent wheel did move.
+#[test]
+fn a_no_reply_wheel_fault_silences_wheel_sim_and_the_driver_finds_it_on_the_bus() {
+    let sb = Sandbox::new("serial-noreply");
+    let _bus = one_at_a_time();
+    let event = wheel_y_event("fault = \"no_reply\"");
+    let file = every_tick(scenario(&sb, "silent", "seed = 1", false), &event);
+    let v = run_file(&sb, "silent", &file);
+    assert_eq!(u(&v, &["serial", "sim_faults"]), 2, "{v}");
+    assert_eq!(u(&v, &["wheel_sim", "bus", "sim_faults"]), 2, "{v}");
+    assert_eq!(u(&v, &["wheel_sim", "bus", "silent_requests"]), 30, "{v}");
+    assert_eq!(u(&v, &["serial", "faulted_ticks"]), 10, "{v}");
+    assert_eq!(u(&v, &["serial", "catch_ups"]), 1, "{v}");
+    assert_eq!(u(&v, &["serial", "timeouts"]), 30, "{v}");
+    let stats = json(&sb.path("silent").join("wheels-serial.json"));
+    let events: Vec<(u64, String, String, bool)> = stats["fault_events"]
+        .as_array()
+        .expect("fault_events")
+        .iter()
+        .map(|e| {
+            (
+                e["step"].as_u64().expect("step"),
+                e["wheel"].as_str().expect("wheel").to_string(),
+                e["fault"].as_str().expect("fault").to_string(),
+                e["on"].as_bool().expect("on"),
+            )
+        })
+        .collect();
+    assert_eq!(
+        events,
+        [
+            (10, "y".into(), "no_reply".into(), true),
+            (20, "y".into(), "no_reply".into(), false)
+        ],
+        "{stats}"
+    );
+    let (h, m) = (
+        column(&sb, "silent", "hy_nms"),
+        column(&sb, "silent", "my_nm"),
+    );
+    for k in 10..20 {
+        assert_eq!(
+            m[k].1, 0.0,
+            "tick {k}: an unconfirmed tick reports no torque"
+        );
+        assert_eq!(h[k].1, h[9].1, "tick {k}: the last known momentum");
+    }
+    let impulse: f64 = m[10..=20].iter().map(|(_, my)| my * 0.1).sum();
+    let dh = h[20].1 - h[9].1;
+    assert!(
+        (impulse + dh).abs() <= 1e-12,
+        "body impulse {impulse:e} N m s, wheel momentum change {dh:e} N m s"
+    );
+    assert!(
+        impulse.abs() > 1e-4,
+        "the silent wheel ran: {impulse:e} N m s"
+    );
 }

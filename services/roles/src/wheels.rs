@@ -2,9 +2,12 @@
 //! driver of real wheels) behind the wire. Per tick: torque(k), the command in force (step
 //! length), `step(max(dt_k, 1e-9), torque)`, telemetry(k).
 //!
-//! Scripted wheel faults (`wheel_fault`) act here, on the model's input and output: `stuck`
-//! and `no_reply` on the request and the telemetry, `friction` through
-//! [`WheelModel::set_friction_scale`] (the realistic emulator; refused at load otherwise).
+//! Scripted wheel faults (`wheel_fault`): `friction` goes to the model through
+//! [`WheelModel::set_friction_scale`] (the realistic emulator scales its law, the serial
+//! backend sends it to `wheel-sim`; refused at load for the ideal model). `stuck` and
+//! `no_reply` go to the model's own fault injector where it has one
+//! ([`WheelModel::inject_faults`]: the serial backend, through `wheel-sim`'s SIM-FAULT), and
+//! are acted out here otherwise, on the emulator's request and telemetry.
 //!
 //! [`FaultLog`] wraps the model of the `wheels` process: it names each per-wheel fault
 //! transition and, when the role ends, writes the serial backend's counters and latencies
@@ -114,15 +117,27 @@ impl<M: WheelModel> Role for WheelsRole<M> {
         };
         let mut request = q.torque_b_nm;
         let mut friction = [1.0; 3];
+        let (mut stuck, mut no_reply) = ([false; 3], [false; 3]);
         for (a, f) in faults.iter().enumerate() {
             match f {
-                None => self.last_request[a] = request[a],
+                Some(WheelFault::Friction(k)) => friction[a] = *k,
+                Some(WheelFault::Stuck) => stuck[a] = true,
+                Some(WheelFault::NoReply) => no_reply[a] = true,
+                None => {}
+            }
+        }
+        // A model with a fault injector of its own (the serial wheels) acts them out on
+        // the hardware; for the emulators they are acted out here, around the model.
+        let injected = self.model.inject_faults(stuck, no_reply);
+        let emulated = |f: &Option<WheelFault>| match f {
+            Some(WheelFault::Stuck | WheelFault::NoReply) if injected => None,
+            f => *f,
+        };
+        for (a, f) in faults.iter().enumerate() {
+            match emulated(f) {
                 Some(WheelFault::NoReply) => request[a] = self.last_request[a],
                 Some(WheelFault::Stuck) => request[a] = 0.0,
-                Some(WheelFault::Friction(k)) => {
-                    self.last_request[a] = request[a];
-                    friction[a] = *k;
-                }
+                Some(WheelFault::Friction(_)) | None => self.last_request[a] = request[a],
             }
         }
         if friction != self.friction {
@@ -144,7 +159,7 @@ impl<M: WheelModel> Role for WheelsRole<M> {
         tm.fault = wire_fault(w.fault_bits);
         tm.saturated = w.saturated_mask & ipc_types::SATURATED_AXES_MASK;
         for (a, f) in faults.iter().enumerate() {
-            match f {
+            match emulated(f) {
                 Some(WheelFault::Stuck) => {
                     // Seized at the speed it had: no torque on the body, momentum frozen.
                     let (speed, h) =
@@ -269,6 +284,9 @@ impl WheelModel for FaultLog {
     }
     fn set_friction_scale(&mut self, scale: [f64; 3]) {
         self.inner.set_friction_scale(scale);
+    }
+    fn inject_faults(&mut self, stuck: [bool; 3], no_reply: [bool; 3]) -> bool {
+        self.inner.inject_faults(stuck, no_reply)
     }
     fn serial_stats(&self) -> Option<wheels::driver::SerialStats> {
         self.inner.serial_stats()

@@ -9,12 +9,15 @@
 //! 2. APP-TELEMETRY, standard block: speed, momentum, mean motor and friction torque over the
 //!    hold, limit and fault bits, and the `seq` of the last set-point the wheel applied.
 //!
-//! Before the set-point of wheel `i`, when its friction factor was changed
-//! ([`WheelModel::set_friction_scale`], the scripted `friction` fault), one SIM-FAULT
-//! friction exchange ([`crate::protocol::message`]) tells the simulated wheel the new factor
-//! (it applies it from that set-point on); an exchange without a reply is tried again at the
-//! next tick, a NACK (a flight wheel, which has no fault injector) is counted
-//! ([`SerialStats::friction_refused`]) and not repeated.
+//! Before the set-point of wheel `i`, when a scripted wheel fault of that wheel started or
+//! ended (its friction factor, [`WheelModel::set_friction_scale`]; stuck or no reply,
+//! [`WheelModel::inject_faults`]), one SIM-FAULT exchange per change
+//! ([`crate::protocol::message::SimFault`]) tells the simulated wheel (it applies it from
+//! that set-point on); an exchange without a reply is tried again at the next tick, a NACK (a
+//! flight wheel, which has no fault injector) is counted ([`SerialStats::sim_faults_refused`])
+//! and not repeated. The driver does not act out the fault itself: what it reports is what
+//! the bus shows (a silent wheel's timeouts as [`FAULT_NO_REPLY`], a seized one's stall as
+//! [`FAULT_STUCK`]).
 //!
 //! Each exchange waits `reply_timeout_s` for its reply and is retried up to `retries` times
 //! (the set-point's `seq` makes the retry idempotent); replies that fail the CRC or the
@@ -67,7 +70,7 @@ use serde::{Deserialize, Serialize};
 use timing::{Clock, MetricSummary, MonotonicClock};
 
 use crate::protocol::message::{
-    friction_scale_units, Reply, Request, SetPoint, BLOCK_STANDARD, FRICTION_SCALE_UNITS,
+    friction_scale_units, Reply, Request, SetPoint, SimFault, BLOCK_STANDARD, FRICTION_SCALE_UNITS,
     WHEEL_FAULT_OVERSPEED, WHEEL_FAULT_STALL,
 };
 use crate::protocol::{Decoder, Frame, FrameError, MASTER_ADDRESS};
@@ -231,12 +234,12 @@ pub struct SerialStats {
     pub offline_ticks: u64,
     /// Confirmed ticks that carried the impulse of earlier unconfirmed ticks (module doc).
     pub catch_ups: u64,
-    /// SIM-FAULT friction changes the wheels acknowledged (module doc).
+    /// SIM-FAULT changes (friction, stuck, no reply) the wheels acknowledged (module doc).
     #[serde(default)]
-    pub friction_changes: u64,
-    /// SIM-FAULT friction changes a wheel refused (NACK: no fault injector).
+    pub sim_faults: u64,
+    /// SIM-FAULT changes a wheel refused (NACK: no fault injector).
     #[serde(default)]
-    pub friction_refused: u64,
+    pub sim_faults_refused: u64,
     /// \[µs\] serial round trip of one successful exchange (request written → reply decoded).
     pub round_trip_us: MetricSummary,
     /// \[µs\] duration of a whole `step` (all exchanges of the three wheels).
@@ -290,8 +293,8 @@ struct Counters {
     faulted_ticks: u64,
     offline_ticks: u64,
     catch_ups: u64,
-    friction_changes: u64,
-    friction_refused: u64,
+    sim_faults: u64,
+    sim_faults_refused: u64,
 }
 
 /// How an exchange ended.
@@ -348,9 +351,27 @@ fn matching_reply(f: &Frame, master: u8, addr: u8, req: &Request) -> Option<Repl
     }
     match (req, &r) {
         (Request::SetPoint(sp), Reply::SetPointAck { seq }) if *seq != sp.seq => None,
-        (Request::SimFriction { scale: a }, Reply::SimFrictionAck { scale: b }) if a != b => None,
+        (Request::SimFault(a), Reply::SimFaultAck(b)) if a != b => None,
         _ => Some(r),
     }
+}
+
+/// The faults of one wheel's fault injector (SIM-FAULT): what the wheel has been told, or
+/// what the run wants it to have.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Injected {
+    /// Friction factor in SIM-FAULT units ([`FRICTION_SCALE_UNITS`] = 1).
+    friction: u32,
+    stuck: bool,
+    no_reply: bool,
+}
+
+impl Injected {
+    const NONE: Self = Self {
+        friction: FRICTION_SCALE_UNITS as u32,
+        stuck: false,
+        no_reply: false,
+    };
 }
 
 /// Three wheels behind a serial line (module doc).
@@ -375,9 +396,9 @@ pub struct SerialWheels {
     confirmed_momentum_nms: [Option<f64>; N_WHEELS],
     /// A tick was reported unconfirmed (0 torque) since then.
     unconfirmed: [bool; N_WHEELS],
-    /// Per wheel, the friction factor (SIM-FAULT units) the wheel has, and the one wanted.
-    friction: [u32; N_WHEELS],
-    friction_want: [u32; N_WHEELS],
+    /// Per wheel, the injected faults the wheel has, and the ones wanted.
+    injected: [Injected; N_WHEELS],
+    injected_want: [Injected; N_WHEELS],
     last_reconnect_try_ns: u64,
     c: Counters,
     round_trip: Latency,
@@ -426,8 +447,8 @@ impl SerialWheels {
             last_momentum_nms: [0.0; N_WHEELS],
             confirmed_momentum_nms: [None; N_WHEELS],
             unconfirmed: [false; N_WHEELS],
-            friction: [FRICTION_SCALE_UNITS as u32; N_WHEELS],
-            friction_want: [FRICTION_SCALE_UNITS as u32; N_WHEELS],
+            injected: [Injected::NONE; N_WHEELS],
+            injected_want: [Injected::NONE; N_WHEELS],
             last_reconnect_try_ns: 0,
             c: Counters::default(),
             round_trip: Latency::new()?,
@@ -480,8 +501,8 @@ impl SerialWheels {
             faulted_ticks: c.faulted_ticks,
             offline_ticks: c.offline_ticks,
             catch_ups: c.catch_ups,
-            friction_changes: c.friction_changes,
-            friction_refused: c.friction_refused,
+            sim_faults: c.sim_faults,
+            sim_faults_refused: c.sim_faults_refused,
             round_trip_us: self.round_trip.summary(),
             tick_us: self.tick.summary(),
         }
@@ -624,6 +645,41 @@ impl SerialWheels {
         ok
     }
 
+    /// The SIM-FAULT exchanges of wheel `i` whose wanted state differs from the wheel's
+    /// (module doc). `Err` when the device is gone.
+    fn send_sim_faults(&mut self, i: usize, attempts: u32) -> Result<(), ()> {
+        for kind in 0..3 {
+            let (have, want) = (self.injected[i], self.injected_want[i]);
+            let fault = match kind {
+                0 if have.friction != want.friction => SimFault::Friction(want.friction),
+                1 if have.stuck != want.stuck => SimFault::Stuck(want.stuck),
+                2 if have.no_reply != want.no_reply => SimFault::NoReply(want.no_reply),
+                _ => continue,
+            };
+            let took = match self.exchange(i, &Request::SimFault(fault), attempts) {
+                Outcome::Offline => return Err(()),
+                Outcome::Reply(_) => {
+                    self.c.sim_faults += 1;
+                    true
+                }
+                Outcome::Nack => {
+                    self.c.sim_faults_refused += 1;
+                    true
+                }
+                Outcome::NoReply { .. } => false, // again at the next tick
+            };
+            if took {
+                let w = &mut self.injected[i];
+                match fault {
+                    SimFault::Friction(k) => w.friction = k,
+                    SimFault::Stuck(on) => w.stuck = on,
+                    SimFault::NoReply(on) => w.no_reply = on,
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The body torque to report for a confirmed tick of wheel `i`: the telemetry's, plus the
     /// catch-up of an impulse left unreported by earlier flagged ticks (module doc).
     fn confirm(&mut self, i: usize, dt_s: f64, torque_b_nm: f64, h_end_nms: f64) -> f64 {
@@ -666,20 +722,8 @@ impl SerialWheels {
                     out.fault_bits |= FAULT_INVALID_COMMAND;
                     m = 0.0;
                 }
-                if self.friction_want[i] != self.friction[i] {
-                    let scale = self.friction_want[i];
-                    match self.exchange(i, &Request::SimFriction { scale }, full) {
-                        Outcome::Offline => break,
-                        Outcome::Reply(_) => {
-                            self.friction[i] = scale;
-                            self.c.friction_changes += 1;
-                        }
-                        Outcome::Nack => {
-                            self.friction[i] = scale;
-                            self.c.friction_refused += 1;
-                        }
-                        Outcome::NoReply { .. } => {} // again at the next tick
-                    }
+                if self.send_sim_faults(i, full).is_err() {
+                    break;
                 }
                 let sp = SetPoint::torque(-m, dt_s, seq);
                 let set = self.exchange(i, &Request::SetPoint(sp), full);
@@ -779,11 +823,21 @@ impl WheelModel for SerialWheels {
     /// set-points (module doc). Non-finite or negative factors are ignored (the scenario
     /// refuses them at load).
     fn set_friction_scale(&mut self, scale: [f64; N_WHEELS]) {
-        for (w, k) in self.friction_want.iter_mut().zip(scale) {
+        for (w, k) in self.injected_want.iter_mut().zip(scale) {
             if k.is_finite() && k >= 0.0 {
-                *w = friction_scale_units(k);
+                w.friction = friction_scale_units(k);
             }
         }
+    }
+
+    /// The faults go to the wheels' fault injector (SIM-FAULT stuck and no reply) before
+    /// their next set-points (module doc).
+    fn inject_faults(&mut self, stuck: [bool; N_WHEELS], no_reply: [bool; N_WHEELS]) -> bool {
+        for (i, w) in self.injected_want.iter_mut().enumerate() {
+            w.stuck = stuck[i];
+            w.no_reply = no_reply[i];
+        }
+        true
     }
 
     fn serial_stats(&self) -> Option<SerialStats> {

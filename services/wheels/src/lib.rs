@@ -161,6 +161,14 @@ pub trait WheelModel {
     /// `wheel-sim` applies to its realistic model); the ideal model ignores it (a friction
     /// fault on it is refused at load).
     fn set_friction_scale(&mut self, _scale: [f64; N_WHEELS]) {}
+    /// Per wheel, the scripted `stuck` and `no_reply` faults in force, from the next step on,
+    /// for a model that has a fault injector of its own: [`driver::SerialWheels`] sends them
+    /// to the wheels (SIM-FAULT, which `wheel-sim` acts out) and returns `true`. The default
+    /// returns `false`: the caller then acts them out on the model's input and output (the
+    /// wheels role does so for the emulators). Called every tick; allocation-free.
+    fn inject_faults(&mut self, _stuck: [bool; N_WHEELS], _no_reply: [bool; N_WHEELS]) -> bool {
+        false
+    }
     /// Bus counters and latencies when the wheels are hardware behind a serial driver
     /// (`None` for a model stepped in process). Not for the per-tick path (it allocates).
     fn serial_stats(&self) -> Option<driver::SerialStats> {

@@ -19,26 +19,33 @@
 //! (a proportional speed loop of time constant `speed_loop_time_constant_s`, evaluated at the
 //! start of the hold); idle — `u = 0` (through the model's dead time and lag).
 //!
-//! **Fault injection over the bus** (SIM-FAULT, [`crate::protocol::message`]): a friction
-//! request to wheel `i` sets its friction factor `k` ([`WheelModel::set_friction_scale`]
-//! on wheel `i`'s model: `F_c`, `F_s` and `c_v` × `k`) from its next set-point on, and is
-//! acknowledged with the factor applied. This is how a run's scripted `friction` fault
-//! reaches the simulated hardware (the serial driver sends it when the fault starts and
-//! ends).
+//! **Fault injection over the bus** (SIM-FAULT, [`crate::protocol::message::SimFault`]),
+//! acknowledged with the fault applied; this is how a run's scripted `wheel_fault` reaches
+//! the simulated hardware (the serial driver sends it when the fault starts and ends):
+//! - *friction* sets wheel `i`'s friction factor `k` ([`WheelModel::set_friction_scale`] on
+//!   wheel `i`'s model: `F_c`, `F_s` and `c_v` × `k`) from its next set-point on;
+//! - *stuck* seizes (or frees) wheel `i`'s rotor, below;
+//! - *no reply* makes wheel `i` silent: it answers no request but SIM-FAULT (the injector
+//!   is test equipment, not the wheel) and keeps running the last set-point it took (mode and
+//!   value) over the hold time of each new set-point it hears (a retry, same `seq`, once), as
+//!   a flight wheel whose transmitter failed keeps its last command. Answering again, its
+//!   telemetry shows the momentum it reached, which the driver's catch-up passes on
+//!   ([`crate::driver`], "No momentum is lost").
 //!
-//! A *stuck* wheel (seized rotor, `stuck[i]`) keeps its initial speed: the motor torque after
-//! the clip and deadband is reported with an equal and opposite friction (no torque reaches
-//! the body) and [`WHEEL_FAULT_STALL`] is set while `|u|` exceeds the breakaway friction.
+//! A *stuck* wheel (seized rotor: `stuck[i]` at construction, or SIM-FAULT stuck) keeps the
+//! speed it had when it seized: the motor torque after the clip and deadband is reported with
+//! an equal and opposite friction (no torque reaches the body) and [`WHEEL_FAULT_STALL`] is
+//! set while `|u|` exceeds the breakaway friction.
 
 use ipc_types::range::{InvalidValue, Range, Value};
 use serde::{Deserialize, Serialize};
 
-use crate::protocol::message::SetPoint;
 use crate::protocol::message::{
     to_fixed, Mode, Reply, Request, StandardTelemetry, FRICTION_SCALE_UNITS,
     MOMENTUM_UNITS_PER_NMS, PROTOCOL_VERSION, SPEED_UNITS_PER_RAD_S, TEMPERATURE_UNITS_PER_DEG_C,
     TORQUE_UNITS_PER_NM, WHEEL_FAULT_OVERSPEED, WHEEL_FAULT_STALL,
 };
+use crate::protocol::message::{SetPoint, SimFault};
 use crate::protocol::Frame;
 use crate::{
     check_positive, RealisticConfig, RealisticWheels, WheelModel, WheelsError, FAULT_OVERSPEED,
@@ -82,8 +89,10 @@ pub struct SimCounters {
     pub duplicates: u64,
     /// Requests refused with a NACK.
     pub nacks: u64,
-    /// SIM-FAULT friction requests applied.
-    pub friction_changes: u64,
+    /// SIM-FAULT requests applied (every kind).
+    pub sim_faults: u64,
+    /// Requests left unanswered by a silent wheel (SIM-FAULT no reply).
+    pub silent_requests: u64,
 }
 
 /// Per-wheel state of the last applied step (SI).
@@ -103,8 +112,14 @@ pub struct WheelSim {
     cfg: SimConfig,
     wheels: [RealisticWheels; N_WHEELS],
     stuck: [bool; N_WHEELS],
+    /// Per wheel, silent (SIM-FAULT no reply).
+    silent: [bool; N_WHEELS],
     mode: [Mode; N_WHEELS],
     last_seq: [Option<u16>; N_WHEELS],
+    /// Per wheel, the last set-point taken (what a silent wheel keeps running).
+    last_sp: [Option<SetPoint>; N_WHEELS],
+    /// Per wheel, the last `seq` heard while silent (a retry is not run twice).
+    silent_seq: [Option<u16>; N_WHEELS],
     last: [Last; N_WHEELS],
     bus_seq: Option<u16>,
     bus_ticks: u64,
@@ -128,8 +143,11 @@ impl WheelSim {
         Ok(Self {
             wheels: [w.clone(), w.clone(), w],
             stuck,
+            silent: [false; N_WHEELS],
             mode: [Mode::Idle; N_WHEELS],
             last_seq: [None; N_WHEELS],
+            last_sp: [None; N_WHEELS],
+            silent_seq: [None; N_WHEELS],
             last,
             bus_seq: None,
             bus_ticks: 0,
@@ -166,7 +184,29 @@ impl WheelSim {
         }
         let i = self.wheel_of(f.dest)?;
         self.counters.requests += 1;
-        let reply = match Request::from_frame(f) {
+        let req = Request::from_frame(f);
+        if self.silent[i] && !matches!(req, Ok(Request::SimFault(_))) {
+            self.counters.silent_requests += 1;
+            if let Ok(Request::SetPoint(sp)) = req {
+                if self.silent_seq[i] != Some(sp.seq) {
+                    self.silent_seq[i] = Some(sp.seq);
+                    // The last set-point taken, run on for this one's hold time.
+                    let held = self.last_sp[i].map_or(
+                        SetPoint {
+                            mode: Mode::Idle,
+                            ..sp
+                        },
+                        |l| SetPoint {
+                            hold_us: sp.hold_us,
+                            ..l
+                        },
+                    );
+                    self.run(i, &held);
+                }
+            }
+            return None;
+        }
+        let reply = match req {
             Err(e) => {
                 self.counters.nacks += 1;
                 Reply::Nack {
@@ -182,18 +222,32 @@ impl WheelSim {
                 self.wheels[i].clear_faults();
                 Reply::ClearFaultAck
             }
-            Ok(Request::SimFriction { scale }) => {
-                // Wheel i is the axis-i wheel of its own model: only that factor matters.
-                let k = f64::from(scale) / FRICTION_SCALE_UNITS;
-                self.wheels[i].set_friction_scale([k; N_WHEELS]);
-                self.counters.friction_changes += 1;
-                Reply::SimFrictionAck { scale }
+            Ok(Request::SimFault(x)) => {
+                match x {
+                    SimFault::Friction(scale) => {
+                        // Wheel i is the axis-i wheel of its own model: only that factor
+                        // matters.
+                        let k = f64::from(scale) / FRICTION_SCALE_UNITS;
+                        self.wheels[i].set_friction_scale([k; N_WHEELS]);
+                    }
+                    SimFault::Stuck(on) => self.stuck[i] = on,
+                    SimFault::NoReply(on) => {
+                        self.silent[i] = on;
+                        self.silent_seq[i] = None;
+                    }
+                }
+                self.counters.sim_faults += 1;
+                Reply::SimFaultAck(x)
             }
             Ok(Request::SetPoint(sp)) => {
                 if self.last_seq[i] == Some(sp.seq) {
                     self.counters.duplicates += 1;
                 } else {
-                    self.apply(i, &sp);
+                    self.counters.set_points += 1;
+                    self.run(i, &sp);
+                    self.mode[i] = sp.mode;
+                    self.last_seq[i] = Some(sp.seq);
+                    self.last_sp[i] = Some(sp);
                 }
                 Reply::SetPointAck { seq: sp.seq }
             }
@@ -201,8 +255,18 @@ impl WheelSim {
         Some((i, reply.to_frame(f.src, f.dest)))
     }
 
-    fn apply(&mut self, i: usize, sp: &SetPoint) {
-        self.counters.set_points += 1;
+    /// Is wheel `i` seized ([`SimFault::Stuck`] or `stuck` at construction)?
+    pub fn is_stuck(&self, i: usize) -> bool {
+        self.stuck[i]
+    }
+
+    /// Is wheel `i` silent ([`SimFault::NoReply`])?
+    pub fn is_silent(&self, i: usize) -> bool {
+        self.silent[i]
+    }
+
+    /// Runs wheel `i`'s model over one set-point (the model only: no bookkeeping of `seq`).
+    fn run(&mut self, i: usize, sp: &SetPoint) {
         let dt = sp.hold_s();
         let c = self.cfg.realistic;
         let u = match sp.mode {
@@ -245,8 +309,6 @@ impl WheelSim {
                 stall: false,
             };
         }
-        self.mode[i] = sp.mode;
-        self.last_seq[i] = Some(sp.seq);
     }
 
     /// The standard telemetry block of wheel `i` now.
@@ -381,8 +443,8 @@ mod tests {
         for k in [0.0, 0.5, 3.0, 10.0, 1.0] {
             let scale = crate::protocol::message::friction_scale_units(k);
             assert_eq!(
-                ask(&mut sim, 2, Request::SimFriction { scale }),
-                Reply::SimFrictionAck { scale }
+                ask(&mut sim, 2, Request::SimFault(SimFault::Friction(scale))),
+                Reply::SimFaultAck(SimFault::Friction(scale))
             );
             assert_eq!(sim.friction_scale(1), k);
             step_all(&mut sim);
@@ -396,7 +458,95 @@ mod tests {
                 assert_eq!(sim.friction_scale(i), 1.0);
             }
         }
-        assert_eq!(sim.counters().friction_changes, 5);
+        assert_eq!(sim.counters().sim_faults, 5);
+    }
+
+    #[test]
+    fn sim_fault_stuck_freezes_a_wheel_at_its_speed_and_frees_it_where_it_was() {
+        // Truth: a reference model stepped with the same set-points minus the seized ones
+        // (a seized rotor does not run its model): while seized, the speed is the one at the
+        // seizure and no torque reaches the body; once freed, the wheel is the reference.
+        let mut sim = WheelSim::new(SimConfig::default(), [false; 3]).unwrap();
+        let mut reference = RealisticWheels::new(RealisticConfig::default()).unwrap();
+        let sp = |seq| Request::SetPoint(SetPoint::torque(0.1, 0.5, seq));
+        for seq in 1..=4 {
+            ask(&mut sim, 1, sp(seq));
+            reference.step(0.5, [-0.1, 0.0, 0.0]);
+        }
+        let at_seizure = sim.telemetry(0).speed;
+        assert!(at_seizure > 0, "the wheel turns");
+        assert_eq!(
+            ask(&mut sim, 1, Request::SimFault(SimFault::Stuck(true))),
+            Reply::SimFaultAck(SimFault::Stuck(true))
+        );
+        assert!(sim.is_stuck(0));
+        for seq in 5..=8 {
+            ask(&mut sim, 1, sp(seq));
+            let t = sim.telemetry(0);
+            assert_eq!(t.speed, at_seizure, "seq {seq}");
+            assert_eq!(t.body_torque_nm(), 0.0);
+            assert_ne!(t.fault & WHEEL_FAULT_STALL, 0, "0.1 N m is above breakaway");
+        }
+        ask(&mut sim, 1, Request::SimFault(SimFault::Stuck(false)));
+        ask(&mut sim, 1, sp(9));
+        let out = reference.step(0.5, [-0.1, 0.0, 0.0]);
+        let t = sim.telemetry(0);
+        assert_eq!(
+            t.speed,
+            to_fixed(out.wheel_speed_rad_s[0], SPEED_UNITS_PER_RAD_S)
+        );
+        assert_eq!(t.fault & WHEEL_FAULT_STALL, 0);
+        assert_eq!(sim.counters().sim_faults, 2);
+    }
+
+    #[test]
+    fn sim_fault_no_reply_silences_a_wheel_that_keeps_running_its_last_set_point() {
+        // Truth: a reference model that runs the last set-point taken (0.1 N m) for every
+        // hold the silent wheel heard, each once (retries share the seq); the other wheels
+        // answer all along, SIM-FAULT is answered while silent, and the telemetry after the
+        // wheel answers again is the reference's.
+        let mut sim = WheelSim::new(SimConfig::default(), [false; 3]).unwrap();
+        let mut reference = RealisticWheels::new(RealisticConfig::default()).unwrap();
+        ask(
+            &mut sim,
+            3,
+            Request::SetPoint(SetPoint::torque(0.1, 0.5, 1)),
+        );
+        reference.step(0.5, [0.0, 0.0, -0.1]);
+        assert_eq!(
+            ask(&mut sim, 3, Request::SimFault(SimFault::NoReply(true))),
+            Reply::SimFaultAck(SimFault::NoReply(true))
+        );
+        assert!(sim.is_silent(2));
+        for seq in 2..=5 {
+            // A different torque, sent twice (the driver's retry): not taken, not answered.
+            let f = Request::SetPoint(SetPoint::torque(-0.2, 0.5, seq)).to_frame(3, MASTER_ADDRESS);
+            assert!(sim.handle(&f).is_none());
+            assert!(sim.handle(&f).is_none());
+            let tel = Request::Telemetry { block: 0 }.to_frame(3, MASTER_ADDRESS);
+            assert!(sim.handle(&tel).is_none());
+            reference.step(0.5, [0.0, 0.0, -0.1]);
+            assert!(matches!(
+                ask(&mut sim, 1, Request::Ping),
+                Reply::Ping { .. }
+            ));
+        }
+        assert_eq!(sim.counters().silent_requests, 12);
+        ask(&mut sim, 3, Request::SimFault(SimFault::NoReply(false)));
+        let Reply::Telemetry(t) = ask(&mut sim, 3, Request::Telemetry { block: 0 }) else {
+            panic!("no telemetry")
+        };
+        let h = reference.wheel_momentum_nms()[2];
+        assert_eq!(t.momentum, to_fixed(h, MOMENTUM_UNITS_PER_NMS));
+        assert_eq!(t.seq, 1, "the last set-point taken");
+        assert_eq!(
+            ask(
+                &mut sim,
+                3,
+                Request::SetPoint(SetPoint::torque(0.0, 0.5, 6))
+            ),
+            Reply::SetPointAck { seq: 6 }
+        );
     }
 
     #[test]

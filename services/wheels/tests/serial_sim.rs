@@ -209,12 +209,12 @@ fn a_friction_factor_reaches_wheel_sim_over_the_bus_and_equals_the_scaled_model(
         }
     }
     let st = hw.stats();
-    assert_eq!((st.friction_changes, st.friction_refused), (5, 0), "{st:?}");
+    assert_eq!((st.sim_faults, st.sim_faults_refused), (5, 0), "{st:?}");
     assert_eq!(st.faulted_ticks, 0);
     // One SIM-FAULT per change (y only) plus the set-point and the telemetry of each wheel.
     assert_eq!(st.replies, 6 * k_tick + 5);
     let s = sim.stop();
-    assert_eq!(s["bus"]["friction_changes"], 5, "{s}");
+    assert_eq!(s["bus"]["sim_faults"], 5, "{s}");
     assert_eq!(s["bus"]["set_points"], 3 * k_tick);
 }
 

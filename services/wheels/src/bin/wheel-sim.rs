@@ -34,9 +34,11 @@
 //!   new pty is opened (a new `/dev/pts/M`, the link re-pointed, a new `PTY` line). The
 //!   wheels keep their state. The set-point that triggered the unplug is lost.
 //!
-//! Faults the driver asks for during a run, over the bus: SIM-FAULT friction (command 0x1E,
-//! [`wheels::protocol::message`]) sets a wheel's friction factor from its next set-point
-//! on (the scripted `friction` wheel fault; counted as `friction_changes` in `STATS`).
+//! Faults the driver asks for during a run, over the bus (SIM-FAULT, command 0x1E,
+//! [`wheels::protocol::message::SimFault`]; the scripted `wheel_fault`s): a wheel's friction
+//! factor, its rotor seized or freed, the wheel silent or answering again, each from its
+//! next set-point on (counted as `sim_faults` in `STATS`; a silent wheel's unanswered
+//! requests as `silent_requests`). The flags above are the bus faults fixed at start.
 
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;

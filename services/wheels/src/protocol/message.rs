@@ -11,10 +11,17 @@
 //!
 //! SIM-FAULT is not a wheel command: it is how the rig reaches the fault injector of the
 //! simulated wheels (`wheel-sim`) during a run, over the same bus and in the same tick
-//! order as the set-points. Kinds: [`SIM_FAULT_FRICTION`] (1): the wheel's friction law
-//! × `value` / [`FRICTION_SCALE_UNITS`] from its next set-point on (`value` in 1e-6,
-//! 0 … 100 000 000, i.e. a factor k in [0, 100]; 1 000 000 puts the law back). A flight
-//! wheel does not know the code and NACKs it (unknown command).
+//! order as the set-points ([`SimFault`]). Kinds:
+//! - [`SIM_FAULT_FRICTION`] (1): the wheel's friction law × `value` / [`FRICTION_SCALE_UNITS`]
+//!   from its next set-point on (`value` in 1e-6, 0 … 100 000 000, i.e. a factor k in
+//!   [0, 100]; 1 000 000 puts the law back);
+//! - [`SIM_FAULT_STUCK`] (2): `value` 1 seizes the rotor at the speed it has, from the next
+//!   set-point on; 0 frees it;
+//! - [`SIM_FAULT_NO_REPLY`] (3): `value` 1 makes the wheel stop answering every command but
+//!   SIM-FAULT, while it keeps running the last set-point it took; 0 makes it answer again.
+//!
+//! Any other kind or value is refused. A flight wheel does not know the code and NACKs it
+//! (unknown command).
 //!
 //! A NACK (ACK bit clear) carries one [`NackReason`] byte.
 //!
@@ -82,6 +89,10 @@ pub const FRICTION_SCALE_UNITS: f64 = 1e6;
 pub const FRICTION_SCALE_MAX: u32 = 100_000_000;
 /// SIM-FAULT kind: the wheel's friction law × value / [`FRICTION_SCALE_UNITS`].
 pub const SIM_FAULT_FRICTION: u8 = 1;
+/// SIM-FAULT kind: the rotor seized (value 1) or free (0).
+pub const SIM_FAULT_STUCK: u8 = 2;
+/// SIM-FAULT kind: the wheel silent but for SIM-FAULT (value 1) or answering (0).
+pub const SIM_FAULT_NO_REPLY: u8 = 3;
 /// Length of a SIM-FAULT request's (and its ACK's) data.
 pub const SIM_FAULT_LEN: usize = 5;
 
@@ -462,11 +473,51 @@ pub enum Request {
     SetPoint(SetPoint),
     /// CLEAR-FAULT.
     ClearFault,
-    /// SIM-FAULT friction: the wheel's friction law × `scale` / [`FRICTION_SCALE_UNITS`].
-    SimFriction {
-        /// The factor in 1e-6 (≤ [`FRICTION_SCALE_MAX`]).
-        scale: u32,
-    },
+    /// SIM-FAULT: one fault of the simulator's injector on this wheel.
+    SimFault(SimFault),
+}
+
+/// What a SIM-FAULT sets on one simulated wheel (module doc): its data is the kind byte,
+/// then the value as a big-endian `u32`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SimFault {
+    /// The friction law × `scale` / [`FRICTION_SCALE_UNITS`] (`scale` ≤ [`FRICTION_SCALE_MAX`]).
+    Friction(u32),
+    /// The rotor seized at the speed it has (`true`) or free (`false`).
+    Stuck(bool),
+    /// The wheel answers nothing but SIM-FAULT (`true`), or answers again (`false`).
+    NoReply(bool),
+}
+
+impl SimFault {
+    /// The kind byte and the value.
+    pub fn kind_value(&self) -> (u8, u32) {
+        match *self {
+            SimFault::Friction(scale) => (SIM_FAULT_FRICTION, scale),
+            SimFault::Stuck(on) => (SIM_FAULT_STUCK, u32::from(on)),
+            SimFault::NoReply(on) => (SIM_FAULT_NO_REPLY, u32::from(on)),
+        }
+    }
+
+    /// Writes the data (request and ACK alike) into `d`.
+    fn write<'a>(&self, d: &'a mut [u8]) -> &'a [u8] {
+        let (kind, value) = self.kind_value();
+        d[0] = kind;
+        d[1..SIM_FAULT_LEN].copy_from_slice(&value.to_be_bytes());
+        &d[..SIM_FAULT_LEN]
+    }
+
+    /// Reads the data of a request or ACK of command `code`.
+    fn read(code: u8, d: &[u8]) -> Result<Self, MessageError> {
+        expect_len(code, d, SIM_FAULT_LEN)?;
+        let (kind, value) = (d[0], u32::from_be_bytes([d[1], d[2], d[3], d[4]]));
+        match (kind, value) {
+            (SIM_FAULT_FRICTION, v) if v <= FRICTION_SCALE_MAX => Ok(SimFault::Friction(v)),
+            (SIM_FAULT_STUCK, 0 | 1) => Ok(SimFault::Stuck(value == 1)),
+            (SIM_FAULT_NO_REPLY, 0 | 1) => Ok(SimFault::NoReply(value == 1)),
+            _ => Err(MessageError::BadSimFault { kind, value }),
+        }
+    }
 }
 
 /// A reply (wheel → master, poll bit clear).
@@ -486,11 +537,8 @@ pub enum Reply {
     },
     /// ACK to CLEAR-FAULT.
     ClearFaultAck,
-    /// ACK to SIM-FAULT friction: the factor applied (1e-6).
-    SimFrictionAck {
-        /// The factor in 1e-6.
-        scale: u32,
-    },
+    /// ACK to SIM-FAULT: the fault applied.
+    SimFaultAck(SimFault),
     /// NACK to any command.
     Nack {
         /// Command code refused.
@@ -510,23 +558,6 @@ fn expect_len(code: u8, d: &[u8], expected: usize) -> Result<(), MessageError> {
             expected,
         })
     }
-}
-
-/// The SIM-FAULT friction data (request and ACK) in `d`: kind, then the value big-endian.
-fn sim_friction_bytes(scale: u32, d: &mut [u8]) -> &[u8] {
-    d[0] = SIM_FAULT_FRICTION;
-    d[1..SIM_FAULT_LEN].copy_from_slice(&scale.to_be_bytes());
-    &d[..SIM_FAULT_LEN]
-}
-
-/// The value of SIM-FAULT friction data (request or ACK of command `code`).
-fn read_sim_friction(code: u8, d: &[u8]) -> Result<u32, MessageError> {
-    expect_len(code, d, SIM_FAULT_LEN)?;
-    let value = u32::from_be_bytes([d[1], d[2], d[3], d[4]]);
-    if d[0] != SIM_FAULT_FRICTION || value > FRICTION_SCALE_MAX {
-        return Err(MessageError::BadSimFault { kind: d[0], value });
-    }
-    Ok(value)
 }
 
 /// A friction factor `k` (in [0, 100]) as SIM-FAULT friction units: nearest 1e-6.
@@ -551,7 +582,7 @@ impl Request {
             Request::Telemetry { .. } => Command::AppTelemetry,
             Request::SetPoint(_) => Command::AppCommand,
             Request::ClearFault => Command::ClearFault,
-            Request::SimFriction { .. } => Command::SimFault,
+            Request::SimFault(_) => Command::SimFault,
         }
     }
 
@@ -569,7 +600,7 @@ impl Request {
                 sp.write(&mut d);
                 &d[..]
             }
-            Request::SimFriction { scale } => sim_friction_bytes(*scale, &mut d),
+            Request::SimFault(x) => x.write(&mut d),
         };
         frame_of(dest, src, ctrl, data)
     }
@@ -598,9 +629,7 @@ impl Request {
                 expect_len(code, d, SET_POINT_LEN)?;
                 SetPoint::read(d).map(Request::SetPoint)
             }
-            Some(Command::SimFault) => {
-                read_sim_friction(code, d).map(|scale| Request::SimFriction { scale })
-            }
+            Some(Command::SimFault) => SimFault::read(code, d).map(Request::SimFault),
             None => Err(MessageError::UnknownCommand { code }),
         }
     }
@@ -614,7 +643,7 @@ impl Reply {
             Reply::Telemetry(_) => Command::AppTelemetry.code(),
             Reply::SetPointAck { .. } => Command::AppCommand.code(),
             Reply::ClearFaultAck => Command::ClearFault.code(),
-            Reply::SimFrictionAck { .. } => Command::SimFault.code(),
+            Reply::SimFaultAck(_) => Command::SimFault.code(),
             Reply::Nack { code, .. } => *code,
         }
     }
@@ -639,7 +668,7 @@ impl Reply {
                 &d[..2]
             }
             Reply::ClearFaultAck => &[],
-            Reply::SimFrictionAck { scale } => sim_friction_bytes(*scale, &mut d),
+            Reply::SimFaultAck(x) => x.write(&mut d),
             Reply::Nack { reason, .. } => {
                 d[0] = *reason as u8;
                 &d[..1]
@@ -671,9 +700,7 @@ impl Reply {
                 Ok(Reply::Ping { version: d[0] })
             }
             Some(Command::ClearFault) => expect_len(code, d, 0).map(|_| Reply::ClearFaultAck),
-            Some(Command::SimFault) => {
-                read_sim_friction(code, d).map(|scale| Reply::SimFrictionAck { scale })
-            }
+            Some(Command::SimFault) => SimFault::read(code, d).map(Reply::SimFaultAck),
             Some(Command::AppCommand) => {
                 expect_len(code, d, 2)?;
                 Ok(Reply::SetPointAck {
@@ -762,32 +789,52 @@ mod tests {
     }
 
     #[test]
-    fn sim_friction_is_kind_then_the_factor_in_millionths_big_endian() {
+    fn sim_fault_is_kind_then_the_value_big_endian() {
         // Worked by hand: k = 3 → 3 000 000 = 0x002DC6C0; k = 0.5 → 500 000 = 0x0007A120.
-        let f = Request::SimFriction {
-            scale: friction_scale_units(3.0),
-        }
-        .to_frame(2, 0x11);
+        let f = Request::SimFault(SimFault::Friction(friction_scale_units(3.0))).to_frame(2, 0x11);
         assert_eq!(f.ctrl, ctrl_byte(true, false, 0x1E));
         assert_eq!(f.data(), &[1, 0x00, 0x2D, 0xC6, 0xC0]);
         assert_eq!(
             Request::from_frame(&f),
-            Ok(Request::SimFriction { scale: 3_000_000 })
+            Ok(Request::SimFault(SimFault::Friction(3_000_000)))
         );
         assert_eq!(friction_scale_units(0.5), 0x0007_A120);
-        let a = Reply::SimFrictionAck { scale: 500_000 }.to_frame(0x11, 2);
+        let a = Reply::SimFaultAck(SimFault::Friction(500_000)).to_frame(0x11, 2);
         assert_eq!(a.data(), &[1, 0x00, 0x07, 0xA1, 0x20]);
         assert_eq!(
             Reply::from_frame(&a),
-            Ok(Reply::SimFrictionAck { scale: 500_000 })
+            Ok(Reply::SimFaultAck(SimFault::Friction(500_000)))
         );
-        // Another kind, or a factor above 100, is refused.
-        for d in [[2u8, 0, 0, 0, 1], [1, 0x05, 0xF5, 0xE1, 0x01]] {
+        // Stuck and no-reply: kind 2 and 3, value 1 on and 0 off.
+        for (x, d) in [
+            (SimFault::Stuck(true), [2u8, 0, 0, 0, 1]),
+            (SimFault::Stuck(false), [2, 0, 0, 0, 0]),
+            (SimFault::NoReply(true), [3, 0, 0, 0, 1]),
+            (SimFault::NoReply(false), [3, 0, 0, 0, 0]),
+        ] {
+            let f = Request::SimFault(x).to_frame(3, 0x11);
+            assert_eq!(f.data(), &d);
+            assert_eq!(Request::from_frame(&f), Ok(Request::SimFault(x)));
+            let a = Reply::SimFaultAck(x).to_frame(0x11, 3);
+            assert_eq!(Reply::from_frame(&a), Ok(Reply::SimFaultAck(x)));
+        }
+        // An unknown kind, a factor above 100, or an on/off value other than 0 and 1 is
+        // refused.
+        for d in [
+            [4u8, 0, 0, 0, 1],
+            [0, 0, 0, 0, 0],
+            [1, 0x05, 0xF5, 0xE1, 0x01],
+            [2, 0, 0, 0, 2],
+            [3, 1, 0, 0, 0],
+        ] {
             let f = Frame::new(2, 0x11, ctrl_byte(true, false, 0x1E), &d).unwrap();
-            assert!(matches!(
-                Request::from_frame(&f),
-                Err(MessageError::BadSimFault { .. })
-            ));
+            assert!(
+                matches!(
+                    Request::from_frame(&f),
+                    Err(MessageError::BadSimFault { .. })
+                ),
+                "{d:?}"
+            );
         }
     }
 
