@@ -179,6 +179,15 @@ fn bad_events_and_checks_are_refused_naming_the_file_the_entry_the_key_and_the_v
             "[[check]]\nwhat = \"final_dr_km\"\nmax_abs = nan\n",
             "[[check]] #1 (final_dr_km): max_abs = NaN: must be a finite number",
         ),
+        (
+            "[[event]]\nat_s = 10.0\naction = \"wheel_fault\"\naxis = \"x\"\nfault = \"friction\"\nfactor = 2.0\n",
+            "[[event]] #1 (wheel_fault): fault = \"friction\": the ideal wheel model has no friction",
+        ),
+        (
+            "[wheels]\nmodel = \"realistic\"\nbackend = \"serial\"\n[wheels.sim]\nstuck = [false, true, false]\n\
+             [[event]]\nat_s = 10.0\nduration_s = 5.0\naction = \"wheel_fault\"\naxis = \"y\"\nfault = \"stuck\"\n",
+            "[[event]] #1 (wheel_fault): axis = \"y\": [wheels.sim] stuck seizes that wheel from the start already",
+        ),
     ];
     for (i, (extra, want)) in cases.iter().enumerate() {
         let sc = scenario_with(&sb, &format!("bad{i}"), 0.01, extra);

@@ -401,6 +401,20 @@ impl Scenario {
                 )));
             }
         }
+        if self.wheels.backend == wheels::WheelBackend::Serial {
+            // wheel-sim frees a wheel when the scripted stuck fault ends: one seized from
+            // its start ([wheels.sim] stuck) would come free.
+            let seized = timeline.wheel_fault_events().find(|&(_, axis, f)| {
+                f == roles::events::WheelFault::Stuck && self.wheels.sim.stuck[axis]
+            });
+            if let Some((i, axis, _)) = seized {
+                return Err(Refusal::Line(format!(
+                    "[[event]] #{} (wheel_fault): axis = \"{}\": [wheels.sim] stuck seizes that wheel from the start already; its end would free it",
+                    i + 1,
+                    ["x", "y", "z"][axis]
+                )));
+            }
+        }
         if !timeline.is_empty() && self.run.checkpoint_at_tau > 0.0 {
             return Err(Refusal::Line(format!(
                 "[run] checkpoint_at_tau = {}: a run with [[event]] entries cannot write a checkpoint (the events' state is not in it); set it to 0",

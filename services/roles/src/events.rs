@@ -455,11 +455,22 @@ impl Timeline {
             .any(|e| e.action == Action::RoleKill(role))
     }
 
-    /// The first event (its 0-based index) that changes a wheel's friction, if any.
-    pub fn friction_fault(&self) -> Option<usize> {
+    /// The wheel-fault events: (0-based event index, axis, fault), in file order.
+    pub fn wheel_fault_events(&self) -> impl Iterator<Item = (usize, usize, WheelFault)> + '_ {
         self.events
             .iter()
-            .position(|e| matches!(e.action, Action::WheelFault(_, WheelFault::Friction(_))))
+            .enumerate()
+            .filter_map(|(i, e)| match e.action {
+                Action::WheelFault(axis, f) => Some((i, axis, f)),
+                _ => None,
+            })
+    }
+
+    /// The first event (its 0-based index) that changes a wheel's friction, if any.
+    pub fn friction_fault(&self) -> Option<usize> {
+        self.wheel_fault_events()
+            .find(|(_, _, f)| matches!(f, WheelFault::Friction(_)))
+            .map(|(i, _, _)| i)
     }
 
     /// The wheel faults active in the bit set `mask`: per axis, the fault (the later event
