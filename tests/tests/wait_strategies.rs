@@ -133,3 +133,108 @@ fn an_unknown_strategy_is_refused_at_load_naming_the_file_the_key_and_the_choice
     let o = run_rig(&["run", path_str(&base), "--wait", "spin"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
 }
+
+/// The SCHED_FIFO policy number of process `pid` now (`/proc/PID/stat` field 41), if it
+/// is alive.
+fn policy_of(pid: u64) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // pid (comm) state … : fields after the command name, which may hold spaces.
+    let (_, rest) = stat.rsplit_once(") ")?;
+    rest.split(' ').nth(38)?.parse().ok()
+}
+
+/// The default yielding chain runs on one CPU with every process under SCHED_FIFO 10 when
+/// the rig may set it (issue 13: the default must stay fast next to a busy program), and
+/// still flies the in-process run bit for bit; `--lockstep-priority 0` keeps the default
+/// scheduler; a priority the chain cannot have is refused before anything starts.
+///
+/// Truth: the role file; each role process's scheduling policy read from `/proc` while the
+/// run goes (SCHED_FIFO = 1); the in-process run.
+#[test]
+fn a_yielding_chain_runs_under_sched_fifo_and_flies_the_same_run() {
+    prepare_tables();
+    let sb = Sandbox::new("wait_strategies_fifo");
+    let sc = sb.scenario("gp", "gp.toml", 1.0, &[]);
+    let ip = sb.path("inprocess");
+    run_ok(&sc, &ip, &["--inprocess"]);
+    let dir = sb.path("fifo");
+    let mut child = rig()
+        .args(["run", path_str(&sc), "--json", "--out", path_str(&dir)])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("rig run");
+    let fifo_allowed = node_fifo_allowed();
+    let mut seen = std::collections::BTreeMap::new();
+    let started = std::time::Instant::now();
+    while child.try_wait().expect("rig").is_none() && started.elapsed().as_secs() < 600 {
+        if let Ok(t) = std::fs::read_to_string(dir.join("processes.json")) {
+            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&t) {
+                for role in ["plant", "guidance", "attitude", "wheels"] {
+                    if let Some(p) = v["pids"][role].as_u64().and_then(policy_of) {
+                        if p == 1 || !seen.contains_key(role) {
+                            seen.insert(role, p);
+                        }
+                    }
+                }
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let out = child.wait_with_output().expect("rig");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let t: toml::Table = toml::from_str(&read(&dir.join("roles.toml"))).expect("roles.toml");
+    let prio = t["run"]
+        .get("lockstep_priority")
+        .and_then(|p| p.as_integer());
+    if fifo_allowed {
+        assert_eq!(prio, Some(10), "the role file's priority");
+        for role in ["plant", "guidance", "attitude", "wheels"] {
+            assert_eq!(
+                seen.get(role),
+                Some(&1),
+                "{role} under SCHED_FIFO: {seen:?}"
+            );
+        }
+        assert!(text(&out.stderr).contains("every process SCHED_FIFO 10"));
+    } else {
+        assert_eq!(prio, None, "no permission: no priority");
+    }
+    assert_same_run(&ip, &dir);
+    // Off: the default scheduler, the chain split as before.
+    let off = sb.path("off");
+    run_ok(&sc, &off, &["--lockstep-priority", "0"]);
+    let t: toml::Table = toml::from_str(&read(&off.join("roles.toml"))).expect("roles.toml");
+    assert!(t["run"].get("lockstep_priority").is_none());
+    assert_same_run(&ip, &off);
+    // A FIFO chain spread over two CPUs is refused, naming the key and the fix.
+    let never = sb.path("never");
+    let o = run_rig(&[
+        "run",
+        path_str(&sc),
+        "--lockstep-priority",
+        "20",
+        "--cpu",
+        "0,1",
+        "--out",
+        path_str(&never),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("lockstep_priority = 20") && err.contains("one CPU"),
+        "{err}"
+    );
+    assert!(!never.exists(), "a refused run created {}", never.display());
+}
+
+/// Whether this test process may set SCHED_FIFO 10 (as the rig it starts may).
+fn node_fifo_allowed() -> bool {
+    std::thread::spawn(|| {
+        let p = libc::sched_param { sched_priority: 10 };
+        // SAFETY: valid param for the calling thread, which ends right after.
+        unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) == 0 }
+    })
+    .join()
+    .unwrap_or(false)
+}

@@ -42,6 +42,14 @@ pub struct RunSection {
     /// --wait`); absent in a role file: the default strategy.
     #[serde(default)]
     pub wait: crate::wait::WaitStrategy,
+    /// SCHED_FIFO priority of every lockstep process, resolved by the rig
+    /// ([`crate::sched::lockstep_plan`]); 0 (absent): the default scheduler.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub lockstep_priority: u8,
+}
+
+fn is_zero(p: &u8) -> bool {
+    *p == 0
 }
 
 /// A loaded role file: its path, its hash and its parsed table.
@@ -156,6 +164,7 @@ mod tests {
             r_geo_m: 42164169.6,
             run_dir: PathBuf::from("/tmp/x"),
             wait: crate::wait::WaitStrategy::Backoff,
+            lockstep_priority: 10,
         }
     }
 

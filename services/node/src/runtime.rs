@@ -250,6 +250,11 @@ fn serve_inner<R: Role>(
     h.mark_start();
     proc.beat(&mut h)?;
     let mut cmd = CommandSlot::new(segment.and_then(|s| s.cmd));
+    if rt.is_none() {
+        if let Err(e) = crate::sched::enter_lockstep_priority(r.run.lockstep_priority) {
+            return Ok(r.fault(&mut h, &e));
+        }
+    }
     let code = match (R::INPUT, rt) {
         (InputUse::WhenDue, rt) => when_due(&r, &mut role, &mut h, rt.as_ref()),
         (InputUse::EveryTick, None) => lockstep(&r, &mut role, &mut h, &mut cmd),

@@ -1,10 +1,95 @@
-//! CPU placement of a lockstep process.
+//! CPU placement and scheduling class of a lockstep process.
 //!
 //! In lockstep only one process of the chain is runnable at a time, so the rig pins all of
 //! them to one CPU by default: a wake-up on the same CPU costs ~4 µs on this VM, one across
 //! CPUs ~35 µs (docs/iceoryx2.md, 2(i)–(ii)).
+//!
+//! **Yielding under SCHED_FIFO** ([`lockstep_plan`]). Under the default scheduler a
+//! `sched_yield` hands the CPU to any runnable task for its whole slice: next to a busy
+//! (even niced) program a yielding chain slowed from ~20 µs to 1.25 ms a tick, 60 times
+//! (docs/iceoryx2.md §2(iv)). Under SCHED_FIFO a yield goes only to another runnable task
+//! of the same priority on that CPU, which in a lockstep chain is the process that has work,
+//! and ordinary tasks cannot take the CPU from it. So the yielding chain runs on one CPU,
+//! every process at the same FIFO priority ([`AUTO_LOCKSTEP_PRIORITY`] unless the scenario
+//! says otherwise). The same priority matters: a higher one that yields keeps the CPU and
+//! starves the process it waits for. The kernel's real-time throttling (95 % of each second
+//! by default) leaves the CPU's other tasks their share even while a stopped neighbour
+//! keeps the chain polling until its deadline.
 
 use crate::error::NodeError;
+use crate::{Placement, WaitStrategy};
+
+/// SCHED_FIFO priority of a yielding lockstep chain when the scenario does not choose one
+/// and the rig may set it: low (real-time runs use 70–80), one for all four processes.
+pub const AUTO_LOCKSTEP_PRIORITY: u8 = 10;
+
+/// Largest `[run] lockstep_priority` (99 is left to the kernel's own threads).
+pub const MAX_LOCKSTEP_PRIORITY: u8 = 98;
+
+/// Whether this process may run a thread under SCHED_FIFO at `priority` (tried on a
+/// short-lived thread, so the caller's own scheduling is untouched).
+pub fn fifo_allowed(priority: u8) -> bool {
+    std::thread::spawn(move || timing::rt::set_current_thread_fifo(priority).is_ok())
+        .join()
+        .unwrap_or(false)
+}
+
+/// Puts the calling process (its only thread, before any other is spawned) under
+/// SCHED_FIFO at `priority`; 0 leaves the scheduling alone.
+pub fn enter_lockstep_priority(priority: u8) -> Result<(), NodeError> {
+    if priority > 0 {
+        timing::rt::set_current_thread_fifo(priority)?;
+    }
+    Ok(())
+}
+
+/// How a lockstep chain waiting under `wait` runs: its SCHED_FIFO priority (0: the default
+/// scheduler) and its placement, from the scenario's `asked` priority (`None`: automatic)
+/// and the `cpu` the user gave (`None`: the default). `fifo_ok(p)` says whether priority
+/// `p` can be set ([`fifo_allowed`]). See the module doc.
+///
+/// - `Some(0)`, or automatic for `block` and `backoff` (their waits block, and a wake-up
+///   preempts an ordinary task anyway): no FIFO, the placement as given or
+///   [`Placement::default_for`].
+/// - Automatic for `yield`: [`AUTO_LOCKSTEP_PRIORITY`] on one CPU (CPU 0 unless one CPU is
+///   given) when it can be set and the user did not spread the chain; otherwise no FIFO and
+///   the placement as given or the default (the chain split over two CPUs).
+/// - `Some(p)`: FIFO `p` on one CPU, or an error naming why not (no permission, a placement
+///   over more than one CPU).
+pub fn lockstep_plan(
+    asked: Option<u8>,
+    wait: WaitStrategy,
+    cpu: Option<Placement>,
+    fifo_ok: impl Fn(u8) -> bool,
+) -> Result<(u8, Placement), String> {
+    let one_cpu = match cpu {
+        None => Some(Placement::All(crate::cli::Cpu(Some(0)))),
+        Some(p @ Placement::All(crate::cli::Cpu(Some(_)))) => Some(p),
+        Some(_) => None,
+    };
+    let plain = (0, cpu.unwrap_or_else(|| Placement::default_for(wait)));
+    match asked {
+        Some(0) => Ok(plain),
+        None if wait != WaitStrategy::Yield => Ok(plain),
+        None => match one_cpu {
+            Some(p) if fifo_ok(AUTO_LOCKSTEP_PRIORITY) => Ok((AUTO_LOCKSTEP_PRIORITY, p)),
+            _ => Ok(plain),
+        },
+        Some(n) => {
+            let Some(p) = one_cpu else {
+                return Err(format!(
+                    "[run] lockstep_priority = {n}: the chain must be on one CPU under SCHED_FIFO (give --cpu N, or lockstep_priority = 0)"
+                ));
+            };
+            if !fifo_ok(n) {
+                return Err(format!(
+                    "[run] lockstep_priority = {n}: this user may not set SCHED_FIFO (needs CAP_SYS_NICE or an RLIMIT_RTPRIO of at least {n}); set lockstep_priority = 0"
+                ));
+            }
+            Ok((n, p))
+        }
+    }
+}
 
 /// Pins the calling process (its only thread, called before any thread is spawned) to `cpu`;
 /// `None` leaves the affinity alone.
@@ -18,6 +103,72 @@ pub fn place(cpu: Option<usize>) -> Result<(), NodeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cli::Cpu;
+
+    #[test]
+    fn a_yielding_chain_runs_under_fifo_on_one_cpu_when_it_may_and_nothing_else_changes() {
+        // Truth: the rules of `lockstep_plan`'s doc, case by case.
+        let one = |c| Placement::All(Cpu(Some(c)));
+        let yes = |_| true;
+        let no = |_| false;
+        let y = WaitStrategy::Yield;
+        let auto = lockstep_plan(None, y, None, yes).unwrap();
+        assert_eq!(auto, (AUTO_LOCKSTEP_PRIORITY, one(0)));
+        assert_eq!(
+            lockstep_plan(None, y, Some(one(1)), yes).unwrap(),
+            (10, one(1))
+        );
+        // Without permission, or spread by the user: the plain default.
+        let plain = (0, Placement::default_for(y));
+        assert_eq!(lockstep_plan(None, y, None, no).unwrap(), plain);
+        let split = Placement::Split(0, 1);
+        assert_eq!(
+            lockstep_plan(None, y, Some(split), yes).unwrap(),
+            (0, split)
+        );
+        for w in [WaitStrategy::Block, WaitStrategy::Backoff] {
+            assert_eq!(lockstep_plan(None, w, None, yes).unwrap(), (0, one(0)));
+            assert_eq!(lockstep_plan(Some(20), w, None, yes).unwrap(), (20, one(0)));
+        }
+        assert_eq!(lockstep_plan(Some(0), y, None, yes).unwrap(), plain);
+        assert_eq!(
+            lockstep_plan(Some(30), y, Some(one(1)), yes).unwrap(),
+            (30, one(1))
+        );
+        let e = lockstep_plan(Some(30), y, None, no).unwrap_err();
+        assert!(
+            e.contains("lockstep_priority = 30") && e.contains("CAP_SYS_NICE"),
+            "{e}"
+        );
+        let e = lockstep_plan(Some(30), y, Some(split), yes).unwrap_err();
+        assert!(e.contains("one CPU"), "{e}");
+        let e = lockstep_plan(Some(30), y, Some(Placement::All(Cpu(None))), yes).unwrap_err();
+        assert!(e.contains("one CPU"), "{e}");
+    }
+
+    #[test]
+    fn entering_the_lockstep_priority_sets_sched_fifo_or_says_why_not() {
+        // Truth: pthread_getschedparam after the call, on a fresh thread.
+        let got = std::thread::spawn(|| {
+            enter_lockstep_priority(0).expect("0 changes nothing");
+            let before = timing::rt::current_thread_scheduling().expect("sched");
+            let r = enter_lockstep_priority(AUTO_LOCKSTEP_PRIORITY);
+            (
+                before,
+                r.is_ok(),
+                timing::rt::current_thread_scheduling().expect("sched"),
+            )
+        })
+        .join()
+        .expect("thread");
+        assert_eq!(got.0 .0, libc::SCHED_OTHER);
+        assert_eq!(got.1, fifo_allowed(AUTO_LOCKSTEP_PRIORITY));
+        if got.1 {
+            assert_eq!(got.2, (libc::SCHED_FIFO, i32::from(AUTO_LOCKSTEP_PRIORITY)));
+        } else {
+            assert_eq!(got.2 .0, libc::SCHED_OTHER);
+        }
+    }
 
     #[test]
     fn pinning_to_an_allowed_cpu_restricts_the_affinity_to_it() {

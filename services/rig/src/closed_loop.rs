@@ -90,6 +90,8 @@ pub fn sections(sc: &Scenario, tables: &GuidanceTables, run_dir: &Path) -> Secti
             r_geo_m: sc.mission.r_geo_m,
             run_dir: run_dir.to_path_buf(),
             wait: sc.run.wait,
+            // Resolved for the processes by the rig (procs::Plan); no use in process.
+            lockstep_priority: 0,
         },
         plant: PlantSection {
             config: plant_config(sc, tables),

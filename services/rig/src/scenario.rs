@@ -194,6 +194,13 @@ pub struct RunConfig {
     /// campaign's `scenario_hash`) is unchanged.
     #[serde(skip_serializing_if = "is_default_wait")]
     pub wait: node::WaitStrategy,
+    /// SCHED_FIFO priority of the four lockstep processes, in [0, 98]: absent (automatic:
+    /// a yielding chain runs under FIFO 10 on one CPU when the rig may set it), 0 (never),
+    /// or a priority (refused when it cannot be set). `rig run --lockstep-priority`
+    /// overrides it; no effect in process or in real time (`node::sched`, docs/iceoryx2.md
+    /// §2(iv)). Written into a resolved scenario only when set.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lockstep_priority: Option<u8>,
     /// [-] simulation seconds per wall second in real-time mode, in (0, 1e6] and, in
     /// real-time mode, at most `control_period_s / 1e-4 s` (default 1: 1×); the plant ticks
     /// every `control_period_s / time_scale` of wall time.
@@ -214,6 +221,7 @@ impl Default for RunConfig {
             checkpoint_at_tau: 0.0,
             mode: RunModeConfig::Lockstep,
             wait: node::WaitStrategy::default(),
+            lockstep_priority: None,
             time_scale: 1.0,
         }
     }
@@ -515,6 +523,10 @@ impl RunConfig {
         Range::open(0.0, 1.0)
             .or_zero("none")
             .check("checkpoint_at_tau", self.checkpoint_at_tau)?;
+        if let Some(p) = self.lockstep_priority {
+            Range::closed(0.0, f64::from(node::sched::MAX_LOCKSTEP_PRIORITY))
+                .check_int("lockstep_priority", p)?;
+        }
         Range::open_closed(0.0, ipc_types::limits::TIME_SCALE_MAX)
             .check("time_scale", self.time_scale)?;
         if self.mode == RunModeConfig::Realtime {

@@ -26,6 +26,11 @@ pub struct LockstepArgs {
     /// wait`): `yield`, `block` or `backoff`.
     #[arg(long, value_enum)]
     pub wait: Option<node::WaitStrategy>,
+    /// SCHED_FIFO priority of the lockstep processes, in [0, 98] (overrides the scenario's
+    /// `[run] lockstep_priority`; 0: never). Default: automatic (FIFO 10 on one CPU for the
+    /// yield strategy when the rig may set it).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(0..=98))]
+    pub lockstep_priority: Option<u8>,
     /// Input deadline of every lockstep wait, in seconds, in (0, 10000]; a miss is a fault.
     #[arg(long, default_value_t = DEFAULT_INPUT_DEADLINE_S, value_parser = crate::options::parse_deadline_s, allow_negative_numbers = true)]
     pub deadline_s: f64,
@@ -54,6 +59,7 @@ impl Default for LockstepArgs {
             prefix: None,
             cpu: None,
             wait: None,
+            lockstep_priority: None,
             deadline_s: DEFAULT_INPUT_DEADLINE_S,
             start_timeout_s: 120.0,
             inject_nan_at_tick: None,
@@ -66,7 +72,8 @@ impl Default for LockstepArgs {
 
 impl LockstepArgs {
     /// The placement of a run whose lockstep waits are `wait` (`realtime`: a real-time run,
-    /// whose waits are paced and whose default is everything on CPU 0).
+    /// whose waits are paced and whose default is everything on CPU 0). A lockstep run
+    /// resolves it with its priority first ([`Self::lockstep_plan`]).
     pub fn placement(&self, wait: node::WaitStrategy, realtime: bool) -> node::Placement {
         self.cpu.unwrap_or_else(|| {
             if realtime {
@@ -75,6 +82,22 @@ impl LockstepArgs {
                 node::Placement::default_for(wait)
             }
         })
+    }
+
+    /// The SCHED_FIFO priority and placement of a lockstep chain waiting under `wait`, the
+    /// scenario asking `asked` (`--lockstep-priority` wins): `node::sched::lockstep_plan`
+    /// with this process's permission.
+    pub fn lockstep_plan(
+        &self,
+        asked: Option<u8>,
+        wait: node::WaitStrategy,
+    ) -> Result<(u8, node::Placement), String> {
+        node::sched::lockstep_plan(
+            self.lockstep_priority.or(asked),
+            wait,
+            self.cpu,
+            node::sched::fifo_allowed,
+        )
     }
 }
 

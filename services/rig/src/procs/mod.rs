@@ -217,10 +217,29 @@ pub fn run_processes(
         }
         _ => sc,
     };
-    // The placement, resolved once: every later use reads `args.cpu`.
+    // The placement and the chain's priority, resolved once: every later use reads
+    // `args.cpu` and `args.lockstep_priority`.
     let realtime = sc.run.mode == RunModeConfig::Realtime;
+    let (priority, cpu) = if realtime {
+        (0, args.placement(sc.run.wait, realtime))
+    } else {
+        args.lockstep_plan(sc.run.lockstep_priority, sc.run.wait)
+            .map_err(UsageError)?
+    };
+    if !realtime {
+        tracing::info!(
+            "rig: lockstep waits {} on {cpu}{}",
+            sc.run.wait,
+            if priority > 0 {
+                format!(", every process SCHED_FIFO {priority}")
+            } else {
+                String::new()
+            }
+        );
+    }
     let resolved = LockstepArgs {
-        cpu: Some(args.placement(sc.run.wait, realtime)),
+        cpu: Some(cpu),
+        lockstep_priority: Some(priority),
         ..args.clone()
     };
     let args = &resolved;
@@ -368,6 +387,7 @@ impl Plan {
         let dir = absolute(dir)?;
         drop(FolderSink::create(&dir, sc)?);
         let mut roles = role_file(sc, &tables, &dir);
+        roles.run.lockstep_priority = args.lockstep_priority.unwrap_or(0);
         if let Some(p) = from {
             let c = LoopCheckpoint::read(p)?;
             let seg = SegmentOut::of(&c, &roles, &tables)
