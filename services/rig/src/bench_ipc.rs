@@ -110,12 +110,40 @@ pub struct HopArgs {
     /// Wait strategy of the hop.
     #[arg(long, value_enum, default_value = "block")]
     pub wait: WaitStrategy,
+    /// SCHED_FIFO priority of the hop (0: the default scheduler).
+    #[arg(long, default_value_t = 0)]
+    pub fifo: u8,
+}
+
+/// One measured configuration: a wait strategy, and the SCHED_FIFO priority of every
+/// process (0: none). `yield` is measured both ways when the rig may set SCHED_FIFO, since
+/// the rig's default is then the FIFO one (`node::sched::lockstep_plan`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Variant {
+    wait: WaitStrategy,
+    fifo: u8,
+}
+
+impl Variant {
+    fn name(self) -> String {
+        self.to_string()
+    }
+}
+
+impl core::fmt::Display for Variant {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self.fifo {
+            0 => write!(f, "{}", self.wait),
+            p => write!(f, "{}+fifo{p}", self.wait),
+        }
+    }
 }
 
 /// The figures of one wait strategy in one `rig bench-ipc`.
 #[derive(Debug, Clone, Serialize)]
 pub struct StrategyFigures {
-    /// `block`, `yield` or `backoff`.
+    /// `block`, `yield` or `backoff`, with `+fifoN` when every process (the ring's too) ran
+    /// under SCHED_FIFO N.
     pub strategy: String,
     /// The placement of the processes (`rig run --cpu`).
     pub placement: String,
@@ -178,8 +206,12 @@ pub struct BenchReport {
 }
 
 /// The placement of strategy `w`'s runs: `--cpu`, else the strategy's default.
-fn placement_of(a: &BenchArgs, w: WaitStrategy) -> Placement {
-    a.cpu.unwrap_or_else(|| Placement::default_for(w))
+fn placement_of(a: &BenchArgs, v: Variant) -> Placement {
+    match (a.cpu, v.fifo) {
+        (Some(p), _) => p,
+        (None, 0) => Placement::default_for(v.wait),
+        (None, _) => Placement::All(Cpu(Some(0))),
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -204,10 +236,32 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
             crate::UsageError("--days, --runs and --ring-cycles must be > 0".into()).into(),
         );
     }
-    let strategies: Vec<WaitStrategy> = if a.strategies.is_empty() {
+    let waits: Vec<WaitStrategy> = if a.strategies.is_empty() {
         WaitStrategy::ALL.to_vec()
     } else {
         a.strategies.clone()
+    };
+    // The rig's default chain: its priority and placement as `rig run` resolves them.
+    let (default_fifo, _) = node::sched::lockstep_plan(
+        None,
+        WaitStrategy::default(),
+        a.cpu,
+        node::sched::fifo_allowed,
+    )
+    .map_err(crate::UsageError)?;
+    let mut strategies: Vec<Variant> = waits
+        .iter()
+        .map(|&wait| Variant { wait, fifo: 0 })
+        .collect();
+    if default_fifo > 0 && waits.contains(&WaitStrategy::default()) {
+        strategies.push(Variant {
+            wait: WaitStrategy::default(),
+            fifo: default_fifo,
+        });
+    }
+    let default = Variant {
+        wait: WaitStrategy::default(),
+        fifo: default_fifo,
     };
     let mut sc = Scenario::load(&a.scenario)?;
     sc.run.stop_after_days = a.days;
@@ -244,7 +298,8 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
                 PathBuf::from("runs").join(format!("bench-ipc-{}-{i}-{w}", std::process::id()));
             let args = LockstepArgs {
                 cpu: Some(placement_of(a, *w)),
-                wait: Some(*w),
+                wait: Some(w.wait),
+                lockstep_priority: Some(w.fifo),
                 ..LockstepArgs::default()
             };
             let r = run_lockstep(&sc, cache, &dir, &args, Instant::now())?;
@@ -268,7 +323,8 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
             s.ring_cycles_per_s.push(rate);
             s.ring_cpu_us_per_cycle.push(cpu);
             tracing::info!(
-                "bench-ipc: run {i} ({w}): lockstep {:.0} ticks/s (cpu {:.2} us/tick), raw ring {rate:.0} cycles/s",
+                "bench-ipc: run {i} ({}): lockstep {:.0} ticks/s (cpu {:.2} us/tick), raw ring {rate:.0} cycles/s",
+                w.name(),
                 s.lockstep_ticks_per_s[i],
                 s.cpu_us_per_tick[i],
             );
@@ -281,7 +337,7 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
             let ls_us = 1e6 / median(s.lockstep_ticks_per_s);
             let ring_us = 1e6 / median(s.ring_cycles_per_s);
             StrategyFigures {
-                strategy: w.to_string(),
+                strategy: w.name(),
                 placement: placement_of(a, *w).to_string(),
                 lockstep_us_per_tick: ls_us,
                 cpu_us_per_tick: median(s.cpu_us_per_tick),
@@ -292,7 +348,6 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
             }
         })
         .collect();
-    let default = WaitStrategy::default();
     let main = figures
         .iter()
         .find(|f| f.strategy == default.name())
@@ -337,10 +392,10 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
         size_of::<WheelTelemetry>(),
         a.ring_validate,
     );
-    println!("strategy  cpus  lockstep us/tick  cpu us/tick  ring us/cycle  ring cpu us/cycle  lockstep/ring  bit-identical");
+    println!("strategy     cpus  lockstep us/tick  cpu us/tick  ring us/cycle  ring cpu us/cycle  lockstep/ring  bit-identical");
     for f in &figures {
         println!(
-            "{:<8}  {:<4}  {:>16.3}  {:>11.3}  {:>13.3}  {:>17.3}  {:>13.3}  {}",
+            "{:<11}  {:<4}  {:>16.3}  {:>11.3}  {:>13.3}  {:>17.3}  {:>13.3}  {}",
             f.strategy,
             f.placement,
             f.lockstep_us_per_tick,
@@ -378,6 +433,7 @@ fn node_for(
 /// `rig ring-hop`: one forwarding hop of the raw ring.
 pub fn hop_main(a: &HopArgs) -> anyhow::Result<()> {
     node::sched::place(a.cpu.0)?;
+    node::sched::enter_lockstep_priority(a.fifo)?;
     let node = node_for(&a.prefix, &format!("ring-{}", a.role))?;
     match a.role.as_str() {
         "ctrl" => {
@@ -481,17 +537,19 @@ fn rusage_s(who: libc::c_int) -> f64 {
 
 /// One ring measurement (three fresh processes, warm-up, `ring_cycles` cycles, all waits
 /// under `wait`): \[cycles/s\] and \[µs\] CPU time of the three processes per cycle.
-fn ring(a: &BenchArgs, wait: WaitStrategy) -> anyhow::Result<(f64, f64)> {
+fn ring(a: &BenchArgs, v: Variant) -> anyhow::Result<(f64, f64)> {
+    let wait = v.wait;
     let prefix = ipc_types::owner::fresh_prefix("ring");
     let exe = std::env::current_exe()?;
     let cpu_children0 = children_cpu_s();
     let mut children: Vec<Child> = Vec::new();
-    let placement = placement_of(a, wait);
+    let placement = placement_of(a, v);
     for (role, as_role) in [("ctrl", Role::Attitude), ("wheel", Role::Wheels)] {
         let mut cmd = Command::new(&exe);
         cmd.args(["ring-hop", "--role", role, "--prefix", &prefix, "--cpu"])
             .arg(placement.cpu_of(as_role).to_string())
             .args(["--wait", wait.name()])
+            .args(["--fifo", &v.fifo.to_string()])
             .stdin(Stdio::null());
         if a.ring_validate {
             cmd.arg("--validate");
@@ -504,7 +562,8 @@ fn ring(a: &BenchArgs, wait: WaitStrategy) -> anyhow::Result<(f64, f64)> {
         a.ring_cycles,
     );
     let p = prefix.clone();
-    let result = std::thread::spawn(move || ring_driver(&p, cpu, validate, cycles, wait))
+    let fifo = v.fifo;
+    let result = std::thread::spawn(move || ring_driver(&p, cpu, fifo, validate, cycles, wait))
         .join()
         .map_err(|_| anyhow::anyhow!("ring driver panicked"))?;
     for mut c in children {
@@ -530,11 +589,13 @@ fn ring(a: &BenchArgs, wait: WaitStrategy) -> anyhow::Result<(f64, f64)> {
 fn ring_driver(
     prefix: &str,
     cpu: Cpu,
+    fifo: u8,
     validate: bool,
     cycles: usize,
     wait: WaitStrategy,
 ) -> anyhow::Result<(f64, f64)> {
     node::sched::place(cpu.0)?;
+    node::sched::enter_lockstep_priority(fifo)?;
     let node = node_for(prefix, "ring-plant")?;
     let state = open_plant_state(&node)?.publisher()?;
     let tm = open_wheel_telemetry(&node)?.subscriber()?;
