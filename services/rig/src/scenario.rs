@@ -662,6 +662,14 @@ mod tests {
                 &["rt.toml", "realtime.attitude", "sched_fifo_priority", "0"],
             ),
             (
+                "[run]\nlockstep_priority = 99\n",
+                &["rt.toml", "[run] lockstep_priority", "99", "[0, 98]"],
+            ),
+            (
+                "[run]\nlockstep_priority = -1\n",
+                &["rt.toml", "lockstep_priority"],
+            ),
+            (
                 "[realtime.wheels]\ncpu_affinity = []\n",
                 &["rt.toml", "realtime.wheels", "cpu_affinity"],
             ),
