@@ -201,6 +201,55 @@ fn wheel_y_event(fault: &str) -> String {
     )
 }
 
+/// The lockstep runs of a fault test: `name` (the scenario with wheel y's scripted `fault`,
+/// [`wheel_y_event`]) and `base` (without it) through the processes with the serial
+/// backend, and both again with the in-process emulator (`name-emul`, `base-emul`). The
+/// fault must reach wheel-sim as two SIM-FAULTs (start and end), acknowledged by the wheel
+/// and applied by wheel-sim, with no bus fault. Returns the serial fault run's JSON.
+fn fault_and_base_runs(sb: &Sandbox, name: &str, fault: &str) -> serde_json::Value {
+    let with = every_tick(scenario(sb, name, "seed = 1", false), &wheel_y_event(fault));
+    let base = every_tick(scenario(sb, "base", "seed = 1", false), "");
+    let v = run_file(sb, name, &with);
+    assert_eq!(v["wheel_backend"], "serial", "{v}");
+    assert_eq!(u(&v, &["serial", "sim_faults"]), 2, "{v}");
+    assert_eq!(u(&v, &["serial", "sim_faults_refused"]), 0, "{v}");
+    assert_eq!(u(&v, &["wheel_sim", "bus", "sim_faults"]), 2, "{v}");
+    assert_eq!(u(&v, &["serial", "faulted_ticks"]), 0, "no bus fault: {v}");
+    run_file(sb, "base", &base);
+    run_emulator(sb, &format!("{name}-emul"), &with);
+    run_emulator(sb, "base-emul", &base);
+    v
+}
+
+/// What the fault of [`fault_and_base_runs`]'s `name` changes (the run minus `base`), wheel
+/// y's momentum and the body torque y, agrees between the serial backend and the emulator
+/// on ticks `0..upto`, nothing changes before the fault (tick 10), and the change is far
+/// above the bounds. Bounds: two telemetry momenta each rounded to half of 1e-6 N m s,
+/// plus the requests' wire rounding (1e-7 N m) over the 30 ticks of 0.1 s; two body
+/// torques each within 1e-7 N m (`services/wheels/tests/serial_sim.rs`).
+fn assert_change_agrees(sb: &Sandbox, name: &str, upto: usize) {
+    let emul = format!("{name}-emul");
+    let momentum_tol = 1e-6 + TICKS as f64 * 1e-7 * 0.1;
+    for (col, tol) in [("hy_nms", momentum_tol), ("my_nm", 2e-7)] {
+        let (fs, bs) = (column(sb, name, col), column(sb, "base", col));
+        let (fe, be) = (column(sb, &emul, col), column(sb, "base-emul", col));
+        assert_eq!(fs.len() as u64, TICKS, "{col}: a row per tick");
+        let mut largest = 0.0f64;
+        for i in 0..upto {
+            let (ds, de) = (fs[i].1 - bs[i].1, fe[i].1 - be[i].1);
+            if i < 10 {
+                assert_eq!(ds, 0.0, "{col} at tick {i}: changed before the fault");
+            }
+            assert!(
+                (ds - de).abs() <= tol,
+                "{col} at tick {i}: serial change {ds:e}, emulator change {de:e}, tol {tol:e}"
+            );
+            largest = largest.max(de.abs());
+        }
+        assert!(largest > 100.0 * tol, "{col}: largest change {largest:e}");
+    }
+}
+
 fn u(v: &serde_json::Value, path: &[&str]) -> u64 {
     let mut x = v;
     for k in path {
@@ -386,42 +435,10 @@ fn killing_wheel_sim_mid_run_is_a_fault_naming_the_wheels_and_the_bus() {
 fn a_friction_fault_reaches_wheel_sim_over_the_bus_as_the_emulator_applies_it() {
     let sb = Sandbox::new("serial-friction");
     let _bus = one_at_a_time();
-    let event = wheel_y_event("fault = \"friction\"\nfactor = 10.0");
-    let fric = every_tick(scenario(&sb, "fric", "seed = 1", false), &event);
-    let base = every_tick(scenario(&sb, "base", "seed = 1", false), "");
-    let v = run_file(&sb, "fric", &fric);
-    assert_eq!(v["wheel_backend"], "serial", "{v}");
-    assert_eq!(u(&v, &["serial", "sim_faults"]), 2, "{v}");
-    assert_eq!(u(&v, &["serial", "sim_faults_refused"]), 0, "{v}");
-    assert_eq!(u(&v, &["wheel_sim", "bus", "sim_faults"]), 2, "{v}");
-    assert_eq!(u(&v, &["serial", "faulted_ticks"]), 0, "{v}");
+    let v = fault_and_base_runs(&sb, "fric", "fault = \"friction\"\nfactor = 10.0");
     assert_eq!(v["verdict"], "ok", "{v}");
-    run_file(&sb, "base", &base);
-    // The emulator: the same files in process.
-    run_emulator(&sb, "fric-emul", &fric);
-    run_emulator(&sb, "base-emul", &base);
+    assert_change_agrees(&sb, "fric", TICKS as usize);
     let column = |name: &str, col: &str| column(&sb, name, col);
-    let momentum_tol = 1e-6 + TICKS as f64 * 1e-7 * 0.1;
-    for (col, tol) in [("hy_nms", momentum_tol), ("my_nm", 2e-7)] {
-        let (fs, bs) = (column("fric", col), column("base", col));
-        let (fe, be) = (column("fric-emul", col), column("base-emul", col));
-        assert_eq!(fs.len() as u64, TICKS, "{col}: a row per tick");
-        let mut largest = 0.0f64;
-        for i in 0..fs.len() {
-            let t = fs[i].0;
-            let (ds, de) = (fs[i].1 - bs[i].1, fe[i].1 - be[i].1);
-            if t < 1.0 {
-                assert_eq!(ds, 0.0, "{col} at t = {t}: changed before the fault");
-            }
-            assert!(
-                (ds - de).abs() <= tol,
-                "{col} at t = {t}: serial change {ds:e}, emulator change {de:e}, tol {tol:e}"
-            );
-            largest = largest.max(de.abs());
-        }
-        // The fault is seen: far above the rounding.
-        assert!(largest > 100.0 * tol, "{col}: largest change {largest:e}");
-    }
     // While active the extra friction of wheel y is on the body (torque change ≈ −9 F);
     // once the fault ends (t ≥ 2 s) k = 1 again: the torque change falls back to the
     // rounding level plus the effect of the slower wheel.
@@ -452,18 +469,7 @@ fn a_friction_fault_reaches_wheel_sim_over_the_bus_as_the_emulator_applies_it() 
 fn a_stuck_wheel_fault_reaches_wheel_sim_over_the_bus_and_seizes_its_wheel() {
     let sb = Sandbox::new("serial-stuck");
     let _bus = one_at_a_time();
-    let event = wheel_y_event("fault = \"stuck\"");
-    let stuck = every_tick(scenario(&sb, "stuck", "seed = 1", false), &event);
-    let base = every_tick(scenario(&sb, "base", "seed = 1", false), "");
-    let v = run_file(&sb, "stuck", &stuck);
-    assert_eq!(v["wheel_backend"], "serial", "{v}");
-    assert_eq!(u(&v, &["serial", "sim_faults"]), 2, "{v}");
-    assert_eq!(u(&v, &["serial", "sim_faults_refused"]), 0, "{v}");
-    assert_eq!(u(&v, &["wheel_sim", "bus", "sim_faults"]), 2, "{v}");
-    assert_eq!(u(&v, &["serial", "faulted_ticks"]), 0, "no bus fault: {v}");
-    run_file(&sb, "base", &base);
-    run_emulator(&sb, "stuck-emul", &stuck);
-    run_emulator(&sb, "base-emul", &base);
+    fault_and_base_runs(&sb, "stuck", "fault = \"stuck\"");
     let column = |name: &str, col: &str| column(&sb, name, col);
     for name in ["stuck", "stuck-emul"] {
         let (h, m) = (column(name, "hy_nms"), column(name, "my_nm"));
@@ -474,24 +480,7 @@ fn a_stuck_wheel_fault_reaches_wheel_sim_over_the_bus_and_seizes_its_wheel() {
         }
         assert_ne!(h[20].1, h[9].1, "{name}: the wheel turns again once freed");
     }
-    let momentum_tol = 1e-6 + TICKS as f64 * 1e-7 * 0.1;
-    for (col, tol) in [("hy_nms", momentum_tol), ("my_nm", 2e-7)] {
-        let (fs, bs) = (column("stuck", col), column("base", col));
-        let (fe, be) = (column("stuck-emul", col), column("base-emul", col));
-        let mut largest = 0.0f64;
-        for i in 0..20 {
-            let (ds, de) = (fs[i].1 - bs[i].1, fe[i].1 - be[i].1);
-            if i < 10 {
-                assert_eq!(ds, 0.0, "{col} at tick {i}: changed before the fault");
-            }
-            assert!(
-                (ds - de).abs() <= tol,
-                "{col} at tick {i}: serial change {ds:e}, emulator change {de:e}, tol {tol:e}"
-            );
-            largest = largest.max(de.abs());
-        }
-        assert!(largest > 100.0 * tol, "{col}: largest change {largest:e}");
-    }
+    assert_change_agrees(&sb, "stuck", 20);
 }
 
 /// A scripted `no_reply` fault of wheel y (t = 1 s for 1 s, ticks 10 … 19) with the serial
