@@ -226,6 +226,15 @@ pub fn run_processes(
         args.lockstep_plan(sc.run.lockstep_priority, sc.run.wait)
             .map_err(UsageError)?
     };
+    let resolved = LockstepArgs {
+        cpu: Some(cpu),
+        lockstep_priority: Some(priority),
+        ..args.clone()
+    };
+    let args = &resolved;
+    let bin_dir = spawn::role_binaries(args)?;
+    let plan = Plan::prepare(sc, cache, dir, from, args)?;
+    // Said once the run is sure to start (a refused input stays one line).
     if !realtime {
         tracing::info!(
             "rig: lockstep waits {} on {cpu}{}",
@@ -237,14 +246,6 @@ pub fn run_processes(
             }
         );
     }
-    let resolved = LockstepArgs {
-        cpu: Some(cpu),
-        lockstep_priority: Some(priority),
-        ..args.clone()
-    };
-    let args = &resolved;
-    let bin_dir = spawn::role_binaries(args)?;
-    let plan = Plan::prepare(sc, cache, dir, from, args)?;
     let prefix = args
         .prefix
         .clone()
