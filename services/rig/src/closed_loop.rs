@@ -69,12 +69,7 @@ pub fn initial_state(sc: &Scenario, tables: &GuidanceTables) -> PlantState {
 /// \[s\] the time before which the run stops: `stop_after_days` capped by
 /// `max_duration_days`, or the latter when 0.
 pub fn stop_time_s(sc: &Scenario) -> f64 {
-    let max_t = sc.run.max_duration_days * frames::consts::DAY_S;
-    if sc.run.stop_after_days > 0.0 {
-        (sc.run.stop_after_days * frames::consts::DAY_S).min(max_t)
-    } else {
-        max_t
-    }
+    sc.run.stop_s()
 }
 
 /// Every role's resolved section of a scenario (run folder `run_dir`): what the rig writes
