@@ -53,6 +53,7 @@ fn role_file_wait(dir: &Path) -> String {
 
 #[test]
 fn every_wait_strategy_flies_the_in_process_run_bit_for_bit() {
+    let _alone = alone();
     prepare_tables();
     let sb = Sandbox::new("wait_strategies_bits");
     let base = sb.scenario("gp", "gp.toml", 0.1, &[]);
@@ -97,6 +98,7 @@ fn every_wait_strategy_flies_the_in_process_run_bit_for_bit() {
 
 #[test]
 fn the_scenario_key_sets_the_strategy_and_the_command_line_overrides_it() {
+    let _alone = alone();
     prepare_tables();
     let sb = Sandbox::new("wait_strategies_key");
     let base = sb.scenario("gp", "gp.toml", 0.01, &[]);
@@ -114,6 +116,7 @@ fn the_scenario_key_sets_the_strategy_and_the_command_line_overrides_it() {
 
 #[test]
 fn an_unknown_strategy_is_refused_at_load_naming_the_file_the_key_and_the_choices() {
+    let _alone = alone();
     let sb = Sandbox::new("wait_strategies_bad");
     let base = sb.scenario("gp", "gp.toml", 0.01, &[]);
     let sc = with_wait(&sb, &base, "spin");
@@ -143,28 +146,47 @@ fn policy_of(pid: u64) -> Option<u64> {
     rest.split(' ').nth(38)?.parse().ok()
 }
 
-/// The default yielding chain runs on one CPU with every process under SCHED_FIFO 10 when
-/// the rig may set it (issue 13: the default must stay fast next to a busy program), and
-/// still flies the in-process run bit for bit; `--lockstep-priority 0` keeps the default
-/// scheduler; a priority the chain cannot have is refused before anything starts.
+/// `--lockstep-priority 10` runs every lockstep process under SCHED_FIFO 10 on one CPU (issue
+/// 13: a yielding chain that stays fast next to a busy program) and still flies the
+/// in-process run bit for bit; by default no process is under SCHED_FIFO; a priority the
+/// chain cannot have is refused before anything starts.
 ///
 /// Truth: the role file; each role process's scheduling policy read from `/proc` while the
 /// run goes (SCHED_FIFO = 1); the in-process run.
 #[test]
-fn a_yielding_chain_runs_under_sched_fifo_and_flies_the_same_run() {
+fn a_chain_given_a_priority_runs_under_sched_fifo_and_flies_the_same_run() {
+    let _alone = alone();
     prepare_tables();
     let sb = Sandbox::new("wait_strategies_fifo");
     let sc = sb.scenario("gp", "gp.toml", 1.0, &[]);
     let ip = sb.path("inprocess");
     run_ok(&sc, &ip, &["--inprocess"]);
     let dir = sb.path("fifo");
+    let args = [
+        "run",
+        path_str(&sc),
+        "--json",
+        "--lockstep-priority",
+        "10",
+        "--out",
+        path_str(&dir),
+    ];
+    if !node_fifo_allowed() {
+        let o = run_rig(&args);
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+        assert!(
+            text(&o.stderr).contains("CAP_SYS_NICE"),
+            "{}",
+            text(&o.stderr)
+        );
+        return;
+    }
     let mut child = rig()
-        .args(["run", path_str(&sc), "--json", "--out", path_str(&dir)])
+        .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("rig run");
-    let fifo_allowed = node_fifo_allowed();
     let mut seen = std::collections::BTreeMap::new();
     let started = std::time::Instant::now();
     while child.try_wait().expect("rig").is_none() && started.elapsed().as_secs() < 600 {
@@ -187,26 +209,21 @@ fn a_yielding_chain_runs_under_sched_fifo_and_flies_the_same_run() {
     let prio = t["run"]
         .get("lockstep_priority")
         .and_then(|p| p.as_integer());
-    if fifo_allowed {
-        assert_eq!(prio, Some(10), "the role file's priority");
-        for role in ["plant", "guidance", "attitude", "wheels"] {
-            assert_eq!(
-                seen.get(role),
-                Some(&1),
-                "{role} under SCHED_FIFO: {seen:?}"
-            );
-        }
-        assert!(text(&out.stderr).contains("every process SCHED_FIFO 10"));
-    } else {
-        assert_eq!(prio, None, "no permission: no priority");
+    assert_eq!(prio, Some(10), "the role file's priority");
+    for role in ["plant", "guidance", "attitude", "wheels"] {
+        assert_eq!(
+            seen.get(role),
+            Some(&1),
+            "{role} under SCHED_FIFO: {seen:?}"
+        );
     }
+    assert!(text(&out.stderr).contains("lockstep waits yield on 0, every process SCHED_FIFO 10"));
     assert_same_run(&ip, &dir);
-    // Off: the default scheduler, the chain split as before.
-    let off = sb.path("off");
-    run_ok(&sc, &off, &["--lockstep-priority", "0"]);
-    let t: toml::Table = toml::from_str(&read(&off.join("roles.toml"))).expect("roles.toml");
+    // By default: no priority in the role file.
+    let plain = sb.path("plain");
+    run_ok(&sc, &plain, &[]);
+    let t: toml::Table = toml::from_str(&read(&plain.join("roles.toml"))).expect("roles.toml");
     assert!(t["run"].get("lockstep_priority").is_none());
-    assert_same_run(&ip, &off);
     // A FIFO chain spread over two CPUs is refused, naming the key and the fix.
     let never = sb.path("never");
     let o = run_rig(&[
@@ -226,6 +243,14 @@ fn a_yielding_chain_runs_under_sched_fifo_and_flies_the_same_run() {
         "{err}"
     );
     assert!(!never.exists(), "a refused run created {}", never.display());
+}
+
+/// One test of this file at a time: a chain under SCHED_FIFO takes its CPU from the
+/// processes of another test's chain pinned there under the default scheduler (they would
+/// miss their deadlines; docs/architecture.md, "Placement and priority").
+fn alone() -> std::sync::MutexGuard<'static, ()> {
+    static ONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    ONE.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Whether this test process may set SCHED_FIFO 10 (as the rig it starts may).

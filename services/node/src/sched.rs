@@ -9,19 +9,21 @@
 //! (even niced) program a yielding chain slowed from ~20 µs to 1.25 ms a tick, 60 times
 //! (docs/iceoryx2.md §2(iv)). Under SCHED_FIFO a yield goes only to another runnable task
 //! of the same priority on that CPU, which in a lockstep chain is the process that has work,
-//! and ordinary tasks cannot take the CPU from it. So the yielding chain runs on one CPU,
-//! every process at the same FIFO priority ([`AUTO_LOCKSTEP_PRIORITY`] unless the scenario
-//! says otherwise). The same priority matters: a higher one that yields keeps the CPU and
-//! starves the process it waits for. The kernel's real-time throttling (95 % of each second
-//! by default) leaves the CPU's other tasks their share even while a stopped neighbour
-//! keeps the chain polling until its deadline.
+//! and ordinary tasks cannot take the CPU from it. So a chain given a priority
+//! (`[run] lockstep_priority`) runs on one CPU, every process at that FIFO priority. The
+//! same priority matters: a higher one that yields keeps the CPU and starves the process it
+//! waits for. The price is why it is not the default: while the chain runs, ordinary tasks
+//! pinned to that CPU (another rig's processes under the default scheduler, a real-time
+//! soak's monitor) get only what the kernel's real-time throttling leaves them (5 % of each
+//! second by default), too little for their heartbeats; a test run beside a FIFO chain on
+//! the same CPU missed its deadlines.
 
 use crate::error::NodeError;
 use crate::{Placement, WaitStrategy};
 
-/// SCHED_FIFO priority of a yielding lockstep chain when the scenario does not choose one
-/// and the rig may set it: low (real-time runs use 70–80), one for all four processes.
-pub const AUTO_LOCKSTEP_PRIORITY: u8 = 10;
+/// The SCHED_FIFO priority suggested for a lockstep chain on a busy machine
+/// (`--lockstep-priority 10`): low (real-time runs use 70–80), one for all four processes.
+pub const SUGGESTED_LOCKSTEP_PRIORITY: u8 = 10;
 
 /// Largest `[run] lockstep_priority` (99 is left to the kernel's own threads).
 pub const MAX_LOCKSTEP_PRIORITY: u8 = 98;
@@ -44,18 +46,13 @@ pub fn enter_lockstep_priority(priority: u8) -> Result<(), NodeError> {
 }
 
 /// How a lockstep chain waiting under `wait` runs: its SCHED_FIFO priority (0: the default
-/// scheduler) and its placement, from the scenario's `asked` priority (`None`: automatic)
-/// and the `cpu` the user gave (`None`: the default). `fifo_ok(p)` says whether priority
-/// `p` can be set ([`fifo_allowed`]). See the module doc.
+/// scheduler) and its placement, from the scenario's `asked` priority (`None` or `Some(0)`:
+/// none) and the `cpu` the user gave (`None`: the default). `fifo_ok(p)` says whether
+/// priority `p` can be set ([`fifo_allowed`]). See the module doc.
 ///
-/// - `Some(0)`, or automatic for `block` and `backoff` (their waits block, and a wake-up
-///   preempts an ordinary task anyway): no FIFO, the placement as given or
-///   [`Placement::default_for`].
-/// - Automatic for `yield`: [`AUTO_LOCKSTEP_PRIORITY`] on one CPU (CPU 0 unless one CPU is
-///   given) when it can be set and the user did not spread the chain; otherwise no FIFO and
-///   the placement as given or the default (the chain split over two CPUs).
-/// - `Some(p)`: FIFO `p` on one CPU, or an error naming why not (no permission, a placement
-///   over more than one CPU).
+/// - No priority: the placement as given or [`Placement::default_for`] the strategy.
+/// - `Some(p)`: FIFO `p` on one CPU (CPU 0 unless one is given), or an error naming why not
+///   (no permission, a placement over more than one CPU).
 pub fn lockstep_plan(
     asked: Option<u8>,
     wait: WaitStrategy,
@@ -69,12 +66,7 @@ pub fn lockstep_plan(
     };
     let plain = (0, cpu.unwrap_or_else(|| Placement::default_for(wait)));
     match asked {
-        Some(0) => Ok(plain),
-        None if wait != WaitStrategy::Yield => Ok(plain),
-        None => match one_cpu {
-            Some(p) if fifo_ok(AUTO_LOCKSTEP_PRIORITY) => Ok((AUTO_LOCKSTEP_PRIORITY, p)),
-            _ => Ok(plain),
-        },
+        None | Some(0) => Ok(plain),
         Some(n) => {
             let Some(p) = one_cpu else {
                 return Err(format!(
@@ -106,31 +98,29 @@ mod tests {
     use crate::cli::Cpu;
 
     #[test]
-    fn a_yielding_chain_runs_under_fifo_on_one_cpu_when_it_may_and_nothing_else_changes() {
+    fn a_chain_given_a_priority_runs_under_fifo_on_one_cpu_and_nothing_else_changes() {
         // Truth: the rules of `lockstep_plan`'s doc, case by case.
         let one = |c| Placement::All(Cpu(Some(c)));
         let yes = |_| true;
         let no = |_| false;
         let y = WaitStrategy::Yield;
-        let auto = lockstep_plan(None, y, None, yes).unwrap();
-        assert_eq!(auto, (AUTO_LOCKSTEP_PRIORITY, one(0)));
-        assert_eq!(
-            lockstep_plan(None, y, Some(one(1)), yes).unwrap(),
-            (10, one(1))
-        );
-        // Without permission, or spread by the user: the plain default.
-        let plain = (0, Placement::default_for(y));
-        assert_eq!(lockstep_plan(None, y, None, no).unwrap(), plain);
         let split = Placement::Split(0, 1);
-        assert_eq!(
-            lockstep_plan(None, y, Some(split), yes).unwrap(),
-            (0, split)
-        );
-        for w in [WaitStrategy::Block, WaitStrategy::Backoff] {
-            assert_eq!(lockstep_plan(None, w, None, yes).unwrap(), (0, one(0)));
+        // No priority: the strategy's default placement, or the one given.
+        for asked in [None, Some(0)] {
+            let plain = (0, Placement::default_for(y));
+            assert_eq!(lockstep_plan(asked, y, None, yes).unwrap(), plain);
+            assert_eq!(
+                lockstep_plan(asked, y, Some(one(1)), yes).unwrap(),
+                (0, one(1))
+            );
+            for w in [WaitStrategy::Block, WaitStrategy::Backoff] {
+                assert_eq!(lockstep_plan(asked, w, None, yes).unwrap(), (0, one(0)));
+            }
+        }
+        // A priority: one CPU, 0 unless given.
+        for w in WaitStrategy::ALL {
             assert_eq!(lockstep_plan(Some(20), w, None, yes).unwrap(), (20, one(0)));
         }
-        assert_eq!(lockstep_plan(Some(0), y, None, yes).unwrap(), plain);
         assert_eq!(
             lockstep_plan(Some(30), y, Some(one(1)), yes).unwrap(),
             (30, one(1))
@@ -152,7 +142,7 @@ mod tests {
         let got = std::thread::spawn(|| {
             enter_lockstep_priority(0).expect("0 changes nothing");
             let before = timing::rt::current_thread_scheduling().expect("sched");
-            let r = enter_lockstep_priority(AUTO_LOCKSTEP_PRIORITY);
+            let r = enter_lockstep_priority(SUGGESTED_LOCKSTEP_PRIORITY);
             (
                 before,
                 r.is_ok(),
@@ -162,9 +152,12 @@ mod tests {
         .join()
         .expect("thread");
         assert_eq!(got.0 .0, libc::SCHED_OTHER);
-        assert_eq!(got.1, fifo_allowed(AUTO_LOCKSTEP_PRIORITY));
+        assert_eq!(got.1, fifo_allowed(SUGGESTED_LOCKSTEP_PRIORITY));
         if got.1 {
-            assert_eq!(got.2, (libc::SCHED_FIFO, i32::from(AUTO_LOCKSTEP_PRIORITY)));
+            assert_eq!(
+                got.2,
+                (libc::SCHED_FIFO, i32::from(SUGGESTED_LOCKSTEP_PRIORITY))
+            );
         } else {
             assert_eq!(got.2 .0, libc::SCHED_OTHER);
         }

@@ -116,8 +116,8 @@ pub struct HopArgs {
 }
 
 /// One measured configuration: a wait strategy, and the SCHED_FIFO priority of every
-/// process (0: none). `yield` is measured both ways when the rig may set SCHED_FIFO, since
-/// the rig's default is then the FIFO one (`node::sched::lockstep_plan`).
+/// process (0: none). `yield` is measured both ways when the rig may set SCHED_FIFO
+/// (`rig run --lockstep-priority`, `node::sched`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Variant {
     wait: WaitStrategy,
@@ -241,27 +241,28 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
     } else {
         a.strategies.clone()
     };
-    // The rig's default chain: its priority and placement as `rig run` resolves them.
-    let (default_fifo, _) = node::sched::lockstep_plan(
-        None,
-        WaitStrategy::default(),
-        a.cpu,
-        node::sched::fifo_allowed,
-    )
-    .map_err(crate::UsageError)?;
+    // Yield is also measured under SCHED_FIFO when the rig may set it (one CPU, the
+    // choice for a busy machine); the default is the plain strategy.
+    let fifo = node::sched::SUGGESTED_LOCKSTEP_PRIORITY;
     let mut strategies: Vec<Variant> = waits
         .iter()
         .map(|&wait| Variant { wait, fifo: 0 })
         .collect();
-    if default_fifo > 0 && waits.contains(&WaitStrategy::default()) {
+    if waits.contains(&WaitStrategy::Yield)
+        && !matches!(
+            a.cpu,
+            Some(Placement::Split(..)) | Some(Placement::All(Cpu(None)))
+        )
+        && node::sched::fifo_allowed(fifo)
+    {
         strategies.push(Variant {
-            wait: WaitStrategy::default(),
-            fifo: default_fifo,
+            wait: WaitStrategy::Yield,
+            fifo,
         });
     }
     let default = Variant {
         wait: WaitStrategy::default(),
-        fifo: default_fifo,
+        fifo: 0,
     };
     let mut sc = Scenario::load(&a.scenario)?;
     sc.run.stop_after_days = a.days;

@@ -194,11 +194,11 @@ pub struct RunConfig {
     /// campaign's `scenario_hash`) is unchanged.
     #[serde(skip_serializing_if = "is_default_wait")]
     pub wait: node::WaitStrategy,
-    /// SCHED_FIFO priority of the four lockstep processes, in [0, 98]: absent (automatic:
-    /// a yielding chain runs under FIFO 10 on one CPU when the rig may set it), 0 (never),
-    /// or a priority (refused when it cannot be set). `rig run --lockstep-priority`
-    /// overrides it; no effect in process or in real time (`node::sched`, docs/iceoryx2.md
-    /// §2(iv)). Written into a resolved scenario only when set.
+    /// SCHED_FIFO priority of the four lockstep processes, in [0, 98]: absent or 0 (none,
+    /// the default), or a priority, with the chain on one CPU (refused when it cannot be
+    /// set). `rig run --lockstep-priority` overrides it; no effect in process or in real
+    /// time (`node::sched`, docs/iceoryx2.md §2(iv)). Written into a resolved scenario only
+    /// when set.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lockstep_priority: Option<u8>,
     /// [-] simulation seconds per wall second in real-time mode, in (0, 1e6] and, in

@@ -26,9 +26,9 @@ pub struct LockstepArgs {
     /// wait`): `yield`, `block` or `backoff`.
     #[arg(long, value_enum)]
     pub wait: Option<node::WaitStrategy>,
-    /// SCHED_FIFO priority of the lockstep processes, in [0, 98] (overrides the scenario's
-    /// `[run] lockstep_priority`; 0: never). Default: automatic (FIFO 10 on one CPU for the
-    /// yield strategy when the rig may set it).
+    /// SCHED_FIFO priority of every lockstep process, in [0, 98] (overrides the scenario's
+    /// `[run] lockstep_priority`; default and 0: none). The processes then run on one CPU;
+    /// 10 keeps a yielding chain fast next to busy programs.
     #[arg(long, value_parser = clap::value_parser!(u8).range(0..=98))]
     pub lockstep_priority: Option<u8>,
     /// Input deadline of every lockstep wait, in seconds, in (0, 10000]; a miss is a fault.

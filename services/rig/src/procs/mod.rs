@@ -196,6 +196,24 @@ pub fn run_lockstep(
     run_processes(sc, cache, dir, None, args, t_total)
 }
 
+/// For a yielding chain under the default scheduler on a busy machine (the 1-minute load
+/// average at least the number of CPUs): how to keep it fast (docs/iceoryx2.md §2(iv)).
+fn busy_hint(wait: node::WaitStrategy) -> String {
+    let load = std::fs::read_to_string("/proc/loadavg").ok().and_then(|t| {
+        t.split_whitespace()
+            .next()
+            .and_then(|x| x.parse::<f64>().ok())
+    });
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
+    match load {
+        Some(l) if wait == node::WaitStrategy::Yield && l >= cpus => format!(
+            " (the machine is busy, load {l:.1}: a yielding chain slows down next to busy programs; --lockstep-priority {} or --wait block keep it fast)",
+            node::sched::SUGGESTED_LOCKSTEP_PRIORITY
+        ),
+        _ => String::new(),
+    }
+}
+
 /// As [`run_lockstep`], in the scenario's mode (`[run] mode`: lockstep or real time), from
 /// the start or from the checkpoint `from` (a segment: every role starts from its part).
 pub fn run_processes(
@@ -236,15 +254,12 @@ pub fn run_processes(
     let plan = Plan::prepare(sc, cache, dir, from, args)?;
     // Said once the run is sure to start (a refused input stays one line).
     if !realtime {
-        tracing::info!(
-            "rig: lockstep waits {} on {cpu}{}",
-            sc.run.wait,
-            if priority > 0 {
-                format!(", every process SCHED_FIFO {priority}")
-            } else {
-                String::new()
-            }
-        );
+        let how = if priority > 0 {
+            format!(", every process SCHED_FIFO {priority}")
+        } else {
+            busy_hint(sc.run.wait)
+        };
+        tracing::info!("rig: lockstep waits {} on {cpu}{how}", sc.run.wait);
     }
     let prefix = args
         .prefix
