@@ -46,9 +46,17 @@ fn with_wait(sb: &Sandbox, base: &Path, w: &str) -> PathBuf {
     p
 }
 
-fn role_file_wait(dir: &Path) -> String {
+/// The `[run]` section of the role file the rig wrote into `dir`.
+fn role_file_run(dir: &Path) -> toml::Value {
     let t: toml::Table = toml::from_str(&read(&dir.join("roles.toml"))).expect("roles.toml");
-    t["run"]["wait"].as_str().expect("run.wait").to_string()
+    t["run"].clone()
+}
+
+fn role_file_wait(dir: &Path) -> String {
+    role_file_run(dir)["wait"]
+        .as_str()
+        .expect("run.wait")
+        .to_string()
 }
 
 #[test]
@@ -205,8 +213,7 @@ fn a_chain_given_a_priority_runs_under_sched_fifo_and_flies_the_same_run() {
     }
     let out = child.wait_with_output().expect("rig");
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let t: toml::Table = toml::from_str(&read(&dir.join("roles.toml"))).expect("roles.toml");
-    let prio = t["run"]
+    let prio = role_file_run(&dir)
         .get("lockstep_priority")
         .and_then(|p| p.as_integer());
     assert_eq!(prio, Some(10), "the role file's priority");
@@ -222,8 +229,7 @@ fn a_chain_given_a_priority_runs_under_sched_fifo_and_flies_the_same_run() {
     // By default: no priority in the role file.
     let plain = sb.path("plain");
     run_ok(&sc, &plain, &[]);
-    let t: toml::Table = toml::from_str(&read(&plain.join("roles.toml"))).expect("roles.toml");
-    assert!(t["run"].get("lockstep_priority").is_none());
+    assert!(role_file_run(&plain).get("lockstep_priority").is_none());
     // A FIFO chain spread over two CPUs is refused, naming the key and the fix.
     let never = sb.path("never");
     let o = run_rig(&[

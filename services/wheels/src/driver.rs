@@ -372,6 +372,25 @@ impl Injected {
         stuck: false,
         no_reply: false,
     };
+
+    /// The SIM-FAULTs that take these faults to `want`, in the order friction, stuck, no
+    /// reply (`None` where that kind is already as wanted).
+    fn changes_to(self, want: Self) -> [Option<SimFault>; 3] {
+        [
+            (self.friction != want.friction).then_some(SimFault::Friction(want.friction)),
+            (self.stuck != want.stuck).then_some(SimFault::Stuck(want.stuck)),
+            (self.no_reply != want.no_reply).then_some(SimFault::NoReply(want.no_reply)),
+        ]
+    }
+
+    /// These faults once the wheel took `fault`.
+    fn apply(&mut self, fault: SimFault) {
+        match fault {
+            SimFault::Friction(k) => self.friction = k,
+            SimFault::Stuck(on) => self.stuck = on,
+            SimFault::NoReply(on) => self.no_reply = on,
+        }
+    }
 }
 
 /// Three wheels behind a serial line (module doc).
@@ -648,14 +667,11 @@ impl SerialWheels {
     /// The SIM-FAULT exchanges of wheel `i` whose wanted state differs from the wheel's
     /// (module doc). `Err` when the device is gone.
     fn send_sim_faults(&mut self, i: usize, attempts: u32) -> Result<(), ()> {
-        for kind in 0..3 {
-            let (have, want) = (self.injected[i], self.injected_want[i]);
-            let fault = match kind {
-                0 if have.friction != want.friction => SimFault::Friction(want.friction),
-                1 if have.stuck != want.stuck => SimFault::Stuck(want.stuck),
-                2 if have.no_reply != want.no_reply => SimFault::NoReply(want.no_reply),
-                _ => continue,
-            };
+        for fault in self.injected[i]
+            .changes_to(self.injected_want[i])
+            .into_iter()
+            .flatten()
+        {
             let took = match self.exchange(i, &Request::SimFault(fault), attempts) {
                 Outcome::Offline => return Err(()),
                 Outcome::Reply(_) => {
@@ -669,12 +685,7 @@ impl SerialWheels {
                 Outcome::NoReply { .. } => false, // again at the next tick
             };
             if took {
-                let w = &mut self.injected[i];
-                match fault {
-                    SimFault::Friction(k) => w.friction = k,
-                    SimFault::Stuck(on) => w.stuck = on,
-                    SimFault::NoReply(on) => w.no_reply = on,
-                }
+                self.injected[i].apply(fault);
             }
         }
         Ok(())

@@ -204,7 +204,7 @@ fn busy_hint(wait: node::WaitStrategy) -> String {
             .next()
             .and_then(|x| x.parse::<f64>().ok())
     });
-    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
+    let cpus = node::cli::online_cpus() as f64;
     match load {
         Some(l) if wait == node::WaitStrategy::Yield && l >= cpus => format!(
             " (the machine is busy, load {l:.1}: a yielding chain slows down next to busy programs; --lockstep-priority {} or --wait block keep it fast)",
