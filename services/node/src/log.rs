@@ -43,8 +43,9 @@ const MAX_BURSTS: usize = 64;
 const MAX_ORIGIN_CHARS: usize = 120;
 
 /// Library crates of the workspace, shown at `info` by default.
-const WORKSPACE_TARGETS: [&str; 10] = [
+const WORKSPACE_TARGETS: [&str; 11] = [
     "rig",
+    "link",
     "node",
     "plant",
     "guidance",

@@ -45,6 +45,9 @@ pub struct LockstepArgs {
     /// when stderr is a terminal and there is no `--json`; not a flag).
     #[arg(skip)]
     pub progress: bool,
+    /// Remote roles over Zenoh (`--remote`, `--listen`, `--connect`, `--remote-loopback`).
+    #[command(flatten)]
+    pub remote: super::remote::RemoteArgs,
 }
 
 impl Default for LockstepArgs {
@@ -60,6 +63,7 @@ impl Default for LockstepArgs {
             inject_delay_us: 0,
             inject_delay_every: 1,
             progress: false,
+            remote: super::remote::RemoteArgs::default(),
         }
     }
 }

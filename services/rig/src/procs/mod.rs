@@ -51,6 +51,7 @@ mod args;
 mod cleanup;
 mod iox2;
 mod output;
+mod remote;
 mod resources;
 mod role_file;
 mod spawn;
@@ -80,6 +81,7 @@ pub use args::{parse_role, LockstepArgs};
 pub use cleanup::{clean_crashed_default_prefixes, crashed_default_prefixes};
 pub use iox2::{recipe, write_iox2_config, IOX2_CONFIG_FILE};
 pub use output::RoleHealth;
+pub use remote::{read_link_file, LinkFile, RemoteArgs, LINK_BINARY, REMOTE_ROLES};
 pub use resources::{rss_kb, status_kb, RssKb, RunTiming, RSS_FIRST_SAMPLE, RSS_PERIOD, RSS_WARM};
 pub use role_file::{
     role_file, stop_time_s, tick_end, write_role_file, GuidanceSection, PlantSection, RoleFileOut,
@@ -124,6 +126,11 @@ pub struct LockstepRun {
     /// Why the run is degraded (also in `result.json`: `verdict`, `degraded`); empty when
     /// it is not (serial wheels: the bus was lost for some ticks within the tolerance).
     pub degraded: Vec<String>,
+    /// The roles that ran on a target over Zenoh (`--remote`).
+    pub remote_roles: Vec<Role>,
+    /// `--remote-loopback`: a plain Zenoh round trip of a state's size (`hil-link ping`),
+    /// measured right after the run.
+    pub zenoh_rtt: Option<serde_json::Value>,
 }
 
 impl LockstepRun {
@@ -175,7 +182,12 @@ pub fn run(
         RunModeConfig::Realtime => "realtime",
     };
     match run_processes(&sc, cache, &dir, from, args, t_total) {
-        Ok(r) => output::print_finished(&sc, &r, mode, json),
+        Ok(mut r) => {
+            if args.remote.remote_loopback {
+                r.zenoh_rtt = remote::ping_loopback();
+            }
+            output::print_finished(&sc, &r, mode, json)
+        }
         Err(e) => {
             output::print_failed(&sc, &e, &dir, mode, json)?;
             Err(e)
@@ -312,11 +324,24 @@ fn check_args(sc: &Scenario, args: &LockstepArgs) -> anyhow::Result<()> {
     if sc.run.checkpoint_at_tau > 0.0 {
         warn!("rig: note: [run] checkpoint_at_tau is written by --inprocess runs only");
     }
+    args.remote.check(&args.external).map_err(UsageError)?;
     if let Ok(t) = roles::events::Timeline::new(&sc.event) {
         if let Some(r) = args.external.iter().find(|r| t.restart_events(**r) != 0) {
             let r = r.slug();
             return Err(UsageError(format!(
                 "--external {r}: a role_restart event needs the rig to start {r} (it cannot restart a process it did not start)"
+            ))
+            .into());
+        }
+        if let Some(r) = args
+            .remote
+            .remote
+            .iter()
+            .find(|r| t.restart_events(**r) != 0)
+        {
+            let r = r.slug();
+            return Err(UsageError(format!(
+                "--remote {r}: a role_restart event needs {r} on this host (the restart point is not carried over the link)"
             ))
             .into());
         }
@@ -457,6 +482,13 @@ impl End {
             Ok(reasons)
         });
         let health = self.write_health();
+        let remote_roles: Vec<Role> = self
+            .rig
+            .members
+            .iter()
+            .filter(|m| m.remote)
+            .map(|m| m.role)
+            .collect();
         let timing = match &self.plan.roles.realtime {
             Some(r) => RunTiming::collect(dir, r.time_scale, &self.rig.rss_kb()).and_then(|t| {
                 fs::write(dir.join("timing.json"), serde_json::to_string_pretty(&t)?)?;
@@ -481,6 +513,8 @@ impl End {
             timing,
             tick_start,
             degraded,
+            remote_roles,
+            zenoh_rtt: None,
         })
     }
 

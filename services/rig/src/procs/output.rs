@@ -74,6 +74,7 @@ pub(super) fn print_finished(
             o.insert("health".into(), serde_json::to_value(&r.health)?);
             o.insert("verdict".into(), r.verdict().into());
             o.insert("degraded".into(), r.degraded.clone().into());
+            remote_json(r, o)?;
             wheel_json(sc, &r.run_dir, o)?;
         }
         println!("{}", serde_json::to_string(&v)?);
@@ -99,6 +100,52 @@ pub(super) fn print_finished(
         if !r.degraded.is_empty() {
             println!("verdict: degraded: {}", r.degraded.join("; "));
         }
+        for role in &r.remote_roles {
+            if let Some(l) = super::remote::read_link_file(&r.run_dir, *role) {
+                println!(
+                    "remote {}: link latency rig -> target p50 {:.1} us, p99 {:.1} us; target -> rig p50 {:.1} us, p99 {:.1} us",
+                    role.slug(),
+                    l.to_target.p50,
+                    l.to_target.p99,
+                    l.to_rig.p50,
+                    l.to_rig.p99
+                );
+            }
+        }
+        if let Some(p) = &r.zenoh_rtt {
+            println!(
+                "plain zenoh round trip (272 B, 127.0.0.1): p50 {} us, p99 {} us",
+                p["rtt_us"]["p50"], p["rtt_us"]["p99"]
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `remote_roles` and, per remote role, `link_latency_us` (`to_target`, `to_rig`:
+/// `{count, p50, p99, max}` from `link-<role>.json`); `zenoh_rtt_us` with
+/// `--remote-loopback`. Nothing for a run without remote roles.
+fn remote_json(
+    r: &LockstepRun,
+    o: &mut serde_json::Map<String, serde_json::Value>,
+) -> anyhow::Result<()> {
+    if r.remote_roles.is_empty() {
+        return Ok(());
+    }
+    let names: Vec<&str> = r.remote_roles.iter().map(|x| x.slug()).collect();
+    o.insert("remote_roles".into(), names.into());
+    let mut lat = serde_json::Map::new();
+    for role in &r.remote_roles {
+        if let Some(l) = super::remote::read_link_file(&r.run_dir, *role) {
+            lat.insert(
+                role.slug().into(),
+                serde_json::json!({"to_target": l.to_target, "to_rig": l.to_rig}),
+            );
+        }
+    }
+    o.insert("link_latency_us".into(), lat.into());
+    if let Some(p) = &r.zenoh_rtt {
+        o.insert("zenoh_rtt_us".into(), p["rtt_us"].clone());
     }
     Ok(())
 }

@@ -52,9 +52,15 @@ pub(super) fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
 /// The folder of the role binaries, refused when one the rig must start is missing.
 pub(super) fn role_binaries(args: &LockstepArgs) -> anyhow::Result<PathBuf> {
     let bin_dir = binary_dir()?;
+    if !args.remote.remote.is_empty() && !bin_dir.join(super::LINK_BINARY).is_file() {
+        bail!(
+            "{} not found next to the rig executable: build it (cargo build --release -p link)",
+            bin_dir.join(super::LINK_BINARY).display()
+        );
+    }
     for r in ROLES {
         let p = bin_dir.join(r.slug());
-        if !args.external.contains(&r) && !p.is_file() {
+        if !args.external.contains(&r) && !args.remote.remote.contains(&r) && !p.is_file() {
             bail!(
                 "{} not found next to the rig executable: build the workspace (cargo build --release)",
                 p.display()
@@ -113,10 +119,10 @@ pub(super) struct Launch<'a> {
 }
 
 impl Launch<'_> {
-    /// The arguments of `role`'s binary.
-    fn argv(&self, role: Role) -> Vec<String> {
+    /// The node arguments of `role`'s process.
+    fn node_args(&self, role: Role) -> NodeArgs {
         let args = self.args;
-        let node_args = NodeArgs {
+        NodeArgs {
             prefix: self.prefix.to_string(),
             config: self.role_path.to_path_buf(),
             run_id: Some(self.run_id),
@@ -129,8 +135,13 @@ impl Launch<'_> {
             start_timeout_s: node::cli::child_start_timeout_s(args.start_timeout_s),
             log_level: None, // the children inherit RUST_LOG
             rig_pid: Some(std::process::id()),
-        };
-        let mut argv = node_args.to_args();
+        }
+    }
+
+    /// The arguments of `role`'s binary.
+    fn argv(&self, role: Role) -> Vec<String> {
+        let args = self.args;
+        let mut argv = self.node_args(role).to_args();
         if role == Role::Guidance {
             argv.push("--cache-dir".into());
             argv.push(self.cache.display().to_string());
@@ -164,8 +175,15 @@ impl Launch<'_> {
         let mut members = Vec::new();
         for role in ROLES {
             let heartbeat = open_heartbeat(rig_node, role)?.subscriber()?;
-            let argv = self.argv(role);
-            let program = self.bin_dir.join(role.slug());
+            let link = self.args.remote.link_of(role)?;
+            let (program, argv) = match &link {
+                // A remote role: its bridge stands in for it, with its node arguments.
+                Some(l) => (
+                    self.bin_dir.join(super::LINK_BINARY),
+                    super::remote::bridge_argv(role, self.node_args(role).to_args(), l),
+                ),
+                None => (self.bin_dir.join(role.slug()), self.argv(role)),
+            };
             let external = self.args.external.contains(&role);
             let child = if external {
                 let line: Vec<String> = std::iter::once(program.display().to_string())
@@ -182,9 +200,30 @@ impl Launch<'_> {
             } else {
                 Some(spawn_role(&program, &argv)?)
             };
+            let companion = match link.as_ref().and_then(|l| l.loopback.as_ref()) {
+                Some(endpoint) => Some(self.start_loopback_target(role, endpoint)?),
+                None => {
+                    if let Some(l) = &link {
+                        info!(
+                            "rig: {} is remote: start it on the target with\n  hil-link serve --role {} {} (the rig side: {} {})",
+                            role.slug(),
+                            role.slug(),
+                            match l.bridge_endpoint[0].as_str() {
+                                "--listen" => format!("--connect {}", l.bridge_endpoint[1].replace("0.0.0.0", "<this host>")),
+                                _ => "--listen <the endpoint given to --connect>".to_string(),
+                            },
+                            l.bridge_endpoint[0],
+                            l.bridge_endpoint[1]
+                        );
+                    }
+                    None
+                }
+            };
             members.push(Member {
                 role,
                 external,
+                remote: link.is_some(),
+                companion,
                 child,
                 status: None,
                 heartbeat,
@@ -197,6 +236,31 @@ impl Launch<'_> {
             });
         }
         Ok(members)
+    }
+}
+
+impl Launch<'_> {
+    /// `--remote-loopback`: the target side of `role`, `hil-link serve`, a separate process
+    /// with a prefix of its own, its folder `<run>/target-<role>`, joined over `endpoint`.
+    fn start_loopback_target(&self, role: Role, endpoint: &[String; 2]) -> anyhow::Result<Child> {
+        let run_dir = self
+            .role_path
+            .parent()
+            .context("the role file has no folder")?;
+        let argv = super::remote::serve_argv(
+            role,
+            endpoint,
+            &run_dir.join(format!("target-{}", role.slug())),
+            self.cache,
+            self.node_args(role).cpu,
+            node::cli::child_start_timeout_s(self.args.start_timeout_s),
+        );
+        info!(
+            "rig: {} over a loopback link ({}): target side started as its own process",
+            role.slug(),
+            endpoint[1]
+        );
+        spawn_role(&self.bin_dir.join(super::LINK_BINARY), &argv)
     }
 }
 
@@ -244,6 +308,10 @@ pub(super) fn write_processes_json(
 pub(super) struct Member {
     pub(super) role: Role,
     pub(super) external: bool,
+    /// On a target computer: `child` is its `hil-link` bridge.
+    pub(super) remote: bool,
+    /// `--remote-loopback`: the target side's process (`hil-link serve`).
+    pub(super) companion: Option<Child>,
     pub(super) child: Option<Child>,
     pub(super) status: Option<ExitStatus>,
     heartbeat: TopicSubscriber<Heartbeat>,

@@ -457,6 +457,27 @@ impl Rig {
         started: Option<Instant>,
         grace: Duration,
     ) -> anyhow::Result<Option<Outcome>> {
+        // A loopback target that failed before the Start (during the run its bridge names
+        // the cut link).
+        if started.is_none() {
+            let mut failed = None;
+            for (i, m) in self.members.iter_mut().enumerate() {
+                if let Some(c) = m.companion.as_mut() {
+                    match c.try_wait() {
+                        Ok(Some(st)) if !st.success() => failed = Some((i, st)),
+                        _ => {}
+                    }
+                }
+            }
+            if let Some((i, st)) = failed {
+                let detail = format!(
+                    "its loopback target (hil-link serve) ended before the run started: {}",
+                    describe(&st)
+                );
+                let f = self.fault(&self.members[i], "exited", detail, None);
+                return Ok(Some(Outcome::Fault(f)));
+            }
+        }
         for i in 0..self.members.len() {
             let Some(status) = self.members[i].poll_exit()? else {
                 continue;
@@ -741,6 +762,20 @@ impl Rig {
         let mut rejects = RejectCounter::new();
         for m in &mut self.members {
             let _ = m.drain(&mut rejects);
+        }
+        // The loopback targets end with their role (Stop or Abort reached them over the
+        // link, or the link closed with the bridge): reaped, or killed after the grace.
+        for m in &mut self.members {
+            if let Some(c) = m.companion.as_mut() {
+                let t0 = Instant::now();
+                while c.try_wait().ok().flatten().is_none() && t0.elapsed() < KILL_GRACE {
+                    std::thread::sleep(MONITOR_PERIOD);
+                }
+                if c.try_wait().ok().flatten().is_none() {
+                    let _ = c.kill();
+                }
+                let _ = c.wait();
+            }
         }
     }
 

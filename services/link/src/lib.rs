@@ -1,0 +1,27 @@
+//! `hil-link`: a role on another host over Zenoh (issue 14, milestone A). The only crate of
+//! the workspace that depends on `zenoh`; `rig` starts its binary as a process.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`codec`] | payloads as their raw `ipc-types` layout; size and validation checks |
+//! | [`keys`] | the Zenoh keys (`hil/v1/<schema hash>/<topic>`), the topics of each role, the session payload |
+//! | [`zsession`] | the Zenoh session: endpoints, lease, query |
+//! | [`forward`] | iceoryx2 → Zenoh ([`forward::Out`]) and Zenoh → iceoryx2 ([`forward::In`]), latency histograms |
+//! | [`bridge`] | the rig side: `hil-link bridge`, in place of the role in the rig's prefix |
+//! | [`serve`] | the target side: `hil-link serve`, the role behind the link in a prefix of its own |
+//! | [`ping`] | `hil-link ping`: a plain Zenoh round trip, the yardstick |
+#![deny(missing_docs)]
+
+pub mod bridge;
+pub mod codec;
+pub mod forward;
+pub mod keys;
+pub mod ping;
+pub mod serve;
+pub mod zsession;
+
+/// A TCP port of 127.0.0.1 free at the time of the call (bound, then released).
+pub fn free_port() -> std::io::Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0")?;
+    Ok(l.local_addr()?.port())
+}

@@ -1,0 +1,199 @@
+//! `hil-link`: the Zenoh link of a remote role (see the library's docs and README.md, "A
+//! role on a target computer").
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use ipc_types::{Role, SCHEMA_ATTRIBUTE};
+use link::zsession::Endpoint;
+use node::NodeArgs;
+
+#[derive(Parser)]
+#[command(
+    name = "hil-link",
+    about = "Zenoh link of a remote role of the HIL rig"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(clap::Args, Clone)]
+struct EndpointArgs {
+    /// Listen on this endpoint (tcp/HOST:PORT, e.g. tcp/0.0.0.0:7447).
+    #[arg(long)]
+    listen: Option<String>,
+    /// Connect to this endpoint (tcp/HOST:PORT), retried until the other side is there.
+    #[arg(long)]
+    connect: Option<String>,
+}
+
+impl EndpointArgs {
+    fn endpoint(&self) -> Result<Endpoint, String> {
+        Endpoint::from_flags(self.listen.as_deref(), self.connect.as_deref())
+    }
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Rig side (started by `rig run --remote ROLE`): stands in for ROLE in the rig's prefix.
+    Bridge {
+        /// The remote role (guidance or attitude).
+        #[arg(long, value_parser = parse_role)]
+        role: Role,
+        #[command(flatten)]
+        node: NodeArgs,
+        #[command(flatten)]
+        endpoint: EndpointArgs,
+        /// Test only: the schema attribute to announce (another build's contract).
+        #[arg(long, hide = true)]
+        pretend_schema: Option<String>,
+    },
+    /// Target side: runs ROLE behind the link, in an iceoryx2 prefix of its own.
+    Serve {
+        /// The role to run (guidance or attitude).
+        #[arg(long, value_parser = parse_role)]
+        role: Role,
+        #[command(flatten)]
+        endpoint: EndpointArgs,
+        /// The role's folder (role file, fault line, reports); default
+        /// ./hil-target/<role>-<run id>.
+        #[arg(long)]
+        work_dir: Option<PathBuf>,
+        /// Guidance tables cache (guidance only; computed there when missing).
+        #[arg(long, default_value = "cache")]
+        cache_dir: PathBuf,
+        /// CPU of the role's process (`none`: unpinned).
+        #[arg(long, default_value = "none")]
+        cpu: node::cli::Cpu,
+        /// Seconds to wait for the rig side and its Start, in (0, 86400].
+        #[arg(long, default_value_t = 120.0, value_parser = node::cli::parse_start_timeout_s)]
+        start_timeout_s: f64,
+        /// Folder of the role binaries (default: hil-link's own).
+        #[arg(long)]
+        bin_dir: Option<PathBuf>,
+        /// Test only: the schema attribute to announce (another build's contract).
+        #[arg(long, hide = true)]
+        pretend_schema: Option<String>,
+    },
+    /// A plain Zenoh round trip of SIZE bytes against an echo process on 127.0.0.1.
+    Ping {
+        /// Payload size [B] (272: a plant state).
+        #[arg(long, default_value_t = 272)]
+        size: usize,
+        /// Round trips.
+        #[arg(long, default_value_t = 5000)]
+        count: usize,
+        /// One JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The echo of `ping` (started by it).
+    #[command(hide = true)]
+    Echo {
+        #[command(flatten)]
+        endpoint: EndpointArgs,
+        /// Seconds to live.
+        #[arg(long, default_value_t = 60.0)]
+        for_s: f64,
+    },
+}
+
+fn parse_role(s: &str) -> Result<Role, String> {
+    link::keys::REMOTE_ROLES
+        .iter()
+        .copied()
+        .find(|r| r.slug() == s)
+        .ok_or_else(|| {
+            format!("`{s}` is not a role this build can put on a target (guidance, attitude)")
+        })
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    node::log::init("hil-link", None);
+    // iceoryx2's warnings about events it cannot deliver while a run stops (IOX2_LOG_LEVEL
+    // overrides), as for the rig.
+    node::log::set_iceoryx2_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    let usage = |e: String| {
+        tracing::error!("hil-link: {e}");
+        ExitCode::from(node::exit::USAGE)
+    };
+    let code = match cli.cmd {
+        Cmd::Bridge {
+            role,
+            node,
+            endpoint,
+            pretend_schema,
+        } => {
+            let endpoint = match endpoint.endpoint() {
+                Ok(e) => e,
+                Err(e) => return usage(e),
+            };
+            link::bridge::run(&link::bridge::BridgeArgs {
+                role,
+                node,
+                endpoint,
+                schema: pretend_schema.unwrap_or_else(|| SCHEMA_ATTRIBUTE.to_string()),
+            })
+        }
+        Cmd::Serve {
+            role,
+            endpoint,
+            work_dir,
+            cache_dir,
+            cpu,
+            start_timeout_s,
+            bin_dir,
+            pretend_schema,
+        } => {
+            let endpoint = match endpoint.endpoint() {
+                Ok(e) => e,
+                Err(e) => return usage(e),
+            };
+            link::serve::run(&link::serve::ServeArgs {
+                role,
+                endpoint,
+                work_dir,
+                cache_dir,
+                cpu,
+                start_timeout_s,
+                bin_dir,
+                schema: pretend_schema.unwrap_or_else(|| SCHEMA_ATTRIBUTE.to_string()),
+            })
+        }
+        Cmd::Ping { size, count, json } => match link::ping::ping(size, count) {
+            Ok(r) => {
+                if json {
+                    println!("{}", serde_json::to_string(&r).unwrap_or_default());
+                } else {
+                    println!(
+                        "zenoh round trip, {} B, {} trips: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+                        r.size, r.count, r.rtt_us.p50, r.rtt_us.p99, r.rtt_us.max
+                    );
+                }
+                node::exit::OK
+            }
+            Err(e) => {
+                tracing::error!("hil-link ping: {e}");
+                node::exit::FAILURE
+            }
+        },
+        Cmd::Echo { endpoint, for_s } => {
+            let endpoint = match endpoint.endpoint() {
+                Ok(e) => e,
+                Err(e) => return usage(e),
+            };
+            match link::ping::echo(&endpoint, for_s) {
+                Ok(()) => node::exit::OK,
+                Err(e) => {
+                    tracing::error!("hil-link echo: {e}");
+                    node::exit::FAILURE
+                }
+            }
+        }
+    };
+    node::log::flush();
+    ExitCode::from(code)
+}
