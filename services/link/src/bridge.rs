@@ -48,6 +48,8 @@ use crate::zsession::{self, Endpoint, LEASE_MS};
 pub const REPEAT: Duration = Duration::from_millis(100);
 /// After the rig's Stop or Abort: how long the bridge waits for the target to leave.
 pub const END_WAIT: Duration = Duration::from_secs(2);
+/// After the target's token went away at the end: how long its last data may still come.
+pub const GONE_GRACE: Duration = Duration::from_millis(300);
 
 /// What `hil-link bridge` is told.
 #[derive(Debug, Clone)]
@@ -71,6 +73,9 @@ pub struct TargetStats {
     pub rejected: RejectsReport,
     /// The role's process id on the target.
     pub pid: u32,
+    /// The last report, sent after the role exited and its files went back.
+    #[serde(default)]
+    pub last: bool,
 }
 
 /// `link-<role>.json` in the run folder.
@@ -101,6 +106,7 @@ pub fn report_path(run_dir: &std::path::Path, role: Role) -> PathBuf {
 struct Flags {
     peer_seen: AtomicBool,
     peer_gone: AtomicBool,
+    last_report: AtomicBool,
     ending: AtomicBool,
     lost: AtomicBool,
     refused: Mutex<Option<String>>,
@@ -129,10 +135,17 @@ fn run_inner(a: &BridgeArgs) -> Result<u8, Fail> {
         .map_err(|e| (exit::USAGE, format!("{}: {e}", a.node.config.display())))?;
     let file = node::RoleFile::parse(&bytes, &a.node.config).map_err(fail(exit::REFUSED))?;
     let run_dir = file.run().map_err(fail(exit::REFUSED))?.run_dir;
+    let mut files = Vec::new();
+    for name in keys::run_files(role) {
+        let p = run_dir.join(name);
+        let b = fs::read(&p).map_err(|e| (exit::FAILURE, format!("{}: {e}", p.display())))?;
+        files.push((name.to_string(), b));
+    }
     let info = SessionInfo {
         run_id: a.node.run_id.unwrap_or(0),
         roles_hash: file.hash(),
         roles_toml: bytes,
+        files,
     };
     node::sched::place(a.node.cpu.0).map_err(fail(exit::FAILURE))?;
     let z = zsession::open(&a.endpoint).map_err(fail(exit::FAILURE))?;
@@ -200,6 +213,15 @@ fn run_inner(a: &BridgeArgs) -> Result<u8, Fail> {
             &z,
             keys::link_key_with(&a.schema, "fault", role),
             "fault",
+            tx.clone(),
+        )
+        .map_err(fail(exit::FAILURE))?,
+    );
+    subs.push(
+        subscribe_text(
+            &z,
+            keys::link_key_with(&a.schema, "file", role),
+            "file",
             tx.clone(),
         )
         .map_err(fail(exit::FAILURE))?,
@@ -282,6 +304,7 @@ fn outbound_loop(a: &BridgeArgs, z: &zenoh::Session, flags: &Flags) -> Result<u8
     );
     let mut last_repeat = Instant::now();
     let mut ending: Option<(Instant, u8)> = None;
+    let mut gone_at: Option<Instant> = None;
     loop {
         let r = ws
             .wait_and_process_once(|_| CallbackProgression::Continue)
@@ -330,8 +353,25 @@ fn outbound_loop(a: &BridgeArgs, z: &zenoh::Session, flags: &Flags) -> Result<u8
             }
         }
         if let Some((since, code)) = ending {
+            // Done when the target's last report is in (it follows the role's files), or
+            // a little after the target left without one, or after END_WAIT. Zenoh may
+            // deliver the removal of its token before its last data (declarations travel at
+            // a higher priority), hence the grace.
             let lost = flags.lost.load(Ordering::SeqCst);
-            if flags.peer_gone.load(Ordering::SeqCst) || since.elapsed() >= END_WAIT || lost {
+            if flags.peer_gone.load(Ordering::SeqCst) && gone_at.is_none() {
+                gone_at = Some(Instant::now());
+            }
+            let done = flags.last_report.load(Ordering::SeqCst)
+                || gone_at.is_some_and(|t| t.elapsed() >= GONE_GRACE)
+                || since.elapsed() >= END_WAIT
+                || lost;
+            if done {
+                tracing::debug!(
+                    "hil-link: {}: the end: last report {}, target gone {gone_at:?}, {:?} after the rig's Stop/Abort, lost {lost}",
+                    role.slug(),
+                    flags.last_report.load(Ordering::SeqCst),
+                    since.elapsed()
+                );
                 return Ok(if lost { exit::FAULT } else { code });
             }
         }
@@ -413,6 +453,9 @@ impl InCtx {
                     bytes,
                 }) => {
                     if let Ok(s) = serde_json::from_slice::<TargetStats>(&bytes) {
+                        if s.last {
+                            self.flags.last_report.store(true, Ordering::SeqCst);
+                        }
                         target = s;
                     }
                 }
@@ -424,6 +467,22 @@ impl InCtx {
                     let line = String::from_utf8_lossy(&bytes).into_owned();
                     let _ = fs::write(node::process::fault_file(&self.run_dir, role), line);
                     fault_written = true;
+                }
+                Some(Event::Text {
+                    what: "file",
+                    bytes,
+                }) => {
+                    // The role's part of the records, back from the target at its end.
+                    match keys::decode_file(&bytes) {
+                        Ok((name, b)) if keys::run_files(role).contains(&name.as_str()) => {
+                            fs::write(self.run_dir.join(&name), b)
+                                .map_err(|e| format!("writing {name}: {e}"))?;
+                        }
+                        Ok((name, _)) => {
+                            error!("hil-link: refused the file {name} from the target")
+                        }
+                        Err(e) => error!("hil-link: a file from the target: {e}"),
+                    }
                 }
                 Some(Event::Text { .. }) => {}
                 Some(Event::Peer(true)) => {

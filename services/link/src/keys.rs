@@ -82,8 +82,17 @@ pub fn output(role: Role) -> Option<Topic> {
 /// The roles this build can put on a target computer.
 pub const REMOTE_ROLES: [Role; 2] = [Role::Guidance, Role::Attitude];
 
-/// The session the rig side hands the target: run id, hash of the rig's role file, and the
-/// role file itself.
+/// The files of the run folder a role appends to (its part of the records), carried to the
+/// target with the session (as the rig created them: the header) and back at the role's end.
+pub fn run_files(role: Role) -> &'static [&'static str] {
+    match role {
+        Role::Guidance => &["guidance.csv"],
+        _ => &[],
+    }
+}
+
+/// The session the rig side hands the target: run id, hash of the rig's role file, the role
+/// file itself, and the run-folder files of the role ([`run_files`]).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SessionInfo {
     /// The run id every Start of the run carries.
@@ -92,41 +101,89 @@ pub struct SessionInfo {
     pub roles_hash: u64,
     /// The bytes of the rig's `roles.toml`.
     pub roles_toml: Vec<u8>,
+    /// `(file name, content)` of the role's run-folder files.
+    pub files: Vec<(String, Vec<u8>)>,
+}
+
+/// `name` and `bytes` as one payload: the name's length (u32 little endian), the name, the
+/// bytes (the files of [`run_files`] going back to the rig).
+pub fn encode_file(name: &str, bytes: &[u8]) -> Vec<u8> {
+    let mut v = Vec::with_capacity(4 + name.len() + bytes.len());
+    v.extend_from_slice(&(name.len() as u32).to_le_bytes());
+    v.extend_from_slice(name.as_bytes());
+    v.extend_from_slice(bytes);
+    v
+}
+
+/// The inverse of [`encode_file`]; refuses a name with a path separator.
+pub fn decode_file(b: &[u8]) -> Result<(String, Vec<u8>), String> {
+    let n = b
+        .get(..4)
+        .map(|x| u32::from_le_bytes(x.try_into().expect("4 bytes")) as usize)
+        .ok_or("file payload of less than 4 bytes")?;
+    let name = b
+        .get(4..4 + n)
+        .ok_or("file payload shorter than its name")?;
+    let name = std::str::from_utf8(name).map_err(|e| format!("file name: {e}"))?;
+    if name.is_empty() || name.contains('/') || name.starts_with('.') {
+        return Err(format!("file name `{name}` refused"));
+    }
+    Ok((name.to_string(), b[4 + n..].to_vec()))
 }
 
 impl SessionInfo {
-    /// `run_id`, `roles_hash` (8 bytes little endian each), then the file.
+    /// `run_id`, `roles_hash`, the file's length (8 bytes little endian each), the file,
+    /// then each run-folder file as its length (u64) and [`encode_file`].
     pub fn encode(&self) -> Vec<u8> {
-        let mut v = Vec::with_capacity(16 + self.roles_toml.len());
+        let mut v = Vec::with_capacity(24 + self.roles_toml.len());
         v.extend_from_slice(&self.run_id.to_le_bytes());
         v.extend_from_slice(&self.roles_hash.to_le_bytes());
+        v.extend_from_slice(&(self.roles_toml.len() as u64).to_le_bytes());
         v.extend_from_slice(&self.roles_toml);
+        for (name, bytes) in &self.files {
+            let f = encode_file(name, bytes);
+            v.extend_from_slice(&(f.len() as u64).to_le_bytes());
+            v.extend_from_slice(&f);
+        }
         v
     }
 
     /// The inverse of [`Self::encode`]; refuses a short payload and a file whose hash is not
     /// the one announced.
     pub fn decode(bytes: &[u8]) -> Result<Self, String> {
-        if bytes.len() < 16 {
-            return Err(format!(
-                "session reply of {} bytes, at least 16 expected",
-                bytes.len()
-            ));
-        }
-        let u = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().expect("8 bytes"));
-        let s = Self {
-            run_id: u(0),
-            roles_hash: u(8),
-            roles_toml: bytes[16..].to_vec(),
+        let u = |i: usize| -> Result<u64, String> {
+            bytes
+                .get(i..i + 8)
+                .map(|x| u64::from_le_bytes(x.try_into().expect("8 bytes")))
+                .ok_or_else(|| format!("session reply of {} bytes: truncated", bytes.len()))
         };
-        let h = node::config::role_file_hash(&s.roles_toml);
-        if h != s.roles_hash {
+        let (run_id, roles_hash, len) = (u(0)?, u(8)?, u(16)? as usize);
+        let roles_toml = bytes
+            .get(24..24 + len)
+            .ok_or("session reply shorter than its role file")?
+            .to_vec();
+        let h = node::config::role_file_hash(&roles_toml);
+        if h != roles_hash {
             return Err(format!(
-                "role file damaged on the way: hash {h:016x}, announced {:016x}",
-                s.roles_hash
+                "role file damaged on the way: hash {h:016x}, announced {roles_hash:016x}"
             ));
         }
-        Ok(s)
+        let mut files = Vec::new();
+        let mut at = 24 + len;
+        while at < bytes.len() {
+            let n = u(at)? as usize;
+            let f = bytes
+                .get(at + 8..at + 8 + n)
+                .ok_or("session reply shorter than a file")?;
+            files.push(decode_file(f)?);
+            at += 8 + n;
+        }
+        Ok(Self {
+            run_id,
+            roles_hash,
+            roles_toml,
+            files,
+        })
     }
 }
 
@@ -162,12 +219,19 @@ mod tests {
             run_id: 42,
             roles_hash: node::config::role_file_hash(&toml),
             roles_toml: toml,
+            files: vec![("guidance.csv".into(), b"t_s,j\n".to_vec())],
         };
         let bytes = s.encode();
         assert_eq!(SessionInfo::decode(&bytes), Ok(s));
         let mut bad = bytes.clone();
-        *bad.last_mut().expect("bytes") ^= 1;
+        bad[30] ^= 1; // inside the role file
         assert!(SessionInfo::decode(&bad).unwrap_err().contains("damaged"));
         assert!(SessionInfo::decode(&bytes[..10]).is_err());
+        assert!(SessionInfo::decode(&bytes[..bytes.len() - 1]).is_err());
+        assert!(decode_file(&encode_file("../x", b"")).is_err());
+        assert_eq!(
+            decode_file(&encode_file("guidance.csv", b"a")),
+            Ok(("guidance.csv".into(), b"a".to_vec()))
+        );
     }
 }

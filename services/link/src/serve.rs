@@ -233,6 +233,9 @@ fn write_local_role_file(info: &SessionInfo, work: &Path) -> Result<(PathBuf, u6
     let out = toml::to_string(&table).map_err(|e| format!("role file: {e}"))?;
     let path = work.join(node::ROLE_FILE_NAME);
     fs::write(&path, &out).map_err(|e| format!("{}: {e}", path.display()))?;
+    for (name, bytes) in &info.files {
+        fs::write(work.join(name), bytes).map_err(|e| format!("{name}: {e}"))?;
+    }
     // TOML carries every f64 exactly; the file must read back as the rig's, but run_dir.
     let back: toml::Table = toml::from_str(&out).map_err(|e| format!("role file: {e}"))?;
     let mut orig: toml::Table = toml::from_str(text).map_err(|e| format!("role file: {e}"))?;
@@ -297,6 +300,10 @@ fn outbound_and_role(
     ));
     let stats_pub =
         publisher(z, keys::link_key_with(&a.schema, "stats", role)).map_err(fail(exit::FAILURE))?;
+    // Declared now: a publisher declared just before its one put may lose it (its matching
+    // subscribers are not known yet).
+    let file_pub =
+        publisher(z, keys::link_key_with(&a.schema, "file", role)).map_err(fail(exit::FAILURE))?;
     let _token = z
         .liveliness()
         .declare_token(keys::link_key_with(&a.schema, "alive/target", role))
@@ -321,11 +328,12 @@ fn outbound_and_role(
     let _interval = ws
         .attach_interval(Duration::from_millis(100))
         .map_err(|e| (exit::FAILURE, format!("attaching the interval: {e:?}")))?;
-    let put_stats = |pid: u32| {
+    let put_stats = |pid: u32, last: bool| {
         let s = TargetStats {
             to_target: latency.lock().expect("lock").summary(),
             rejected: (&*rejects.lock().expect("lock")).into(),
             pid,
+            last,
         };
         if let Ok(text) = serde_json::to_vec(&s) {
             let _ = stats_pub.put(text).wait();
@@ -350,7 +358,7 @@ fn outbound_and_role(
         }
         if last_stats.elapsed() >= STATS_EVERY {
             last_stats = Instant::now();
-            put_stats(pid);
+            put_stats(pid, false);
         }
         if let Some(st) = child.try_wait().map_err(fail(exit::FAILURE))? {
             // Its last heartbeats, then the final report.
@@ -368,7 +376,18 @@ fn outbound_and_role(
             );
         }
     };
-    put_stats(pid);
+    // The role's part of the records goes back to the rig's run folder, then the last
+    // report (the rig side waits for it).
+    for name in keys::run_files(role) {
+        match fs::read(work.join(name)) {
+            Ok(b) => {
+                let _ = file_pub.put(keys::encode_file(name, &b)).wait();
+            }
+            Err(e) => warn!("hil-link serve: {}: {name}: {e}", role.slug()),
+        }
+    }
+    put_stats(pid, true);
+    tracing::debug!("hil-link serve: {}: last report sent", role.slug());
     drop(guards);
     Ok(code)
 }
