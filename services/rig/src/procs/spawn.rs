@@ -281,7 +281,8 @@ fn spawn_role(program: &Path, argv: &[String]) -> anyhow::Result<Child> {
         .with_context(|| format!("starting {}", program.display()))
 }
 
-/// Writes `processes.json` (prefix, run id, each started role's pid) into the run folder,
+/// Writes `processes.json` (prefix, run id, each started role's pid, the loopback targets'
+/// pids) into the run folder,
 /// through a temporary file renamed over it: `rig top`, the tests and a user's script look
 /// for the file while the run starts, and must never find it half written.
 pub(super) fn write_processes_json(
@@ -294,8 +295,13 @@ pub(super) fn write_processes_json(
         .iter()
         .map(|m| (m.role.slug(), m.child.as_ref().map(Child::id)))
         .collect();
+    // --remote-loopback: the pid of each remote role's target side (`hil-link serve`).
+    let targets: BTreeMap<&str, u32> = members
+        .iter()
+        .filter_map(|m| m.companion.as_ref().map(|c| (m.role.slug(), c.id())))
+        .collect();
     let text = serde_json::to_string_pretty(&serde_json::json!({
-        "prefix": prefix, "run_id": run_id, "pids": pids,
+        "prefix": prefix, "run_id": run_id, "pids": pids, "loopback_targets": targets,
     }))?;
     let tmp = dir.join("processes.json.tmp");
     fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
