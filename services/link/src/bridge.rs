@@ -47,9 +47,9 @@ use crate::zsession::{self, Endpoint, LEASE_MS};
 /// How often run control is put again (the link's history).
 pub const REPEAT: Duration = Duration::from_millis(100);
 /// After the rig's Stop or Abort: how long the bridge waits for the target to leave.
-pub const END_WAIT: Duration = Duration::from_secs(2);
+pub const END_WAIT: Duration = Duration::from_millis(2500);
 /// After the target's token went away at the end: how long its last data may still come.
-pub const GONE_GRACE: Duration = Duration::from_millis(300);
+pub const GONE_GRACE: Duration = Duration::from_millis(500);
 
 /// What `hil-link bridge` is told.
 #[derive(Debug, Clone)]
