@@ -145,8 +145,37 @@ fn remote_guidance_over_the_loopback_link_is_bit_identical_to_the_in_process_loo
 
 #[test]
 fn killing_the_target_side_is_a_fault_of_the_remote_role_within_two_deadlines() {
+    let (f, _) = target_fault_case("remote_link_cut", libc::SIGKILL);
+    assert_eq!(f["kind"], "faulted", "{f}");
+    let detail = f["detail"].as_str().expect("detail");
+    assert!(
+        detail.contains("attitude: link to the remote target lost"),
+        "{f}"
+    );
+}
+
+/// A target side frozen (SIGSTOP: a hung target computer) is named as the remote role
+/// within 2 deadlines too: the plant's wait for telemetry expires first, and the rig
+/// goes up the chain to attitude, silent or with its link lost, whichever it sees first.
+#[test]
+fn a_frozen_target_side_is_named_as_the_remote_role_within_two_deadlines() {
+    let (f, err) = target_fault_case("remote_frozen", libc::SIGSTOP);
+    let detail = f["detail"].as_str().expect("detail");
+    assert!(
+        (f["kind"] == "silent" && detail.contains("stopped answering"))
+            || (f["kind"] == "faulted" && detail.contains("link to the remote target lost")),
+        "{f}\n{err}"
+    );
+}
+
+/// Flies 5 s of gp.toml with attitude remote (deadline 1 s), sends `signal` to the target
+/// side once records are being written, and checks what both cases share: the fault names
+/// attitude (the bridge's process) within 2 deadlines, every record written is the
+/// in-process one, no process and no shared-memory file is left. Returns `fault.json` and
+/// the rig's stderr.
+fn target_fault_case(name: &str, signal: i32) -> (serde_json::Value, String) {
     prepare_tables();
-    let sb = Sandbox::new("remote_link_cut");
+    let sb = Sandbox::new(name);
     let sc = sb.scenario("gp", "gp.toml", 5.0, &[]);
     let (ip, _) = run_ok(&sb, &sc, "inprocess", &["--inprocess"]);
     let ls = sb.path("remote");
@@ -176,28 +205,23 @@ fn killing_the_target_side_is_a_fault_of_the_remote_role_within_two_deadlines() 
         .expect("the target's pid") as u32;
     let bridge = procs["pids"]["attitude"].as_u64().expect("bridge pid") as u32;
     let killed_ns = monotonic_ns();
-    kill(target, libc::SIGKILL);
-    let (st, out, err) = r.finish("rig after the target was killed");
+    kill(target, signal);
+    let (st, out, err) = r.finish("rig after the signal to the target");
     assert!(
         !st.success(),
-        "the rig must fail when the link is cut\n{err}"
+        "the rig must fail when the target is lost\n{err}"
     );
     let f = json(&ls.join("fault.json"));
     assert_eq!(
         f["role"], "attitude",
         "the fault names the remote role: {f}\n{err}"
     );
-    assert_eq!(f["kind"], "faulted", "{f}");
     let detail = f["detail"].as_str().expect("detail");
-    assert!(
-        detail.contains("attitude: link to the remote target lost"),
-        "{f}"
-    );
     assert_eq!(f["pid"].as_u64(), Some(u64::from(bridge)), "{f}");
     let detected_ns = f["detected_monotonic_ns"].as_u64().expect("stamp");
     assert!(detected_ns >= killed_ns, "detected before the kill? {f}");
     let latency_s = (detected_ns - killed_ns) as f64 * 1e-9;
-    println!("link cut: detected {latency_s:.3} s after the kill: {detail}");
+    println!("{name}: detected {latency_s:.3} s after signal {signal}: {detail}");
     assert!(
         latency_s <= DETECTION_DEADLINES * DEADLINE_S,
         "detected {latency_s} s after the kill, more than {DETECTION_DEADLINES} deadlines of {DEADLINE_S} s"
@@ -223,8 +247,11 @@ fn killing_the_target_side_is_a_fault_of_the_remote_role_within_two_deadlines() 
             assert!(!alive(p as u32), "{r2} (pid {p}) still running");
         }
     }
+    // The target side too, stopped or not, and the role it ran.
+    assert!(!alive(target), "the target side (pid {target}) still running");
     let prefix = procs["prefix"].as_str().expect("prefix");
     assert!(shm_files(prefix).is_empty(), "{:?}", shm_files(prefix));
+    (f, err)
 }
 
 #[test]

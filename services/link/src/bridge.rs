@@ -21,7 +21,7 @@
 
 use std::fs;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -29,7 +29,8 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::CallbackProgression;
 use iceoryx2::waitset::WaitSetRunResult;
 use ipc_types::{
-    create_node, rig_config, Header, Heartbeat, ProcessState, Role, RunCommand, RunControl, Topic,
+    create_node, rig_config, Header, Heartbeat, PlantState, ProcessState, Role, RunCommand,
+    RunControl, Topic,
 };
 use node::{exit, NodeArgs};
 use serde::{Deserialize, Serialize};
@@ -39,7 +40,7 @@ use zenoh::Wait;
 
 use crate::forward::{
     inbound, is_tick_topic, outbound, subscribe_data, subscribe_text, watch_peer, Event, Latency,
-    LatencyUs, LinkRejects, Outbound, RejectsReport,
+    LatencyUs, LinkRejects, Out, Outbound, PrePut, RejectsReport,
 };
 use crate::keys::{self, SessionInfo};
 use crate::zsession::{self, Endpoint, LEASE_MS};
@@ -78,32 +79,48 @@ pub struct TargetStats {
     pub last: bool,
 }
 
-/// `link-<role>.json` in the run folder.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-pub struct LinkReport {
-    /// The remote role.
-    pub role: String,
-    /// The endpoint.
-    pub endpoint: String,
-    /// Rig → target latency \[µs\] (measured on the target: Zenoh put to arrival).
-    pub to_target: LatencyUs,
-    /// Target → rig latency \[µs\] (measured here).
-    pub to_rig: LatencyUs,
-    /// Payloads rejected here (from the target).
-    pub rejected_here: RejectsReport,
-    /// Payloads rejected on the target (from the rig).
-    pub rejected_on_target: RejectsReport,
-    /// The link was lost during the run.
-    pub lost: bool,
+pub use node::link::LinkReport;
+
+/// Slots of [`PutTimes`]: ticks in flight on the link at once, far more than lockstep's one.
+const PUT_SLOTS: usize = 4096;
+
+/// When the role's per-tick input of each tick was put on Zenoh (this host's clock), for
+/// the round trip on the rig's clock alone ([`LinkReport::round_trip`]): written by the
+/// outbound thread, read by the inbound thread when the output of the same tick arrives.
+pub struct PutTimes {
+    tick: Vec<AtomicU64>,
+    ns: Vec<AtomicU64>,
 }
 
-/// `<run>/link-<role>.json`.
-pub fn report_path(run_dir: &std::path::Path, role: Role) -> PathBuf {
-    run_dir.join(format!("link-{}.json", role.slug()))
+impl Default for PutTimes {
+    fn default() -> Self {
+        Self {
+            tick: (0..PUT_SLOTS).map(|_| AtomicU64::new(u64::MAX)).collect(),
+            ns: (0..PUT_SLOTS).map(|_| AtomicU64::new(0)).collect(),
+        }
+    }
+}
+
+impl PutTimes {
+    /// Input of `tick` put at `ns`.
+    pub fn put(&self, tick: u64, ns: u64) {
+        let i = (tick % PUT_SLOTS as u64) as usize;
+        self.tick[i].store(u64::MAX, Ordering::Release);
+        self.ns[i].store(ns, Ordering::Release);
+        self.tick[i].store(tick, Ordering::Release);
+    }
+
+    /// \[ns\] from the put of `tick`'s input to `now_ns`, if that put is still on record.
+    pub fn round_trip(&self, tick: u64, now_ns: u64) -> Option<u64> {
+        let i = (tick % PUT_SLOTS as u64) as usize;
+        let ns = self.ns[i].load(Ordering::Acquire);
+        (self.tick[i].load(Ordering::Acquire) == tick).then(|| now_ns.saturating_sub(ns))
+    }
 }
 
 #[derive(Default)]
 struct Flags {
+    put_times: PutTimes,
     peer_seen: AtomicBool,
     peer_gone: AtomicBool,
     last_report: AtomicBool,
@@ -262,7 +279,7 @@ fn run_inner(a: &BridgeArgs) -> Result<u8, Fail> {
 }
 
 /// Rig → target: the role's inputs and run control, until the run ends.
-fn outbound_loop(a: &BridgeArgs, z: &zenoh::Session, flags: &Flags) -> Result<u8, Fail> {
+fn outbound_loop(a: &BridgeArgs, z: &zenoh::Session, flags: &Arc<Flags>) -> Result<u8, Fail> {
     let role = a.role;
     let config = rig_config(&a.node.prefix).map_err(fail(exit::FAILURE))?;
     let node =
@@ -273,10 +290,20 @@ fn outbound_loop(a: &BridgeArgs, z: &zenoh::Session, flags: &Flags) -> Result<u8
         .copied()
         .chain([Topic::RunControl])
     {
-        outs.push(
-            outbound(&node, t, z, keys::topic_key_with(&a.schema, t))
-                .map_err(fail(exit::REFUSED))?,
-        );
+        let key = keys::topic_key_with(&a.schema, t);
+        outs.push(if t == Topic::PlantState {
+            // The per-tick input: its put time starts the round trip of its tick.
+            let f = flags.clone();
+            let clock = MonotonicClock::new().map_err(fail(exit::FAILURE))?;
+            let hook: PrePut<PlantState> =
+                Box::new(move |m: &PlantState| f.put_times.put(m.header.tick, clock.now_ns()));
+            Box::new(
+                Out::<PlantState>::open(&node, t, z, key, Some(hook))
+                    .map_err(fail(exit::REFUSED))?,
+            )
+        } else {
+            outbound(&node, t, z, key).map_err(fail(exit::REFUSED))?
+        });
     }
     let control = outs.len() - 1;
     let clock = MonotonicClock::new().map_err(fail(exit::FAILURE))?;
@@ -408,6 +435,7 @@ impl InCtx {
         let hb_idx = ins.len() - 1;
         let clock = MonotonicClock::new().map_err(|e| e.to_string())?;
         let mut latency = Latency::default();
+        let mut round_trip = Latency::default();
         let mut rejects = LinkRejects::default();
         let mut target = TargetStats::default();
         let mut last_hb: Option<Heartbeat> = None;
@@ -434,11 +462,16 @@ impl InCtx {
                 }) => {
                     let now = clock.now_ns();
                     let bytes = payload.to_bytes();
-                    if !ins[idx].decode(&bytes, &mut rejects) {
+                    if !ins[idx].decode(&bytes, now, &mut rejects) {
                         continue;
                     }
                     if let (true, Some(s)) = (is_tick_topic(ins[idx].topic()), stamp) {
                         latency.record(now.saturating_sub(s));
+                    }
+                    if idx != hb_idx {
+                        if let Some(ns) = self.flags.put_times.round_trip(ins[idx].tick(), now) {
+                            round_trip.record(ns);
+                        }
                     }
                     if idx == hb_idx {
                         last_hb = ins[idx].msg().downcast_ref::<Heartbeat>().copied();
@@ -533,12 +566,13 @@ impl InCtx {
             endpoint: self.endpoint.clone(),
             to_target: target.to_target,
             to_rig: latency.summary(),
+            round_trip: round_trip.summary(),
             rejected_here: (&rejects).into(),
             rejected_on_target: target.rejected,
             lost: lost_line.is_some(),
         };
         let text = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
-        fs::write(report_path(&self.run_dir, role), text)
+        fs::write(LinkReport::path(&self.run_dir, role), text)
             .map_err(|e| format!("writing link-{}.json: {e}", role.slug()))?;
         Ok(())
     }

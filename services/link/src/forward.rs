@@ -24,7 +24,6 @@ use ipc_types::{
     open_topic, GuidanceCommand, Heartbeat, PlantState, RejectCounter, RunControl, Topic,
     TopicPublisher, TopicSubscriber, TorqueCommand, WheelTelemetry, WirePayload,
 };
-use serde::{Deserialize, Serialize};
 use timing::{Clock, MonotonicClock};
 use tracing::warn;
 use zenoh::bytes::ZBytes;
@@ -32,6 +31,7 @@ use zenoh::qos::{CongestionControl, Priority};
 use zenoh::{Session, Wait};
 
 use crate::codec::{decode_into, encode, Reject};
+pub use node::link::{LatencyUs, RejectsReport};
 
 /// True for the topics whose latency the link measures (every tick or guidance interval).
 pub fn is_tick_topic(t: Topic) -> bool {
@@ -69,19 +69,6 @@ impl Latency {
     }
 }
 
-/// A latency summary \[µs\] (`link_latency_us` of `rig run --json`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct LatencyUs {
-    /// Samples.
-    pub count: u64,
-    /// \[µs\] median.
-    pub p50: f64,
-    /// \[µs\] 99th percentile.
-    pub p99: f64,
-    /// \[µs\] largest.
-    pub max: f64,
-}
-
 /// Payloads that came over the link and were not published.
 #[derive(Debug, Clone, Default)]
 pub struct LinkRejects {
@@ -96,15 +83,6 @@ impl LinkRejects {
     pub fn total(&self) -> u64 {
         self.size + self.invalid.total()
     }
-}
-
-/// Rejections as the side's report gives them.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct RejectsReport {
-    /// Wrong size.
-    pub size: u64,
-    /// Failed validation, per reason index (docs/wire.md §4).
-    pub invalid: Vec<u64>,
 }
 
 impl From<&LinkRejects> for RejectsReport {
@@ -278,8 +256,13 @@ pub trait Inbound {
     /// The topic.
     fn topic(&self) -> Topic;
     /// Decodes and validates `bytes` into the message; a rejection is counted in `rejects`
-    /// and logged the first time per reason.
-    fn decode(&mut self, bytes: &[u8], rejects: &mut LinkRejects) -> bool;
+    /// and logged the first time per reason. A tick topic's header takes `arrival_ns`, this
+    /// side's `CLOCK_MONOTONIC` at arrival, as its `stamp_ns`: the consumers on this side
+    /// time their waits from it (a real-time role's command wait, its input monitor), and
+    /// another host's clock means nothing here. The sender's stamp came in the attachment.
+    fn decode(&mut self, bytes: &[u8], arrival_ns: u64, rejects: &mut LinkRejects) -> bool;
+    /// The decoded message's tick (its header).
+    fn tick(&self) -> u64;
     /// The decoded message, to look at or amend before [`Self::publish`].
     fn msg(&mut self) -> &mut dyn Any;
     /// Publishes the decoded message (validated again by `TopicPublisher::publish`).
@@ -308,9 +291,14 @@ impl<T: WirePayload + Default> Inbound for In<T> {
     fn topic(&self) -> Topic {
         self.topic
     }
-    fn decode(&mut self, bytes: &[u8], rejects: &mut LinkRejects) -> bool {
+    fn decode(&mut self, bytes: &[u8], arrival_ns: u64, rejects: &mut LinkRejects) -> bool {
         match decode_into(bytes, &mut *self.msg) {
-            Ok(()) => true,
+            Ok(()) => {
+                if is_tick_topic(self.topic) {
+                    self.msg.header_mut().stamp_ns = arrival_ns;
+                }
+                true
+            }
             Err(r) => {
                 let slot = match &r {
                     Reject::Size { .. } => {
@@ -332,6 +320,9 @@ impl<T: WirePayload + Default> Inbound for In<T> {
                 false
             }
         }
+    }
+    fn tick(&self) -> u64 {
+        self.msg.header().tick
     }
     fn msg(&mut self) -> &mut dyn Any {
         &mut *self.msg

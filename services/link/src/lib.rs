@@ -10,6 +10,7 @@
 //! | [`bridge`] | the rig side: `hil-link bridge`, in place of the role in the rig's prefix |
 //! | [`serve`] | the target side: `hil-link serve`, the role behind the link in a prefix of its own |
 //! | [`ping`] | `hil-link ping`: a plain Zenoh round trip, the yardstick |
+//! | [`tunnel`] | `hil-link tunnel-ping`: the same round trip through iceoryx2's own link tunnel |
 #![deny(missing_docs)]
 
 pub mod bridge;
@@ -18,10 +19,7 @@ pub mod forward;
 pub mod keys;
 pub mod ping;
 pub mod serve;
+pub mod tunnel;
 pub mod zsession;
 
-/// A TCP port of 127.0.0.1 free at the time of the call (bound, then released).
-pub fn free_port() -> std::io::Result<u16> {
-    let l = std::net::TcpListener::bind("127.0.0.1:0")?;
-    Ok(l.local_addr()?.port())
-}
+pub use node::link::free_port;

@@ -89,6 +89,33 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// A round trip of a plant state (272 B) through iceoryx2's own link tunnel
+    /// (`iox2-link-tunnel-zenoh`), between two iceoryx2 domains on this host.
+    TunnelPing {
+        /// The tunnel's CLI (default: `iox2-link-tunnel-zenoh` on PATH or in ~/.cargo/bin;
+        /// `cargo install iceoryx2-integrations-zenoh-link-tunnel-cli --version 0.10.0`).
+        #[arg(long)]
+        tunnel: Option<PathBuf>,
+        /// Round trips.
+        #[arg(long, default_value_t = 1000)]
+        count: usize,
+        /// [ms] the tunnels' polling period, in [1, 1000].
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
+        poll_ms: u64,
+        /// One JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The echo of `tunnel-ping` (started by it, in the other domain).
+    #[command(hide = true)]
+    TunnelEcho {
+        /// iceoryx2 prefix of the echo's domain.
+        #[arg(long)]
+        prefix: String,
+        /// Seconds to live.
+        #[arg(long, default_value_t = 60.0)]
+        for_s: f64,
+    },
     /// The echo of `ping` (started by it).
     #[command(hide = true)]
     Echo {
@@ -177,6 +204,48 @@ fn main() -> ExitCode {
             }
             Err(e) => {
                 tracing::error!("hil-link ping: {e}");
+                node::exit::FAILURE
+            }
+        },
+        Cmd::TunnelPing {
+            tunnel,
+            count,
+            poll_ms,
+            json,
+        } => {
+            let Some(tunnel) = link::tunnel::find_tunnel(tunnel.as_deref()) else {
+                return usage(format!(
+                    "tunnel-ping: no {} found (give --tunnel PATH, or cargo install iceoryx2-integrations-zenoh-link-tunnel-cli --version 0.10.0)",
+                    link::tunnel::TUNNEL_CLI
+                ));
+            };
+            let a = link::tunnel::TunnelArgs {
+                tunnel,
+                count,
+                poll_ms,
+            };
+            match link::tunnel::tunnel_ping(&a) {
+                Ok(r) => {
+                    if json {
+                        println!("{}", serde_json::to_string(&r).unwrap_or_default());
+                    } else {
+                        println!(
+                            "iceoryx2 tunnel round trip, {} B, {} trips, poll {} ms: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+                            r.size, r.count, poll_ms, r.rtt_us.p50, r.rtt_us.p99, r.rtt_us.max
+                        );
+                    }
+                    node::exit::OK
+                }
+                Err(e) => {
+                    tracing::error!("hil-link tunnel-ping: {e}");
+                    node::exit::FAILURE
+                }
+            }
+        }
+        Cmd::TunnelEcho { prefix, for_s } => match link::tunnel::echo(&prefix, for_s) {
+            Ok(()) => node::exit::OK,
+            Err(e) => {
+                tracing::error!("hil-link tunnel-echo: {e}");
                 node::exit::FAILURE
             }
         },

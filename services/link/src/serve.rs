@@ -487,7 +487,7 @@ impl InCtx {
                 } => {
                     let now = clock.now_ns();
                     let bytes = payload.to_bytes();
-                    let ok = ins[idx].decode(&bytes, &mut self.rejects.lock().expect("lock"));
+                    let ok = ins[idx].decode(&bytes, now, &mut self.rejects.lock().expect("lock"));
                     if !ok {
                         continue;
                     }

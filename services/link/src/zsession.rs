@@ -47,16 +47,10 @@ impl Endpoint {
     }
 }
 
-/// Refuses anything but a TCP endpoint `tcp/HOST:PORT` (the only transport this build has).
+/// Refuses anything but a TCP endpoint `tcp/HOST:PORT` (the only transport this build has;
+/// the rule is `node::link::check_endpoint`, which the rig applies to its flags too).
 pub fn check(e: &str) -> Result<String, String> {
-    match e.strip_prefix("tcp/") {
-        Some(rest) if rest.rsplit_once(':').is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok()) => {
-            Ok(e.to_string())
-        }
-        _ => Err(format!(
-            "endpoint `{e}`: expected tcp/HOST:PORT (e.g. tcp/192.0.2.7:7447); this build has the TCP transport only"
-        )),
-    }
+    node::link::check_endpoint(e).map(|()| e.to_string())
 }
 
 /// The session's configuration for `endpoint`.

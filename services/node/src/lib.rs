@@ -10,6 +10,7 @@
 //! | [`wait`] | a WaitSet over a process's inputs: per-input wake-ups, notifications consumed, signals (SIGTERM/SIGINT) reported |
 //! | [`log`] | logging through `tracing` (`--log-level`, `RUST_LOG`), iceoryx2's log forwarded with bursts collapsed into one counted line |
 //! | [`hooks`] | test hooks as a wrapper around a role (`--inject-delay-us`, `--inject-nan-at-tick`) |
+//! | [`link`] | what the rig and `hil-link` share about a link to a target: endpoints, `link-<role>.json` |
 //! | [`lockstep`] | the lockstep rules every role applies identically (when a guidance command is due), time grid, deadlines |
 //! | [`realtime`] | the real-time mode: `[realtime]` settings, precise input waits (`ppoll`), loop statistics and `timing-<role>.json` |
 //! | [`role`] | the [`Role`] trait: the model-facing contract of a process (inputs, one step per tick, outputs, snapshot, counters) |
@@ -39,6 +40,7 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod hooks;
+pub mod link;
 pub mod lockstep;
 pub mod log;
 pub mod process;

@@ -60,6 +60,13 @@ pub struct RealtimeConfig {
     /// the default.
     #[serde(skip_serializing_if = "is_default_input_wait")]
     pub input_wait: WaitStrategy,
+    /// \[µs\] what a link to a target computer may add to the waits of a run with a remote
+    /// role (`rig run --remote`, README "A role on a target computer"): the plant's wait
+    /// for telemetry and attitude's wait for a due command each grow by it, because each
+    /// then waits on a round trip across the link (default [`DEFAULT_LINK_ALLOWANCE_US`];
+    /// an all-local run does not use it). The run reports the link's measured round trip
+    /// beside it.
+    pub link_allowance_us: f64,
     /// Real-time knobs of the plant process (default: none).
     pub plant: RtSettings,
     /// Real-time knobs of the guidance process.
@@ -78,6 +85,7 @@ impl Default for RealtimeConfig {
             input_deadline_periods: 1.5,
             interval_log_s: 1.0,
             input_wait: DEFAULT_INPUT_WAIT,
+            link_allowance_us: DEFAULT_LINK_ALLOWANCE_US,
             plant: RtSettings::default(),
             guidance: RtSettings::default(),
             attitude: RtSettings::default(),
@@ -85,6 +93,10 @@ impl Default for RealtimeConfig {
         }
     }
 }
+
+/// \[µs\] `[realtime] link_allowance_us` unless the scenario sets it: about twice the p99
+/// round trip of the loopback link measured here (README, "A role on a target computer").
+pub const DEFAULT_LINK_ALLOWANCE_US: f64 = 1000.0;
 
 /// The real-time input wait of a run that does not choose one (`[realtime] input_wait`).
 pub const DEFAULT_INPUT_WAIT: WaitStrategy = WaitStrategy::Block;
@@ -115,6 +127,7 @@ impl RealtimeConfig {
     /// | `command_wait_fraction` | (0, 1] periods |
     /// | `input_deadline_periods` | [1, 1e6] periods |
     /// | `interval_log_s` | [0.01, 3600] s |
+    /// | `link_allowance_us` | [0, 1e6] µs |
     /// | `<role>.sched_fifo_priority` | [1, 99] (absent: policy left alone) |
     /// | `<role>.cpu_affinity` | at least one CPU, each index in [0, 1023] (absent: left alone) |
     pub fn validate(&self) -> Result<(), String> {
@@ -129,6 +142,9 @@ impl RealtimeConfig {
             Range::closed(0.01, 3600.0)
                 .unit("s")
                 .check("interval_log_s", self.interval_log_s)?;
+            Range::closed(0.0, 1e6)
+                .unit("µs")
+                .check("link_allowance_us", self.link_allowance_us)?;
             if self.input_wait == WaitStrategy::Yield {
                 return Err(InvalidValue::relation(
                     "input_wait",
@@ -178,6 +194,10 @@ pub struct RealtimeSection {
     pub time_scale: f64,
     /// The scenario's `[realtime]` settings.
     pub config: RealtimeConfig,
+    /// A role of the run is on a target computer: the waits include
+    /// `config.link_allowance_us` ([`Self::e2e_budget_ns`], [`Self::command_wait_ns`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub across_link: bool,
 }
 
 impl RealtimeSection {
@@ -186,6 +206,46 @@ impl RealtimeSection {
         ((control_period_s / self.time_scale) * NS_PER_S as f64)
             .round()
             .max(1.0) as u64
+    }
+
+    /// \[ns\] what the link adds to a wait (0 when every role is on this host).
+    pub fn link_allowance_ns(&self) -> u64 {
+        if self.across_link {
+            (self.config.link_allowance_us * 1e3) as u64
+        } else {
+            0
+        }
+    }
+
+    /// \[ns\] how long after its slot's deadline the plant waits for telemetry(k):
+    /// `e2e_budget_fraction` of the period, plus the link's allowance.
+    pub fn e2e_budget_ns(&self, period_ns: u64) -> u64 {
+        (self.config.e2e_budget_fraction * period_ns as f64) as u64 + self.link_allowance_ns()
+    }
+
+    /// \[ns\] how long after its input's stamp attitude waits for a due command:
+    /// `command_wait_fraction` of the period, plus the link's allowance.
+    pub fn command_wait_ns(&self, period_ns: u64) -> u64 {
+        (self.config.command_wait_fraction * period_ns as f64) as u64 + self.link_allowance_ns()
+    }
+
+    /// Refuses waits that pass the next tick (a remote run's allowance on top of the
+    /// fractions), in one line naming the keys and the period.
+    pub fn check_waits(&self, period_ns: u64) -> Result<(), String> {
+        for (key, wait) in [
+            ("e2e_budget_fraction", self.e2e_budget_ns(period_ns)),
+            ("command_wait_fraction", self.command_wait_ns(period_ns)),
+        ] {
+            if wait > period_ns {
+                return Err(format!(
+                    "[realtime] {key} with link_allowance_us = {}: a wait of {:.0} µs passes the next tick (period {:.0} µs); lower one of them, or the rate",
+                    self.config.link_allowance_us,
+                    wait as f64 * 1e-3,
+                    period_ns as f64 * 1e-3
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// \[ns\] input deadline of a role: `input_deadline_periods` wall periods of
@@ -513,14 +573,53 @@ mod tests {
         let s = RealtimeSection {
             time_scale: 100.0,
             config: RealtimeConfig::default(),
+            across_link: false,
         };
         assert_eq!(s.period_ns(1.0), 10_000_000);
         let s = RealtimeSection {
             time_scale: 1000.0,
             config: RealtimeConfig::default(),
+            across_link: false,
         };
         assert_eq!(s.period_ns(1.0), 1_000_000);
         assert_eq!(s.period_ns(0.1), 100_000);
+    }
+
+    #[test]
+    fn a_run_across_a_link_waits_the_allowance_longer_and_refuses_waits_past_the_tick() {
+        // 1 kHz: period 1 ms; the fractions 0.5 and 0.25 give 500 and 250 µs.
+        let mut s = RealtimeSection {
+            time_scale: 1000.0,
+            config: RealtimeConfig::default(),
+            across_link: false,
+        };
+        let p = s.period_ns(1.0);
+        assert_eq!(
+            (s.e2e_budget_ns(p), s.command_wait_ns(p)),
+            (500_000, 250_000)
+        );
+        s.config.link_allowance_us = 400.0;
+        assert_eq!(s.e2e_budget_ns(p), 500_000, "all local: no allowance");
+        s.across_link = true;
+        assert_eq!(
+            (s.e2e_budget_ns(p), s.command_wait_ns(p)),
+            (900_000, 650_000)
+        );
+        assert_eq!(s.check_waits(p), Ok(()));
+        s.config.link_allowance_us = DEFAULT_LINK_ALLOWANCE_US;
+        let e = s.check_waits(p).unwrap_err();
+        assert!(
+            e.contains("e2e_budget_fraction")
+                && e.contains("1500 µs")
+                && e.contains("period 1000 µs"),
+            "{e}"
+        );
+        // 100 Hz: the default allowance fits.
+        s.time_scale = 100.0;
+        assert_eq!(s.check_waits(s.period_ns(1.0)), Ok(()));
+        let mut c = RealtimeConfig::default();
+        c.link_allowance_us = -1.0;
+        assert!(c.validate().unwrap_err().contains("link_allowance_us"));
     }
 
     #[test]
@@ -532,6 +631,7 @@ mod tests {
         let s = RealtimeSection {
             time_scale: 123.25,
             config: c,
+            across_link: false,
         };
         let text = toml::to_string(&s).expect("toml");
         assert!(

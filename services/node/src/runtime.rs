@@ -486,8 +486,8 @@ fn realtime<R: Role>(
     let clock = MonotonicClock::new().map_err(NodeError::Sched)?;
     let dt = r.run.control_period_s;
     let period_ns = rt.period_ns(dt);
-    let budget_ns = (rt.config.e2e_budget_fraction * period_ns as f64) as u64;
-    let cmd_wait_ns = (rt.config.command_wait_fraction * period_ns as f64) as u64;
+    let budget_ns = rt.e2e_budget_ns(period_ns);
+    let cmd_wait_ns = rt.command_wait_ns(period_ns);
     let hb_ns = HEARTBEAT_PERIOD.as_nanos() as u64;
     let ctl_ws = waitset()?;
     let ctl = Waiter::new(&ctl_ws, &[proc.control()])?;
@@ -814,7 +814,7 @@ fn when_due<R: Role>(
                 )?,
                 monitor: DeadlineMonitor::new(sec.input_deadline_ns(period_ns))
                     .map_err(NodeError::Sched)?,
-                cmd_wait_ns: (sec.config.command_wait_fraction * period_ns as f64) as u64,
+                cmd_wait_ns: sec.command_wait_ns(period_ns),
                 warnings,
                 late: 0,
                 inputs: 0,

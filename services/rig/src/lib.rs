@@ -3,6 +3,7 @@
 #![deny(missing_docs)]
 
 pub mod bench_ipc;
+pub mod bench_link;
 pub mod closed_loop;
 pub mod domain;
 pub mod latency;

@@ -91,6 +91,10 @@ enum Command {
     /// Ticks/s in process, through the four lockstep processes and over a raw 3-hop
     /// iceoryx2 ring with the same payloads, measured in one run; the rig's overhead ratio.
     BenchIpc(rig::bench_ipc::BenchArgs),
+    /// What a role on a target computer costs a lockstep tick, measured in one run: all
+    /// local, over hil-link's Zenoh transport, iceoryx2's link tunnel and a plain Zenoh
+    /// round trip; the ratio to the target (1.3 × the round trip + the local tick).
+    BenchLink(rig::bench_link::BenchLinkArgs),
     /// One hop of `bench-ipc`'s raw ring (started by `bench-ipc`).
     #[command(hide = true)]
     RingHop(rig::bench_ipc::HopArgs),
@@ -144,6 +148,7 @@ fn main() -> ExitCode {
         Command::Domain(a) => rig::domain::main(a, &cache),
         Command::BenchIpc(a) => rig::bench_ipc::main(a, &cache),
         Command::RingHop(a) => rig::bench_ipc::hop_main(a),
+        Command::BenchLink(a) => rig::bench_link::main(a, &cache),
         Command::CheckNeighboring {
             scenario,
             json,

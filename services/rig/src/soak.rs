@@ -339,7 +339,13 @@ pub fn main(a: &SoakCli, cache: &Path) -> anyhow::Result<()> {
         .map(|c| steal.total_ns(Some(c)) as f64 * 1e-6)
         .collect();
     let period_ns = 1e9 / rate;
-    let budget_ns = (sc.realtime.e2e_budget_fraction * period_ns) as u64;
+    // The plant's budget as its role file gave it (a remote role adds the link's allowance).
+    let budget_ns = node::realtime::RealtimeSection {
+        time_scale: sc.run.time_scale,
+        config: sc.realtime.clone(),
+        across_link: !a.procs.remote.remote.is_empty(),
+    }
+    .e2e_budget_ns(period_ns.round() as u64);
     let counter = |k: &str| plant.counters.get(k).copied().unwrap_or(0);
     let out = SoakResult {
         budget_us: budget_ns as f64 / 1e3,

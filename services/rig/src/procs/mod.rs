@@ -81,7 +81,7 @@ pub use args::{parse_role, LockstepArgs};
 pub use cleanup::{clean_crashed_default_prefixes, crashed_default_prefixes};
 pub use iox2::{recipe, write_iox2_config, IOX2_CONFIG_FILE};
 pub use output::RoleHealth;
-pub use remote::{read_link_file, LinkFile, RemoteArgs, LINK_BINARY, REMOTE_ROLES};
+pub use remote::{RemoteArgs, LINK_BINARY, REMOTE_ROLES};
 pub use resources::{rss_kb, status_kb, RssKb, RunTiming, RSS_FIRST_SAMPLE, RSS_PERIOD, RSS_WARM};
 pub use role_file::{
     role_file, stop_time_s, tick_end, write_role_file, GuidanceSection, PlantSection, RoleFileOut,
@@ -429,6 +429,11 @@ impl Plan {
         drop(FolderSink::create(&dir, sc)?);
         let mut roles = role_file(sc, &tables, &dir);
         roles.run.lockstep_priority = args.lockstep_priority.unwrap_or(0);
+        if let Some(rt) = roles.realtime.as_mut() {
+            rt.across_link = !args.remote.remote.is_empty();
+            rt.check_waits(rt.period_ns(roles.run.control_period_s))
+                .map_err(UsageError)?;
+        }
         if let Some(p) = from {
             let c = LoopCheckpoint::read(p)?;
             let seg = SegmentOut::of(&c, &roles, &tables)

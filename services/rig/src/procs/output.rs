@@ -101,14 +101,16 @@ pub(super) fn print_finished(
             println!("verdict: degraded: {}", r.degraded.join("; "));
         }
         for role in &r.remote_roles {
-            if let Some(l) = super::remote::read_link_file(&r.run_dir, *role) {
+            if let Some(l) = node::link::LinkReport::read(&r.run_dir, *role) {
                 println!(
-                    "remote {}: link latency rig -> target p50 {:.1} us, p99 {:.1} us; target -> rig p50 {:.1} us, p99 {:.1} us",
+                    "remote {}: link latency rig -> target p50 {:.1} us, p99 {:.1} us; target -> rig p50 {:.1} us, p99 {:.1} us; round trip on the rig's clock (input put -> output back) p50 {:.1} us, p99 {:.1} us",
                     role.slug(),
                     l.to_target.p50,
                     l.to_target.p99,
                     l.to_rig.p50,
-                    l.to_rig.p99
+                    l.to_rig.p99,
+                    l.round_trip.p50,
+                    l.round_trip.p99
                 );
             }
         }
@@ -123,7 +125,7 @@ pub(super) fn print_finished(
 }
 
 /// `remote_roles` and, per remote role, `link_latency_us` (`to_target`, `to_rig`:
-/// `{count, p50, p99, max}` from `link-<role>.json`); `zenoh_rtt_us` with
+/// `round_trip`: `{count, p50, p99, max}` from `link-<role>.json`); `zenoh_rtt_us` with
 /// `--remote-loopback`. Nothing for a run without remote roles.
 fn remote_json(
     r: &LockstepRun,
@@ -136,10 +138,10 @@ fn remote_json(
     o.insert("remote_roles".into(), names.into());
     let mut lat = serde_json::Map::new();
     for role in &r.remote_roles {
-        if let Some(l) = super::remote::read_link_file(&r.run_dir, *role) {
+        if let Some(l) = node::link::LinkReport::read(&r.run_dir, *role) {
             lat.insert(
                 role.slug().into(),
-                serde_json::json!({"to_target": l.to_target, "to_rig": l.to_rig}),
+                serde_json::json!({"to_target": l.to_target, "to_rig": l.to_rig, "round_trip": l.round_trip}),
             );
         }
     }

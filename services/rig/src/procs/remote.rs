@@ -7,11 +7,10 @@
 //! rig also starts the target side, `hil-link serve`, as a separate process with an
 //! iceoryx2 prefix of its own, joined over 127.0.0.1 on a free port.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::Context;
 use ipc_types::Role;
-use serde::Serialize;
 
 use super::args::parse_role;
 
@@ -82,7 +81,7 @@ impl RemoteArgs {
             return Err("--remote-loopback picks its own endpoint: drop --listen/--connect".into());
         }
         for e in self.listen.iter().chain(&self.connect) {
-            check_endpoint(e)?;
+            node::link::check_endpoint(e)?;
         }
         Ok(())
     }
@@ -93,7 +92,8 @@ impl RemoteArgs {
             return Ok(None);
         }
         if self.remote_loopback {
-            let port = free_port().context("a free port of 127.0.0.1 for the loopback link")?;
+            let port = node::link::free_port()
+                .context("a free port of 127.0.0.1 for the loopback link")?;
             let e = format!("tcp/127.0.0.1:{port}");
             return Ok(Some(RemoteLink {
                 bridge_endpoint: ["--listen".into(), e.clone()],
@@ -110,22 +110,6 @@ impl RemoteArgs {
             loopback: None,
         }))
     }
-}
-
-/// `tcp/HOST:PORT`, as `hil-link` takes it.
-fn check_endpoint(e: &str) -> Result<(), String> {
-    match e.strip_prefix("tcp/").and_then(|r| r.rsplit_once(':')) {
-        Some((h, p)) if !h.is_empty() && p.parse::<u16>().is_ok() => Ok(()),
-        _ => Err(format!(
-            "endpoint `{e}`: expected tcp/HOST:PORT (e.g. tcp/0.0.0.0:7447)"
-        )),
-    }
-}
-
-/// A TCP port of 127.0.0.1 free now (bound, then released for the bridge to take).
-fn free_port() -> std::io::Result<u16> {
-    let l = std::net::TcpListener::bind("127.0.0.1:0")?;
-    Ok(l.local_addr()?.port())
 }
 
 /// The bridge's command line: `bridge --role ROLE <node args> --listen|--connect E`.
@@ -158,38 +142,6 @@ pub(super) fn serve_argv(
         start_timeout_s.to_string(),
     ]);
     v
-}
-
-/// One direction's latency in `link-<role>.json` \[µs\].
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Deserialize, Serialize)]
-pub struct LatencyUs {
-    /// Samples.
-    pub count: u64,
-    /// \[µs\] median.
-    pub p50: f64,
-    /// \[µs\] 99th percentile.
-    pub p99: f64,
-    /// \[µs\] largest.
-    #[serde(default)]
-    pub max: f64,
-}
-
-/// What the rig reads of `link-<role>.json` (written by the bridge).
-#[derive(Debug, Clone, Default, serde::Deserialize, Serialize)]
-pub struct LinkFile {
-    /// Rig → target \[µs\].
-    pub to_target: LatencyUs,
-    /// Target → rig \[µs\].
-    pub to_rig: LatencyUs,
-    /// The link was lost during the run.
-    #[serde(default)]
-    pub lost: bool,
-}
-
-/// `<run>/link-<role>.json`, when the bridge wrote it.
-pub fn read_link_file(run_dir: &Path, role: Role) -> Option<LinkFile> {
-    let p: PathBuf = run_dir.join(format!("link-{}.json", role.slug()));
-    serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()
 }
 
 /// A plain Zenoh round trip of a state's size over 127.0.0.1 (`hil-link ping --json`, 2000

@@ -110,6 +110,7 @@ pub fn role_file(
             node::realtime::RealtimeSection {
                 time_scale: sc.run.time_scale,
                 config: sc.realtime.clone(),
+                across_link: false,
             }
         }),
         segment: None,

@@ -600,6 +600,14 @@ impl Rig {
             let Some(m) = self.members.iter().find(|m| m.role == r) else {
                 continue;
             };
+            // A role up the chain that reported a fault of its own (not a missed input
+            // deadline: a link to its target lost, a bad input) is the cause. It may have
+            // reported after the reporter, whose wait for it expired first.
+            if m.last.is_some_and(|h| {
+                h.state() == Some(ProcessState::Faulted) && h.missed_deadlines == 0
+            }) {
+                return Some(self.fault(m, "faulted", self.reported_line(m), started));
+            }
             let answering = m.status.is_some()
                 || m.last
                     .and_then(|h| h.state())
