@@ -288,3 +288,335 @@ fn a_target_of_another_wire_contract_is_refused_naming_both_hashes() {
         "a refused target got the role file"
     );
 }
+
+// ---------------------------------------------------------------------------------------
+// A client in another language: the Python attitude target (issue 14, item 7)
+// ---------------------------------------------------------------------------------------
+
+/// `services/link/python/attitude_target.py`: the attitude role in Python over
+/// `eclipse-zenoh`, written from docs/wire.md and the formulas of `services/attitude`.
+fn python_target() -> PathBuf {
+    workspace().join("services/link/python/attitude_target.py")
+}
+
+/// `python3`, checked to import `zenoh` (CI installs `eclipse-zenoh==1.10.2`); one clear
+/// failure otherwise.
+fn python3() -> Command {
+    let ok = Command::new("python3")
+        .args(["-c", "import zenoh"])
+        .stdin(Stdio::null())
+        .output();
+    match ok {
+        Ok(o) if o.status.success() => {}
+        Ok(o) => panic!(
+            "the Python target needs the eclipse-zenoh package: `python3 -c \"import zenoh\"` failed ({}); install it with `pip install eclipse-zenoh==1.10.2`\n{}",
+            o.status,
+            String::from_utf8_lossy(&o.stderr).trim()
+        ),
+        Err(e) => panic!(
+            "the Python target needs python3 with eclipse-zenoh==1.10.2: python3 not found ({e})"
+        ),
+    }
+    let mut c = Command::new("python3");
+    c.stdin(Stdio::null());
+    c
+}
+
+fn free_endpoint() -> String {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("a free port");
+    format!("tcp/127.0.0.1:{}", l.local_addr().expect("address").port())
+}
+
+/// The Python target started against the rig side at `endpoint`, its stderr in the sandbox.
+fn spawn_python(sb: &Sandbox, name: &str, endpoint: &str, extra: &[&str]) -> (Child, PathBuf) {
+    let err = sb.path(&format!("{name}.stderr"));
+    let child = python3()
+        .arg(python_target())
+        .args(["--connect", endpoint])
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(File::create(&err).expect("stderr file"))
+        .spawn()
+        .expect("python3 attitude_target.py");
+    (child, err)
+}
+
+#[test]
+fn the_python_target_s_layout_and_schema_are_this_build_s_and_its_unit_tests_pass() {
+    // Truth: ipc_types's own layouts (offset_of!, size_of) and SCHEMA_ATTRIBUTE. The
+    // Python program hard-codes the contract it was written against; this is where a
+    // change of the contract finds it out of date.
+    use ipc_types::schema::{layout_of, TypeLayout};
+    use ipc_types::{GuidanceCommand, Header, Heartbeat, PlantState, RunControl, TorqueCommand};
+    let out = python3()
+        .arg(python_target())
+        .arg("--print-layout")
+        .output()
+        .expect("attitude_target.py --print-layout");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(
+        v["schema"],
+        ipc_types::SCHEMA_ATTRIBUTE,
+        "the Python target's contract"
+    );
+    let check = |name: &str, l: TypeLayout| {
+        let t = &v["types"][name];
+        assert_eq!(t["size"].as_u64(), Some(l.size as u64), "{name} size");
+        let want: Vec<serde_json::Value> = l
+            .fields
+            .iter()
+            .map(|f| serde_json::json!([f.name, f.offset, f.size]))
+            .collect();
+        assert_eq!(
+            t["fields"].as_array().expect("fields"),
+            &want,
+            "{name} fields"
+        );
+    };
+    check("hil::Header", layout_of::<Header>());
+    check("hil::PlantState", layout_of::<PlantState>());
+    check("hil::GuidanceCommand", layout_of::<GuidanceCommand>());
+    check("hil::TorqueCommand", layout_of::<TorqueCommand>());
+    check("hil::Heartbeat", layout_of::<Heartbeat>());
+    check("hil::RunControl", layout_of::<RunControl>());
+    let t = python3()
+        .arg(workspace().join("services/link/python/test_attitude_target.py"))
+        .output()
+        .expect("test_attitude_target.py");
+    assert!(
+        t.status.success(),
+        "the Python target's unit tests failed:\n{}",
+        String::from_utf8_lossy(&t.stderr)
+    );
+}
+
+/// The bits of a CSV cell written by the rig (`{:e}`, shortest round trip) or by Python
+/// (`repr`): the f64 it parses to.
+fn bits(cell: &str) -> u64 {
+    cell.parse::<f64>()
+        .unwrap_or_else(|e| panic!("`{cell}`: {e}"))
+        .to_bits()
+}
+
+#[test]
+fn a_python_attitude_target_flies_the_rust_role_s_run_bit_for_bit() {
+    // Truth: the same scenario in one process with the Rust attitude role (`--inprocess`),
+    // recorded every tick. The bound is zero, derived, not chosen: the Python law performs
+    // the Rust law's IEEE-754 double operations in the Rust order (nalgebra's 3x3 products
+    // summed left to right, its cross product and norms, eq. 46's gains as
+    // ((0.5·ω)·ω)·I), and sin, cos, atan2 and sqrt come from the same C library, so each
+    // torque is the same double; the rest of the loop is the rig's own. Any one-ulp
+    // difference of a torque would show in the body rates and so in records.csv.
+    prepare_tables();
+    let sb = Sandbox::new("remote_python");
+    let sc = sb.scenario("gp", "gp.toml", 0.1, &[("run", "record_every_s", 1.0)]);
+    let (ip, iv) = run_ok(&sb, &sc, "inprocess", &["--inprocess"]);
+    let endpoint = free_endpoint();
+    let dir = sb.path("python");
+    let log = sb.path("python-torques.csv");
+    let r = Run::spawn(
+        &sb,
+        "rig",
+        &[
+            "run",
+            path_str(&sc),
+            "--json",
+            "--out",
+            path_str(&dir),
+            "--remote",
+            "attitude",
+            "--listen",
+            &endpoint,
+        ],
+    );
+    let (mut py, py_err) =
+        spawn_python(&sb, "python", &endpoint, &["--torque-log", path_str(&log)]);
+    let (st, out, err) = r.finish("the rig with the Python target");
+    let pst = wait_exit(&mut py, "the Python target");
+    let perr = read(&py_err);
+    assert!(
+        st.success(),
+        "rig failed: {st}\n{err}\nPython target:\n{perr}"
+    );
+    assert!(pst.success(), "the Python target failed: {pst}\n{perr}");
+    let v = last_json(&out, &err);
+    assert_same_run(&ip, &dir);
+    // Torque by torque: the Python command of tick k against the Rust role's torque in the
+    // in-process records (ideal wheels apply the command as it is, 0.5 N m bound).
+    let recs = read(&ip.join("records.csv"));
+    let mut lines = recs.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let mx = head.iter().position(|c| *c == "mx_nm").expect("mx_nm");
+    let rust: Vec<[u64; 3]> = lines
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            [bits(c[mx]), bits(c[mx + 1]), bits(c[mx + 2])]
+        })
+        .collect();
+    let logged = read(&log);
+    let python: Vec<(u64, [u64; 3])> = logged
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            (
+                c[0].parse().expect("tick"),
+                [bits(c[2]), bits(c[3]), bits(c[4])],
+            )
+        })
+        .collect();
+    let ticks = v["ticks"].as_u64().expect("ticks");
+    assert_eq!(python.len() as u64, ticks, "one torque per tick");
+    assert_eq!(rust.len() as u64, ticks, "records every tick");
+    let nonzero = rust
+        .iter()
+        .filter(|t| t.iter().any(|b| *b << 1 != 0))
+        .count();
+    assert!(nonzero as u64 > ticks / 2, "the torques are not all zero");
+    for (k, (tick, p)) in python.iter().enumerate() {
+        assert_eq!(*tick, k as u64);
+        assert_eq!(
+            *p, rust[k],
+            "tick {k}: Python torque {p:?} against the Rust role's {:?} (bits)",
+            rust[k]
+        );
+    }
+    assert_eq!(v["remote_roles"], serde_json::json!(["attitude"]), "{v}");
+    let h = &v["health"]["attitude"];
+    assert_eq!(h["state"], "Stopping", "{h}");
+    assert_eq!(h["missed_deadlines"], 0, "{h}");
+    assert_eq!(h["lost_messages"], 0, "{h}");
+    assert_eq!(h["rejected"], serde_json::json!({}), "{h}");
+    let lat = &v["link_latency_us"]["attitude"];
+    let intervals = v["guidance_intervals"].as_u64().expect("intervals");
+    assert_eq!(lat["to_rig"]["count"].as_u64(), Some(ticks), "{lat}");
+    assert!(
+        lat["to_target"]["count"].as_u64().expect("count") >= ticks + intervals,
+        "{lat}"
+    );
+    let link = json(&dir.join("link-attitude.json"));
+    assert_eq!(link["lost"], false, "{link}");
+    assert_eq!(link["rejected_here"]["size"], 0, "{link}");
+    println!(
+        "Python attitude target: {:.1} us/tick (in process, Rust role: {:.1} us/tick); link rig->target p50 {} p99 {} us, target->rig p50 {} p99 {} us; {}",
+        us_per_tick(&v),
+        us_per_tick(&iv),
+        lat["to_target"]["p50"],
+        lat["to_target"]["p99"],
+        lat["to_rig"]["p50"],
+        lat["to_rig"]["p99"],
+        perr.lines().find(|l| l.contains("ticks in")).unwrap_or("")
+    );
+}
+
+#[test]
+fn killing_the_python_target_is_a_fault_of_the_attitude_role_within_two_deadlines() {
+    prepare_tables();
+    let sb = Sandbox::new("remote_python_kill");
+    let sc = sb.scenario("gp", "gp.toml", 5.0, &[]);
+    let endpoint = free_endpoint();
+    let dir = sb.path("rig");
+    let deadline = DEADLINE_S.to_string();
+    let r = Run::spawn(
+        &sb,
+        "rig",
+        &[
+            "run",
+            path_str(&sc),
+            "--json",
+            "--out",
+            path_str(&dir),
+            "--deadline-s",
+            &deadline,
+            "--remote",
+            "attitude",
+            "--listen",
+            &endpoint,
+        ],
+    );
+    let (mut py, _) = spawn_python(&sb, "python", &endpoint, &[]);
+    wait_until("the run is under way", || {
+        (read(&dir.join("records.csv")).lines().count() > 4).then_some(())
+    });
+    let killed_ns = monotonic_ns();
+    py.kill().expect("SIGKILL to the Python target");
+    let _ = py.wait();
+    let (st, out, err) = r.finish("rig after the Python target was killed");
+    assert!(
+        !st.success(),
+        "the rig must fail when the link is cut\n{err}"
+    );
+    let f = json(&dir.join("fault.json"));
+    assert_eq!(
+        f["role"], "attitude",
+        "the fault names the remote role: {f}\n{err}"
+    );
+    let detail = f["detail"].as_str().expect("detail");
+    assert!(
+        detail.contains("attitude: link to the remote target lost"),
+        "{f}"
+    );
+    let latency_s = (f["detected_monotonic_ns"].as_u64().expect("stamp") - killed_ns) as f64 * 1e-9;
+    println!("Python target killed: detected {latency_s:.3} s after the kill: {detail}");
+    assert!(
+        latency_s <= DETECTION_DEADLINES * DEADLINE_S,
+        "detected {latency_s} s after the kill, more than {DETECTION_DEADLINES} deadlines of {DEADLINE_S} s"
+    );
+    assert_eq!(last_json(&out, &err)["fault"]["role"], "attitude");
+    assert_eq!(json(&dir.join("link-attitude.json"))["lost"], true);
+}
+
+#[test]
+fn a_python_target_of_another_wire_contract_is_refused_naming_both_hashes() {
+    prepare_tables();
+    let sb = Sandbox::new("remote_python_schema");
+    let sc = sb.scenario("gp", "gp.toml", 0.01, &[]);
+    let endpoint = free_endpoint();
+    let dir = sb.path("rig");
+    let r = Run::spawn(
+        &sb,
+        "rig",
+        &[
+            "run",
+            path_str(&sc),
+            "--json",
+            "--out",
+            path_str(&dir),
+            "--remote",
+            "attitude",
+            "--listen",
+            &endpoint,
+        ],
+    );
+    let other = "hil/v1/0123456789abcdef";
+    let work = sb.path("target");
+    let (mut py, py_err) = spawn_python(
+        &sb,
+        "python",
+        &endpoint,
+        &["--schema", other, "--work-dir", path_str(&work)],
+    );
+    let pst = wait_exit(&mut py, "the refused Python target");
+    let perr = read(&py_err);
+    assert_eq!(pst.code(), Some(4), "refused: exit 4\n{perr}");
+    assert!(
+        perr.contains(other) && perr.contains(ipc_types::SCHEMA_ATTRIBUTE),
+        "the target's line names both contracts:\n{perr}"
+    );
+    let (st, _, err) = r.finish("the rig with a refused Python target");
+    assert!(!st.success(), "{err}");
+    assert_eq!(json(&dir.join("fault.json"))["role"], "attitude");
+    assert!(
+        err.contains(other) && err.contains(ipc_types::SCHEMA_ATTRIBUTE),
+        "the rig side's line names both contracts:\n{err}"
+    );
+    assert!(
+        !work.join("roles.toml").exists(),
+        "a refused target got the role file"
+    );
+}
