@@ -248,7 +248,10 @@ fn target_fault_case(name: &str, signal: i32) -> (serde_json::Value, String) {
         }
     }
     // The target side too, stopped or not, and the role it ran.
-    assert!(!alive(target), "the target side (pid {target}) still running");
+    assert!(
+        !alive(target),
+        "the target side (pid {target}) still running"
+    );
     let prefix = procs["prefix"].as_str().expect("prefix");
     assert!(shm_files(prefix).is_empty(), "{:?}", shm_files(prefix));
     (f, err)

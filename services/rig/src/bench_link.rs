@@ -12,8 +12,9 @@
 //! - **remote ROLE**: the same with `--remote ROLE --remote-loopback` (the target side in
 //!   its own iceoryx2 domain, joined over 127.0.0.1), µs per tick, bit-identity of
 //!   `final_polar` with the all-local run, and the link's round trip on the rig's clock
-//!   (`link-<role>.json`); after it, the rig's plain Zenoh ping of a state's size
-//!   (`hil-link ping`, 2000 trips);
+//!   (`link-<role>.json`);
+//! - **plain Zenoh**: the rig's ping of a state's size over 127.0.0.1 (`hil-link ping`,
+//!   2000 trips);
 //! - **tunnel**: `hil-link tunnel-ping`, a state's round trip between two iceoryx2
 //!   domains through two `iox2-link-tunnel-zenoh` processes (skipped, and said so, when the
 //!   tunnel's CLI is not installed).
@@ -31,7 +32,9 @@ use ipc_types::Role;
 use node::link::{LatencyUs, LinkReport};
 use serde::Serialize;
 
-use crate::procs::{binary_dir, parse_role, run_lockstep, LockstepArgs, RemoteArgs, LINK_BINARY};
+use crate::procs::{
+    binary_dir, parse_role, ping_loopback, run_lockstep, LockstepArgs, RemoteArgs, LINK_BINARY,
+};
 use crate::scenario::Scenario;
 
 /// The target's factor on the plain Zenoh round trip (issue 14).
@@ -58,6 +61,12 @@ pub struct BenchLinkArgs {
     /// Round trips of each tunnel measurement, in [10, 100000].
     #[arg(long, default_value_t = 1000)]
     pub tunnel_trips: usize,
+    /// Lockstep wait strategy of every run (default: the rig's, `rig run --wait`).
+    #[arg(long, value_enum)]
+    pub wait: Option<node::WaitStrategy>,
+    /// Placement of every run's processes, as `rig run --cpu`.
+    #[arg(long)]
+    pub cpu: Option<node::Placement>,
     /// Also print one JSON object with the figures.
     #[arg(long)]
     pub json: bool,
@@ -144,11 +153,12 @@ fn tunnel_ping(a: &BenchLinkArgs) -> Result<LatencyUs, String> {
         .output()
         .map_err(|e| format!("hil-link tunnel-ping: {e}"))?;
     if !out.status.success() {
+        // Its last line, without the log level and the program's name.
         let err = String::from_utf8_lossy(&out.stderr);
-        return Err(err
-            .lines()
-            .last()
-            .unwrap_or("hil-link tunnel-ping failed")
+        let last = err.lines().last().unwrap_or("failed");
+        return Err(last
+            .split_once("tunnel-ping: ")
+            .map_or(last, |(_, why)| why)
             .to_string());
     }
     let v: serde_json::Value =
@@ -197,7 +207,12 @@ pub fn main(a: &BenchLinkArgs, cache: &std::path::Path) -> anyhow::Result<()> {
     let pid = std::process::id();
     for i in 0..a.runs {
         let dir = PathBuf::from("runs").join(format!("bench-link-{pid}-{i}-local"));
-        let r = run_lockstep(&sc, cache, &dir, &LockstepArgs::default(), Instant::now())?;
+        let base = LockstepArgs {
+            wait: a.wait,
+            cpu: a.cpu,
+            ..LockstepArgs::default()
+        };
+        let r = run_lockstep(&sc, cache, &dir, &base, Instant::now())?;
         ticks = r.result.ticks;
         local.push(r.result.wall_s / r.result.ticks as f64 * 1e6);
         let polar = r.result.final_polar;
@@ -210,7 +225,7 @@ pub fn main(a: &BenchLinkArgs, cache: &std::path::Path) -> anyhow::Result<()> {
                     remote_loopback: true,
                     ..RemoteArgs::default()
                 },
-                ..LockstepArgs::default()
+                ..base.clone()
             };
             let r = run_lockstep(&sc, cache, &dir, &args, Instant::now())
                 .with_context(|| format!("the run with {} remote", role.slug()))?;
@@ -231,10 +246,13 @@ pub fn main(a: &BenchLinkArgs, cache: &std::path::Path) -> anyhow::Result<()> {
                 .iter()
                 .zip(&polar)
                 .all(|(x, y)| x.to_bits() == y.to_bits());
-            if let Some(z) = r.zenoh_rtt.as_ref().and_then(|v| latency_of(&v["rtt_us"])) {
-                zenoh.push(z);
-            }
             let _ = std::fs::remove_dir_all(&dir);
+        }
+        if let Some(z) = ping_loopback()
+            .as_ref()
+            .and_then(|v| latency_of(&v["rtt_us"]))
+        {
+            zenoh.push(z);
         }
         if tunnel_skipped.is_none() {
             match tunnel_ping(a) {

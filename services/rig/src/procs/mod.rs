@@ -81,7 +81,7 @@ pub use args::{parse_role, LockstepArgs};
 pub use cleanup::{clean_crashed_default_prefixes, crashed_default_prefixes};
 pub use iox2::{recipe, write_iox2_config, IOX2_CONFIG_FILE};
 pub use output::RoleHealth;
-pub use remote::{RemoteArgs, LINK_BINARY, REMOTE_ROLES};
+pub use remote::{ping_loopback, RemoteArgs, LINK_BINARY, REMOTE_ROLES};
 pub use resources::{rss_kb, status_kb, RssKb, RunTiming, RSS_FIRST_SAMPLE, RSS_PERIOD, RSS_WARM};
 pub use role_file::{
     role_file, stop_time_s, tick_end, write_role_file, GuidanceSection, PlantSection, RoleFileOut,

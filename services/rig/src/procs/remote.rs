@@ -146,7 +146,7 @@ pub(super) fn serve_argv(
 
 /// A plain Zenoh round trip of a state's size over 127.0.0.1 (`hil-link ping --json`, 2000
 /// trips), the yardstick of the link's cost per tick; `None` (and a warning) when it fails.
-pub(super) fn ping_loopback() -> Option<serde_json::Value> {
+pub fn ping_loopback() -> Option<serde_json::Value> {
     let exe = super::spawn::binary_dir().ok()?.join(LINK_BINARY);
     let out = std::process::Command::new(exe)
         .args(["ping", "--json", "--count", "2000", "--size", "272"])
