@@ -617,8 +617,10 @@ mod tests {
         // 100 Hz: the default allowance fits.
         s.time_scale = 100.0;
         assert_eq!(s.check_waits(s.period_ns(1.0)), Ok(()));
-        let mut c = RealtimeConfig::default();
-        c.link_allowance_us = -1.0;
+        let c = RealtimeConfig {
+            link_allowance_us: -1.0,
+            ..RealtimeConfig::default()
+        };
         assert!(c.validate().unwrap_err().contains("link_allowance_us"));
     }
 
