@@ -65,7 +65,9 @@ pub struct RealtimeConfig {
     /// for telemetry and attitude's wait for a due command each grow by it, because each
     /// then waits on a round trip across the link (default [`DEFAULT_LINK_ALLOWANCE_US`];
     /// an all-local run does not use it). The run reports the link's measured round trip
-    /// beside it.
+    /// beside it. Written only when not the default (so the hash of a scenario that does
+    /// not set it, e.g. a Monte Carlo campaign's, is what it was before the key existed).
+    #[serde(skip_serializing_if = "is_default_link_allowance")]
     pub link_allowance_us: f64,
     /// Real-time knobs of the plant process (default: none).
     pub plant: RtSettings,
@@ -100,6 +102,10 @@ pub const DEFAULT_LINK_ALLOWANCE_US: f64 = 1000.0;
 
 /// The real-time input wait of a run that does not choose one (`[realtime] input_wait`).
 pub const DEFAULT_INPUT_WAIT: WaitStrategy = WaitStrategy::Block;
+
+fn is_default_link_allowance(us: &f64) -> bool {
+    us.to_bits() == DEFAULT_LINK_ALLOWANCE_US.to_bits()
+}
 
 fn is_default_input_wait(w: &WaitStrategy) -> bool {
     *w == DEFAULT_INPUT_WAIT
@@ -646,6 +652,19 @@ mod tests {
         s.config.input_wait = WaitStrategy::Backoff;
         let text = toml::to_string(&s).expect("toml");
         assert!(text.contains("input_wait = \"backoff\""), "{text}");
+        assert!(
+            !text.contains("link_allowance_us") && !text.contains("across_link"),
+            "defaults are not written:\n{text}"
+        );
+        let back: RealtimeSection = toml::from_str(&text).expect("parse");
+        assert_eq!(back, s);
+        s.config.link_allowance_us = 400.0;
+        s.across_link = true;
+        let text = toml::to_string(&s).expect("toml");
+        assert!(
+            text.contains("link_allowance_us = 400") && text.contains("across_link = true"),
+            "{text}"
+        );
         let back: RealtimeSection = toml::from_str(&text).expect("parse");
         assert_eq!(back, s);
     }
