@@ -507,7 +507,7 @@ impl InCtx {
                 }) => {
                     // The role's part of the records, back from the target at its end.
                     match keys::decode_file(&bytes) {
-                        Ok((name, b)) if keys::run_files(role).contains(&name.as_str()) => {
+                        Ok((name, b)) if keys::result_files(role).contains(&name) => {
                             fs::write(self.run_dir.join(&name), b)
                                 .map_err(|e| format!("writing {name}: {e}"))?;
                         }

@@ -91,6 +91,16 @@ pub fn run_files(role: Role) -> &'static [&'static str] {
     }
 }
 
+/// The files the role writes into the run folder that go back to the rig at its end: its
+/// part of the records ([`run_files`]) and, in a real-time run, its timing report and
+/// interval log (`node::realtime`), which the rig's report and `rig soak` read.
+pub fn result_files(role: Role) -> Vec<String> {
+    let mut v: Vec<String> = run_files(role).iter().map(|s| s.to_string()).collect();
+    v.push(node::realtime::timing_file_name(role));
+    v.push(node::realtime::hlog_file_name(role));
+    v
+}
+
 /// The session the rig side hands the target: run id, hash of the rig's role file, the role
 /// file itself, and the run-folder files of the role ([`run_files`]).
 #[derive(Debug, Clone, PartialEq, Eq)]

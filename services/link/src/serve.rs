@@ -378,11 +378,15 @@ fn outbound_and_role(
     };
     // The role's part of the records goes back to the rig's run folder, then the last
     // report (the rig side waits for it).
-    for name in keys::run_files(role) {
-        match fs::read(work.join(name)) {
+    for name in keys::result_files(role) {
+        match fs::read(work.join(&name)) {
             Ok(b) => {
-                let _ = file_pub.put(keys::encode_file(name, &b)).wait();
+                let _ = file_pub.put(keys::encode_file(&name, &b)).wait();
             }
+            // The timing files exist in a real-time run only.
+            Err(e)
+                if e.kind() == std::io::ErrorKind::NotFound
+                    && !keys::run_files(role).contains(&name.as_str()) => {}
             Err(e) => warn!("hil-link serve: {}: {name}: {e}", role.slug()),
         }
     }
