@@ -44,6 +44,7 @@ use crate::forward::{
 };
 use crate::keys::{self, SessionInfo};
 use crate::zsession::{self, Endpoint, LEASE_MS};
+use crate::{fail, Fail};
 
 /// How often run control is put again (the link's history).
 pub const REPEAT: Duration = Duration::from_millis(100);
@@ -131,19 +132,7 @@ struct Flags {
 
 /// Runs the bridge; returns the exit code.
 pub fn run(a: &BridgeArgs) -> u8 {
-    match run_inner(a) {
-        Ok(code) => code,
-        Err((code, line)) => {
-            error!("hil-link: {}: {line}", a.role.slug());
-            code
-        }
-    }
-}
-
-type Fail = (u8, String);
-
-fn fail<E: std::fmt::Display>(code: u8) -> impl Fn(E) -> Fail {
-    move |e| (code, e.to_string())
+    crate::exit_code(run_inner(a), "hil-link", a.role)
 }
 
 fn run_inner(a: &BridgeArgs) -> Result<u8, Fail> {

@@ -23,3 +23,23 @@ pub mod tunnel;
 pub mod zsession;
 
 pub use node::link::free_port;
+
+/// A side's failure: its exit code and the one line that says why.
+pub(crate) type Fail = (u8, String);
+
+/// Maps an error to a [`Fail`] with exit code `code`.
+pub(crate) fn fail<E: std::fmt::Display>(code: u8) -> impl Fn(E) -> Fail {
+    move |e| (code, e.to_string())
+}
+
+/// The exit code of a side's run: `Ok`'s, or a failure's after its line is logged as
+/// `<who>: <role>: <line>`.
+pub(crate) fn exit_code(r: Result<u8, Fail>, who: &str, role: ipc_types::Role) -> u8 {
+    match r {
+        Ok(code) => code,
+        Err((code, line)) => {
+            tracing::error!("{who}: {}: {line}", role.slug());
+            code
+        }
+    }
+}

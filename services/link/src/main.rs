@@ -137,6 +137,28 @@ fn parse_role(s: &str) -> Result<Role, String> {
         })
 }
 
+/// Prints a round trip's figures (one JSON object with `json`) and gives the exit code; an
+/// error is one line `hil-link <cmd>: ...`.
+fn report_ping(cmd: &str, what: &str, r: Result<link::ping::PingResult, String>, json: bool) -> u8 {
+    match r {
+        Ok(r) if json => {
+            println!("{}", serde_json::to_string(&r).unwrap_or_default());
+            node::exit::OK
+        }
+        Ok(r) => {
+            println!(
+                "{what}, {} B, {} trips: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+                r.size, r.count, r.rtt_us.p50, r.rtt_us.p99, r.rtt_us.max
+            );
+            node::exit::OK
+        }
+        Err(e) => {
+            tracing::error!("hil-link {cmd}: {e}");
+            node::exit::FAILURE
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     node::log::init("hil-link", None);
@@ -190,23 +212,12 @@ fn main() -> ExitCode {
                 schema: pretend_schema.unwrap_or_else(|| SCHEMA_ATTRIBUTE.to_string()),
             })
         }
-        Cmd::Ping { size, count, json } => match link::ping::ping(size, count) {
-            Ok(r) => {
-                if json {
-                    println!("{}", serde_json::to_string(&r).unwrap_or_default());
-                } else {
-                    println!(
-                        "zenoh round trip, {} B, {} trips: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
-                        r.size, r.count, r.rtt_us.p50, r.rtt_us.p99, r.rtt_us.max
-                    );
-                }
-                node::exit::OK
-            }
-            Err(e) => {
-                tracing::error!("hil-link ping: {e}");
-                node::exit::FAILURE
-            }
-        },
+        Cmd::Ping { size, count, json } => report_ping(
+            "ping",
+            "zenoh round trip",
+            link::ping::ping(size, count),
+            json,
+        ),
         Cmd::TunnelPing {
             tunnel,
             count,
@@ -224,23 +235,8 @@ fn main() -> ExitCode {
                 count,
                 poll_ms,
             };
-            match link::tunnel::tunnel_ping(&a) {
-                Ok(r) => {
-                    if json {
-                        println!("{}", serde_json::to_string(&r).unwrap_or_default());
-                    } else {
-                        println!(
-                            "iceoryx2 tunnel round trip, {} B, {} trips, poll {} ms: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
-                            r.size, r.count, poll_ms, r.rtt_us.p50, r.rtt_us.p99, r.rtt_us.max
-                        );
-                    }
-                    node::exit::OK
-                }
-                Err(e) => {
-                    tracing::error!("hil-link tunnel-ping: {e}");
-                    node::exit::FAILURE
-                }
-            }
+            let what = format!("iceoryx2 tunnel round trip (poll {poll_ms} ms)");
+            report_ping("tunnel-ping", &what, link::tunnel::tunnel_ping(&a), json)
         }
         Cmd::TunnelEcho { prefix, for_s } => match link::tunnel::echo(&prefix, for_s) {
             Ok(()) => node::exit::OK,

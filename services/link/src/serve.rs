@@ -34,7 +34,7 @@ use ipc_types::{
 };
 use node::{exit, NodeArgs};
 use timing::{Clock, MonotonicClock};
-use tracing::{error, info, warn};
+use tracing::{info, warn};
 use zenoh::Wait;
 
 use crate::bridge::TargetStats;
@@ -44,6 +44,7 @@ use crate::forward::{
 };
 use crate::keys::{self, SessionInfo};
 use crate::zsession::{self, Endpoint};
+use crate::{fail, Fail};
 
 /// How often the target reports its latency histogram to the rig side.
 pub const STATS_EVERY: Duration = Duration::from_secs(1);
@@ -71,19 +72,7 @@ pub struct ServeArgs {
 
 /// Runs the target side; returns the exit code.
 pub fn run(a: &ServeArgs) -> u8 {
-    match run_inner(a) {
-        Ok(code) => code,
-        Err((code, line)) => {
-            error!("hil-link serve: {}: {line}", a.role.slug());
-            code
-        }
-    }
-}
-
-type Fail = (u8, String);
-
-fn fail<E: std::fmt::Display>(code: u8) -> impl Fn(E) -> Fail {
-    move |e| (code, e.to_string())
+    crate::exit_code(run_inner(a), "hil-link serve", a.role)
 }
 
 #[derive(Default)]
