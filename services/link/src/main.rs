@@ -224,14 +224,20 @@ fn main() -> ExitCode {
             poll_ms,
             json,
         } => {
-            let Some(tunnel) = link::tunnel::find_tunnel(tunnel.as_deref()) else {
+            let Some(found) = link::tunnel::find_tunnel(tunnel.as_deref()) else {
+                if let Some(p) = &tunnel {
+                    return usage(format!(
+                        "tunnel-ping: --tunnel {}: no such file",
+                        p.display()
+                    ));
+                }
                 return usage(format!(
                     "tunnel-ping: no {} found (give --tunnel PATH, or cargo install iceoryx2-integrations-zenoh-link-tunnel-cli --version 0.10.0)",
                     link::tunnel::TUNNEL_CLI
                 ));
             };
             let a = link::tunnel::TunnelArgs {
-                tunnel,
+                tunnel: found,
                 count,
                 poll_ms,
             };

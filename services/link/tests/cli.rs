@@ -44,3 +44,26 @@ fn a_non_tcp_endpoint_is_refused_in_one_line_naming_it() {
     );
     assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
+
+/// The tunnel's yardstick refuses a tunnel CLI that is not there, in one line naming the
+/// path (usage, exit 2), and a polling period out of range.
+#[test]
+fn tunnel_ping_refuses_a_missing_tunnel_and_a_bad_poll_naming_them() {
+    let out = hil_link()
+        .args(["tunnel-ping", "--tunnel", "/nonexistent/iox2-link-tunnel-zenoh"])
+        .output()
+        .expect("hil-link tunnel-ping");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--tunnel /nonexistent/iox2-link-tunnel-zenoh: no such file"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    let out = hil_link()
+        .args(["tunnel-ping", "--poll-ms", "0"])
+        .output()
+        .expect("hil-link tunnel-ping");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--poll-ms"));
+}

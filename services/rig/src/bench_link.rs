@@ -47,7 +47,7 @@ pub struct BenchLinkArgs {
     #[arg(long, default_value = "scenarios/remote-attitude.toml")]
     pub scenario: PathBuf,
     /// Simulated days of each run, in (0, 10].
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
     pub days: f64,
     /// Measured runs of each kind (the median is reported), in [1, 50].
     #[arg(long, default_value_t = 3)]
