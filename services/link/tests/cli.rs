@@ -50,7 +50,11 @@ fn a_non_tcp_endpoint_is_refused_in_one_line_naming_it() {
 #[test]
 fn tunnel_ping_refuses_a_missing_tunnel_and_a_bad_poll_naming_them() {
     let out = hil_link()
-        .args(["tunnel-ping", "--tunnel", "/nonexistent/iox2-link-tunnel-zenoh"])
+        .args([
+            "tunnel-ping",
+            "--tunnel",
+            "/nonexistent/iox2-link-tunnel-zenoh",
+        ])
         .output()
         .expect("hil-link tunnel-ping");
     assert_eq!(out.status.code(), Some(2));
