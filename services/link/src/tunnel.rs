@@ -13,9 +13,13 @@
 //! event service of the same name that wakes its reader; the tunnel relays both. The
 //! services have iceoryx2's default QoS (two publishers: the tunnel opens one on every
 //! service it bridges, which the rig's own services, `max_publishers(1)`, do not allow).
-//! Each tunnel reads its domain from `./config/iceoryx2.toml` in a folder of its own and
-//! runs with `--poll 1 --reactive --listener <its outgoing event service>`, the settings
-//! that gave the tunnel's lowest latency here (README, "A role on a target computer").
+//! Each tunnel reads its domain from `./config/iceoryx2.toml` in a folder of its own
+//! (iceoryx2's default root and the domain's prefix; with the rig's root the round trip was
+//! about six times longer, not yet understood) and runs with
+//! `--poll 1 --reactive --listener <its outgoing event service>`, the settings that gave
+//! the tunnel's lowest latency here (README, "A role on a target computer"). The tunnels and
+//! the echo are killed at the end, and the shared-memory files they leave on both prefixes
+//! are removed (`node::stale::remove_prefix_leftovers`).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -277,6 +281,11 @@ pub fn tunnel_ping(a: &TunnelArgs) -> Result<PingResult, String> {
         let _ = echo.wait();
         r
     })();
+    // The tunnels are killed by now (dropped above); their nodes, the echo's and this
+    // process's ports are dead or gone.
+    for p in [&pa, &pb] {
+        let _ = node::stale::remove_prefix_leftovers(p);
+    }
     let _ = fs::remove_dir_all(&root);
     result
 }
