@@ -262,29 +262,9 @@ fn a_target_of_another_wire_contract_is_refused_naming_both_hashes() {
     prepare_tables();
     let sb = Sandbox::new("remote_schema");
     let sc = sb.scenario("gp", "gp.toml", 0.01, &[]);
-    let port = {
-        let l = std::net::TcpListener::bind("127.0.0.1:0").expect("a free port");
-        l.local_addr().expect("address").port()
-    };
-    let listen = format!("tcp/127.0.0.1:{port}");
+    let listen = free_endpoint();
     let dir = sb.path("rig");
-    let r = Run::spawn(
-        &sb,
-        "rig",
-        &[
-            "run",
-            path_str(&sc),
-            "--json",
-            "--out",
-            path_str(&dir),
-            "--remote",
-            "attitude",
-            "--listen",
-            &listen,
-            "--start-timeout-s",
-            "60",
-        ],
-    );
+    let r = rig_listening(&sb, &sc, &dir, &listen, &["--start-timeout-s", "60"]);
     let other = "hil/v1/0123456789abcdef";
     assert_ne!(other, ipc_types::SCHEMA_ATTRIBUTE);
     let target_err = sb.path("target.stderr");
@@ -355,6 +335,24 @@ fn python3() -> Command {
 fn free_endpoint() -> String {
     let l = std::net::TcpListener::bind("127.0.0.1:0").expect("a free port");
     format!("tcp/127.0.0.1:{}", l.local_addr().expect("address").port())
+}
+
+/// `rig run SC --json --out DIR --remote attitude --listen ENDPOINT` and `extra`: the rig
+/// side waiting for a target the test starts.
+fn rig_listening(sb: &Sandbox, sc: &Path, dir: &Path, endpoint: &str, extra: &[&str]) -> Run {
+    let mut args = vec![
+        "run",
+        path_str(sc),
+        "--json",
+        "--out",
+        path_str(dir),
+        "--remote",
+        "attitude",
+        "--listen",
+        endpoint,
+    ];
+    args.extend_from_slice(extra);
+    Run::spawn(sb, "rig", &args)
 }
 
 /// The Python target started against the rig side at `endpoint`, its stderr in the sandbox.
@@ -449,21 +447,7 @@ fn a_python_attitude_target_flies_the_rust_role_s_run_bit_for_bit() {
     let endpoint = free_endpoint();
     let dir = sb.path("python");
     let log = sb.path("python-torques.csv");
-    let r = Run::spawn(
-        &sb,
-        "rig",
-        &[
-            "run",
-            path_str(&sc),
-            "--json",
-            "--out",
-            path_str(&dir),
-            "--remote",
-            "attitude",
-            "--listen",
-            &endpoint,
-        ],
-    );
+    let r = rig_listening(&sb, &sc, &dir, &endpoint, &[]);
     let (mut py, py_err) =
         spawn_python(&sb, "python", &endpoint, &["--torque-log", path_str(&log)]);
     let (st, out, err) = r.finish("the rig with the Python target");
@@ -552,23 +536,7 @@ fn killing_the_python_target_is_a_fault_of_the_attitude_role_within_two_deadline
     let endpoint = free_endpoint();
     let dir = sb.path("rig");
     let deadline = DEADLINE_S.to_string();
-    let r = Run::spawn(
-        &sb,
-        "rig",
-        &[
-            "run",
-            path_str(&sc),
-            "--json",
-            "--out",
-            path_str(&dir),
-            "--deadline-s",
-            &deadline,
-            "--remote",
-            "attitude",
-            "--listen",
-            &endpoint,
-        ],
-    );
+    let r = rig_listening(&sb, &sc, &dir, &endpoint, &["--deadline-s", &deadline]);
     let (mut py, _) = spawn_python(&sb, "python", &endpoint, &[]);
     wait_until("the run is under way", || {
         (read(&dir.join("records.csv")).lines().count() > 4).then_some(())
@@ -608,21 +576,7 @@ fn a_python_target_of_another_wire_contract_is_refused_naming_both_hashes() {
     let sc = sb.scenario("gp", "gp.toml", 0.01, &[]);
     let endpoint = free_endpoint();
     let dir = sb.path("rig");
-    let r = Run::spawn(
-        &sb,
-        "rig",
-        &[
-            "run",
-            path_str(&sc),
-            "--json",
-            "--out",
-            path_str(&dir),
-            "--remote",
-            "attitude",
-            "--listen",
-            &endpoint,
-        ],
-    );
+    let r = rig_listening(&sb, &sc, &dir, &endpoint, &[]);
     let other = "hil/v1/0123456789abcdef";
     let work = sb.path("target");
     let (mut py, py_err) = spawn_python(
