@@ -87,7 +87,32 @@ fn remote_case(role: &str) {
     let sc = sb.scenario("gp", "gp.toml", 0.1, &[]);
     let (ip, _) = run_ok(&sb, &sc, "inprocess", &["--inprocess"]);
     let (local, lv) = run_ok(&sb, &sc, "local", &[]);
-    let (remote, v) = run_ok(&sb, &sc, "remote", &["--remote", role, "--remote-loopback"]);
+    let remote = sb.path("remote");
+    let (st, out, err) = Run::spawn(
+        &sb,
+        "remote",
+        &[
+            "run",
+            path_str(&sc),
+            "--json",
+            "--out",
+            path_str(&remote),
+            "--remote",
+            role,
+            "--remote-loopback",
+        ],
+    )
+    .finish("remote");
+    assert!(st.success(), "remote failed: {st}\n{err}");
+    let v = last_json(&out, &err);
+    // Which target side ran: attitude inside hil-link serve's Zenoh process, guidance as
+    // its binary behind an iceoryx2 mirror (serve's log lines).
+    let path = if role == "attitude" {
+        "the role runs in this process"
+    } else {
+        "started pid"
+    };
+    assert!(err.contains(path), "expected `{path}` in the log:\n{err}");
     assert_same_run(&ip, &remote);
     assert_same_run(&ip, &local);
     assert_eq!(v["remote_roles"], serde_json::json!([role]), "{v}");
@@ -255,6 +280,135 @@ fn target_fault_case(name: &str, signal: i32) -> (serde_json::Value, String) {
     let prefix = procs["prefix"].as_str().expect("prefix");
     assert!(shm_files(prefix).is_empty(), "{:?}", shm_files(prefix));
     (f, err)
+}
+
+/// `hil-link serve --role attitude --connect ENDPOINT --work-dir <sandbox>/NAME EXTRA`, its
+/// stderr in the sandbox.
+fn spawn_serve(
+    sb: &Sandbox,
+    name: &str,
+    flag: &str,
+    endpoint: &str,
+    extra: &[&str],
+) -> (Child, PathBuf) {
+    let err = sb.path(&format!("{name}.stderr"));
+    let child = Command::new(hil_link())
+        .args(["serve", "--role", "attitude", flag, endpoint])
+        .args(extra)
+        .arg("--work-dir")
+        .arg(sb.path(name))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(File::create(&err).expect("stderr file"))
+        .spawn()
+        .expect("hil-link serve");
+    (child, err)
+}
+
+#[test]
+fn the_attitude_binary_behind_an_iceoryx2_mirror_flies_the_same_run_as_the_embedded_role() {
+    // Truth: the in-process run. `hil-link serve --process` takes the other target path for
+    // attitude (the role's binary in a prefix of the target's own, as guidance and real
+    // time always do); both paths must fly the in-process run bit for bit.
+    prepare_tables();
+    let sb = Sandbox::new("remote_process_path");
+    let sc = sb.scenario("gp", "gp.toml", 0.02, &[]);
+    let (ip, _) = run_ok(&sb, &sc, "inprocess", &["--inprocess"]);
+    let endpoint = free_endpoint();
+    let dir = sb.path("rig");
+    let r = rig_listening(&sb, &sc, &dir, &endpoint, &["--start-timeout-s", "60"]);
+    let (mut target, target_err) =
+        spawn_serve(&sb, "target", "--connect", &endpoint, &["--process"]);
+    let tst = wait_exit(&mut target, "hil-link serve --process");
+    let terr = read(&target_err);
+    assert!(tst.success(), "{tst}\n{terr}");
+    assert!(
+        terr.contains("started pid"),
+        "the role's binary ran:\n{terr}"
+    );
+    let (st, _, err) = r.finish("the rig with a --process target");
+    assert!(st.success(), "{st}\n{err}");
+    assert_same_run(&ip, &dir);
+}
+
+/// Puts `n` rounds of garbage on this build's state key through a Zenoh peer connected to
+/// `endpoint`: each round one payload of the wrong size and one of the right size with
+/// every byte 0xff (NaN fields, out-of-range integers), 20 ms apart.
+fn spawn_garbage(sb: &Sandbox, endpoint: &str, n: u32) -> Child {
+    let size = std::mem::size_of::<ipc_types::PlantState>();
+    let key = format!("{}/plant/state", ipc_types::SCHEMA_ATTRIBUTE);
+    let script = format!(
+        r#"
+import json, time, zenoh
+c = zenoh.Config()
+c.insert_json5("mode", '"peer"')
+c.insert_json5("scouting/multicast/enabled", "false")
+c.insert_json5("connect/endpoints", json.dumps(["{endpoint}"]))
+s = zenoh.open(c)
+p = s.declare_publisher("{key}")
+time.sleep(0.3)
+for i in range({n}):
+    p.put(b"garbage")
+    p.put(bytes([255]) * {size})
+    time.sleep(0.02)
+s.close()
+"#
+    );
+    python3()
+        .args(["-c", &script])
+        .stdout(Stdio::null())
+        .stderr(File::create(sb.path("garbage.stderr")).expect("stderr file"))
+        .spawn()
+        .expect("python3 garbage")
+}
+
+#[test]
+fn garbage_on_the_state_key_is_refused_and_counted_by_the_embedded_target_and_changes_nothing() {
+    // Truth: the in-process run (what the target steps on), and the number of payloads
+    // the test put (the target counts every one it received, by kind; the link may join
+    // late and miss the first ones, never count more).
+    prepare_tables();
+    let sb = Sandbox::new("remote_garbage");
+    let sc = sb.scenario("gp", "gp.toml", 0.1, &[]);
+    let (ip, _) = run_ok(&sb, &sc, "inprocess", &["--inprocess"]);
+    // The target listens; the rig side and the garbage peer connect to it.
+    let endpoint = free_endpoint();
+    let (mut target, target_err) = spawn_serve(
+        &sb,
+        "target",
+        "--listen",
+        &endpoint,
+        &["--start-timeout-s", "60"],
+    );
+    let dir = sb.path("rig");
+    let mut args = vec!["run", path_str(&sc), "--json", "--out", path_str(&dir)];
+    args.extend(["--remote", "attitude", "--connect", &endpoint]);
+    let r = Run::spawn(&sb, "rig", &args);
+    let rounds = 100;
+    let mut g = spawn_garbage(&sb, &endpoint, rounds);
+    let gst = wait_exit(&mut g, "the garbage peer");
+    assert!(gst.success(), "{}", read(&sb.path("garbage.stderr")));
+    let (st, out, err) = r.finish("the rig with garbage on the link");
+    let tst = wait_exit(&mut target, "hil-link serve");
+    let terr = read(&target_err);
+    assert!(st.success(), "{st}\n{err}\n{terr}");
+    assert!(tst.success(), "{tst}\n{terr}");
+    assert!(terr.contains("the role runs in this process"), "{terr}");
+    assert_same_run(&ip, &dir);
+    let link = json(&dir.join("link-attitude.json"));
+    let got = &link["rejected_on_target"];
+    let size = got["size"].as_u64().expect("size");
+    let invalid: u64 = got["invalid"]
+        .as_array()
+        .expect("invalid")
+        .iter()
+        .map(|x| x.as_u64().expect("count"))
+        .sum();
+    assert!(size >= 1 && size <= rounds as u64, "{link}");
+    assert!(invalid >= 1 && invalid <= rounds as u64, "{link}");
+    let v = last_json(&out, &err);
+    assert_eq!(v["health"]["attitude"]["missed_deadlines"], 0, "{v}");
+    println!("garbage: {size} wrong-size and {invalid} invalid states refused by the target; run unchanged");
 }
 
 #[test]

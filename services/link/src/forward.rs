@@ -166,15 +166,7 @@ impl<T: WirePayload + Default> Out<T> {
     }
 
     fn put(&self, msg: &T, clock: &MonotonicClock) -> Result<(), String> {
-        let bytes = encode(msg);
-        let put = self.zpub.put(bytes);
-        let put = if is_tick_topic(self.topic) {
-            put.attachment(clock.now_ns().to_le_bytes())
-        } else {
-            put
-        };
-        put.wait()
-            .map_err(|e| format!("zenoh put on {}: {e}", self.zpub.key_expr()))
+        put_msg(&self.zpub, self.topic, msg, clock)
     }
 }
 
@@ -248,7 +240,7 @@ pub struct In<T: WirePayload> {
     topic: Topic,
     publisher: TopicPublisher<T>,
     msg: Box<T>,
-    warned: [bool; 8],
+    warned: Warned,
 }
 
 /// The type-erased [`In`].
@@ -292,34 +284,14 @@ impl<T: WirePayload + Default> Inbound for In<T> {
         self.topic
     }
     fn decode(&mut self, bytes: &[u8], arrival_ns: u64, rejects: &mut LinkRejects) -> bool {
-        match decode_into(bytes, &mut *self.msg) {
-            Ok(()) => {
-                if is_tick_topic(self.topic) {
-                    self.msg.header_mut().stamp_ns = arrival_ns;
-                }
-                true
-            }
-            Err(r) => {
-                let slot = match &r {
-                    Reject::Size { .. } => {
-                        rejects.size += 1;
-                        7
-                    }
-                    Reject::Invalid(f) => {
-                        rejects.invalid.record(f);
-                        f.reason as usize
-                    }
-                };
-                if !self.warned[slot] {
-                    self.warned[slot] = true;
-                    warn!(
-                        "hil-link: rejected a payload on {} from the link: {r} (counted; further ones of this kind are counted only)",
-                        self.topic.service_name()
-                    );
-                }
-                false
-            }
-        }
+        arrived(
+            self.topic,
+            bytes,
+            arrival_ns,
+            &mut *self.msg,
+            rejects,
+            &mut self.warned,
+        )
     }
     fn tick(&self) -> u64 {
         self.msg.header().tick
@@ -336,6 +308,70 @@ impl<T: WirePayload + Default> Inbound for In<T> {
     fn update_connections(&self) {
         let _ = self.publisher.update_connections();
     }
+}
+
+/// Reject kinds logged once each by [`arrived`] (the reasons of docs/wire.md §4, and size).
+pub type Warned = [bool; 8];
+
+/// A payload that arrived on `topic`'s key at `arrival_ns` \[ns\] (this side's clock),
+/// decoded and validated into `out`. **The receiving rule of the link, written once:** a
+/// rejection is counted in `rejects` and logged the first time per kind (`warned`); a tick
+/// topic's header takes the arrival time as its `stamp_ns` (the sender's stamp rode in the
+/// attachment). Allocation-free.
+pub fn arrived<T: WirePayload>(
+    topic: Topic,
+    bytes: &[u8],
+    arrival_ns: u64,
+    out: &mut T,
+    rejects: &mut LinkRejects,
+    warned: &mut Warned,
+) -> bool {
+    match decode_into(bytes, out) {
+        Ok(()) => {
+            if is_tick_topic(topic) {
+                out.header_mut().stamp_ns = arrival_ns;
+            }
+            true
+        }
+        Err(r) => {
+            let slot = match &r {
+                Reject::Size { .. } => {
+                    rejects.size += 1;
+                    7
+                }
+                Reject::Invalid(f) => {
+                    rejects.invalid.record(f);
+                    f.reason as usize
+                }
+            };
+            if !warned[slot] {
+                warned[slot] = true;
+                warn!(
+                    "hil-link: rejected a payload on {} from the link: {r} (counted; further ones of this kind are counted only)",
+                    topic.service_name()
+                );
+            }
+            false
+        }
+    }
+}
+
+/// Puts `msg` of `topic` on `zpub`: its raw bytes, with the send stamp (`clock` now) as the
+/// attachment on a tick topic. **The sending rule of the link, written once.**
+pub fn put_msg<T: WirePayload>(
+    zpub: &zenoh::pubsub::Publisher<'static>,
+    topic: Topic,
+    msg: &T,
+    clock: &MonotonicClock,
+) -> Result<(), String> {
+    let put = zpub.put(encode(msg));
+    let put = if is_tick_topic(topic) {
+        put.attachment(clock.now_ns().to_le_bytes())
+    } else {
+        put
+    };
+    put.wait()
+        .map_err(|e| format!("zenoh put on {}: {e}", zpub.key_expr()))
 }
 
 /// The [`In`] of `topic`, type-erased.

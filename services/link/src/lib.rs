@@ -9,12 +9,14 @@
 //! | [`forward`] | iceoryx2 → Zenoh ([`forward::Out`]) and Zenoh → iceoryx2 ([`forward::In`]), latency histograms |
 //! | [`bridge`] | the rig side: `hil-link bridge`, in place of the role in the rig's prefix |
 //! | [`serve`] | the target side: `hil-link serve`, the role behind the link in a prefix of its own |
+//! | [`embedded`] | the target side with the role inside `hil-link serve`'s Zenoh process (attitude, lockstep) |
 //! | [`ping`] | `hil-link ping`: a plain Zenoh round trip, the yardstick |
 //! | [`tunnel`] | `hil-link tunnel-ping`: the same round trip through iceoryx2's own link tunnel |
 #![deny(missing_docs)]
 
 pub mod bridge;
 pub mod codec;
+pub mod embedded;
 pub mod forward;
 pub mod keys;
 pub mod ping;

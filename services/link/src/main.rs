@@ -50,7 +50,9 @@ enum Cmd {
         #[arg(long, hide = true)]
         pretend_schema: Option<String>,
     },
-    /// Target side: runs ROLE behind the link, in an iceoryx2 prefix of its own.
+    /// Target side: runs ROLE behind the link. Attitude in a lockstep run runs inside this
+    /// process, stepped from the arrivals of its Zenoh keys; guidance, real time, and runs
+    /// that kill or restart a role run the role's binary in an iceoryx2 prefix of its own.
     Serve {
         /// The role to run (guidance or attitude).
         #[arg(long, value_parser = parse_role)]
@@ -76,6 +78,10 @@ enum Cmd {
         /// Test only: the schema attribute to announce (another build's contract).
         #[arg(long, hide = true)]
         pretend_schema: Option<String>,
+        /// Run the role's binary behind an iceoryx2 mirror of the rig's topics even where
+        /// the role could run inside this process (attitude, lockstep).
+        #[arg(long)]
+        process: bool,
     },
     /// A plain Zenoh round trip of SIZE bytes against an echo process on 127.0.0.1.
     Ping {
@@ -196,6 +202,7 @@ fn main() -> ExitCode {
             start_timeout_s,
             bin_dir,
             pretend_schema,
+            process,
         } => {
             let endpoint = match endpoint.endpoint() {
                 Ok(e) => e,
@@ -210,6 +217,7 @@ fn main() -> ExitCode {
                 start_timeout_s,
                 bin_dir,
                 schema: pretend_schema.unwrap_or_else(|| SCHEMA_ATTRIBUTE.to_string()),
+                process,
             })
         }
         Cmd::Ping { size, count, json } => report_ping(

@@ -68,6 +68,9 @@ pub struct ServeArgs {
     pub bin_dir: Option<PathBuf>,
     /// The schema attribute of the keys (this build's; a test may pretend another).
     pub schema: String,
+    /// Run the role's binary behind an iceoryx2 mirror even where the role could run inside
+    /// this process ([`crate::embedded::applies`]).
+    pub process: bool,
 }
 
 /// Runs the target side; returns the exit code.
@@ -146,6 +149,13 @@ fn run_inner(a: &ServeArgs) -> Result<u8, Fail> {
         role_path.display(),
         info.roles_hash
     );
+    let file = node::RoleFile::load(&role_path).map_err(fail(exit::FAILURE))?;
+    if !a.process && crate::embedded::applies(role, &file).map_err(fail(exit::FAILURE))? {
+        let work = fs::canonicalize(&work).unwrap_or(work);
+        let r = crate::embedded::run(a, &z, &info, file, &work);
+        let _ = z.close().wait();
+        return r;
+    }
 
     let prefix = ipc_types::owner::fresh_prefix("rig");
     let flags = Arc::new(Flags::default());
@@ -367,22 +377,28 @@ fn outbound_and_role(
     };
     // The role's part of the records goes back to the rig's run folder, then the last
     // report (the rig side waits for it).
+    send_results(role, work, &file_pub);
+    put_stats(pid, true);
+    tracing::debug!("hil-link serve: {}: last report sent", role.slug());
+    drop(guards);
+    Ok(code)
+}
+
+/// Puts the files of `role` in `work` that go back to the rig's run folder
+/// ([`keys::result_files`]) on `file_pub`; a missing timing file is no error (they exist in a
+/// real-time run only).
+pub(crate) fn send_results(role: Role, work: &Path, file_pub: &zenoh::pubsub::Publisher<'static>) {
     for name in keys::result_files(role) {
         match fs::read(work.join(&name)) {
             Ok(b) => {
                 let _ = file_pub.put(keys::encode_file(&name, &b)).wait();
             }
-            // The timing files exist in a real-time run only.
             Err(e)
                 if e.kind() == std::io::ErrorKind::NotFound
                     && !keys::run_files(role).contains(&name.as_str()) => {}
             Err(e) => warn!("hil-link serve: {}: {name}: {e}", role.slug()),
         }
     }
-    put_stats(pid, true);
-    tracing::debug!("hil-link serve: {}: last report sent", role.slug());
-    drop(guards);
-    Ok(code)
 }
 
 /// Starts the role's binary on `prefix` with the local role file; it dies with this process.

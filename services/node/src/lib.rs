@@ -18,6 +18,7 @@
 //! | [`segment`] | segments: the `[segment]` table of the role file (a checkpoint's parts) |
 //! | [`sched`] | CPU placement of a process |
 //! | [`stale`] | dead iceoryx2 nodes of crashed runs: listing and cleanup |
+//! | [`follow`] | a lockstep follower driven by arrivals (a transport with callbacks: the link's target runs attitude in its Zenoh process), on the same rules as the pulling loop |
 //! | [`error`] | [`NodeError`] and the process exit codes ([`exit`]) |
 //!
 //! The lockstep protocol (docs/architecture.md, "Lockstep mode"), tick `k` at `t_k = k·Δt`:
@@ -39,6 +40,7 @@
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod follow;
 pub mod hooks;
 pub mod link;
 pub mod lockstep;

@@ -53,6 +53,55 @@ pub fn tick_end(stop_t_s: f64, dt_s: f64) -> u64 {
     k
 }
 
+/// Where the message of tick `got` stands when a lockstep loop waits for tick `want` of
+/// `topic`: `Ok(true)` it is that tick's, `Ok(false)` an older one (stale: dropped and
+/// counted), and a later tick breaks the protocol. **The input order rule, written once**
+/// (the pulling loop's [`crate::wait::Input::await_tick`] and the pushed
+/// [`crate::follow::Follower`]).
+pub fn input_order(topic: &str, got: u64, want: u64) -> Result<bool, crate::NodeError> {
+    match got.cmp(&want) {
+        core::cmp::Ordering::Equal => Ok(true),
+        core::cmp::Ordering::Less => Ok(false),
+        core::cmp::Ordering::Greater => Err(crate::NodeError::Protocol(format!(
+            "{topic}: message for tick {got} while waiting for tick {want}"
+        ))),
+    }
+}
+
+/// A command not newer than the one in force is the command topic's history replayed to a
+/// subscriber that joined late (a restarted attitude): dropped as stale.
+pub fn is_replayed_command(in_force: Option<&GuidanceCommand>, got: &GuidanceCommand) -> bool {
+    in_force.is_some_and(|f| got.header.tick <= f.header.tick)
+}
+
+/// A command that arrived for an awaiting role (attitude) at tick `tick`, where one is `due`
+/// or not: it must be this tick's, and one must be due; otherwise guidance and the role
+/// disagree on the sampling times.
+pub fn check_arrived_command(
+    got: &GuidanceCommand,
+    tick: u64,
+    due: bool,
+) -> Result<(), crate::NodeError> {
+    if got.header.tick == tick && due {
+        return Ok(());
+    }
+    Err(crate::NodeError::Protocol(format!(
+        "guidance command for tick {} (interval {}) at tick {tick}, where {}",
+        got.header.tick,
+        got.interval_j,
+        if due {
+            "one was due for this tick"
+        } else {
+            "none was due"
+        }
+    )))
+}
+
+/// The error of a tick reached without any command in force.
+pub fn no_command_in_force(tick: u64) -> crate::NodeError {
+    crate::NodeError::Protocol(format!("no guidance command in force at tick {tick}"))
+}
+
 /// Wall-clock period of the heartbeats every process publishes (the rig's health monitor
 /// reads them; ~10 Hz per `ipc_types::Heartbeat`).
 pub const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
@@ -90,6 +139,11 @@ impl CommandSlot {
     pub fn scratch(&mut self) -> &mut GuidanceCommand {
         &mut self.scratch
     }
+    /// The command in force and the scratch buffer, together.
+    pub fn in_force_and_scratch(&self) -> (Option<&GuidanceCommand>, &GuidanceCommand) {
+        (self.cmd.as_deref(), &self.scratch)
+    }
+
     /// Puts the scratch buffer's command in force.
     pub fn install(&mut self) {
         match &mut self.cmd {
@@ -138,9 +192,7 @@ pub fn refresh_command(
             .map_err(|e| NodeError::ipc("consuming notifications", e))?;
     }
     if cmd.get().is_none() {
-        return Ok(Some(NodeError::Protocol(format!(
-            "no guidance command in force at tick {tick}"
-        ))));
+        return Ok(Some(no_command_in_force(tick)));
     }
     Ok(None)
 }

@@ -122,6 +122,35 @@ pub fn process_cpu_ns() -> u64 {
 }
 
 impl Health {
+    /// The heartbeat of `role`'s process `pid` with these counters at `now_ns` \[ns\]; counts
+    /// it (the next one's `counter`) and remembers its time ([`Self::beat_due`]). **The
+    /// heartbeat's content, written once:** every transport publishes what this returns.
+    pub fn heartbeat(&mut self, role: Role, pid: u32, now_ns: u64) -> Heartbeat {
+        let hb = Heartbeat {
+            header: Header::new(self.tick, self.t_s, now_ns, self.counter),
+            counter: self.counter,
+            missed_deadlines: self.missed_deadlines,
+            lost_messages: self.lost_messages,
+            cpu_ns: self.cpu_since_start_ns(),
+            rt_misses: self.rt_misses,
+            rejected: self.rejects.as_array(),
+            pid,
+            role: role.to_wire(),
+            state: self.state.to_wire(),
+            reserved: [0; 2],
+        };
+        self.counter = self.counter.wrapping_add(1);
+        self.last_beat_ns = Some(now_ns);
+        hb
+    }
+
+    /// True when [`HEARTBEAT_PERIOD`] has passed since the last heartbeat at `now_ns` \[ns\]
+    /// (or there was none).
+    pub fn beat_due(&self, now_ns: u64) -> bool {
+        self.last_beat_ns
+            .is_none_or(|last| now_ns.saturating_sub(last) >= HEARTBEAT_PERIOD.as_nanos() as u64)
+    }
+
     /// Marks the Start: the heartbeats' `cpu_ns` counts from here.
     pub fn mark_start(&mut self) {
         self.cpu_at_start_ns = Some(process_cpu_ns());
@@ -248,23 +277,8 @@ impl Process {
         if let Some(e) = self.rig_gone() {
             return Err(e);
         }
-        let now = self.clock.now_ns();
-        let hb = Heartbeat {
-            header: Header::new(h.tick, h.t_s, now, h.counter),
-            counter: h.counter,
-            missed_deadlines: h.missed_deadlines,
-            lost_messages: h.lost_messages,
-            cpu_ns: h.cpu_since_start_ns(),
-            rt_misses: h.rt_misses,
-            rejected: h.rejects.as_array(),
-            pid: self.pid,
-            role: self.role.to_wire(),
-            state: h.state.to_wire(),
-            reserved: [0; 2],
-        };
+        let hb = h.heartbeat(self.role, self.pid, self.clock.now_ns());
         self.heartbeat.publish(&hb)?;
-        h.counter = h.counter.wrapping_add(1);
-        h.last_beat_ns = Some(now);
         Ok(())
     }
 
@@ -276,11 +290,7 @@ impl Process {
 
     /// As [`Self::beat_if_due`] with the time `now_ns` \[ns\] already read.
     pub fn beat_if_due_at(&self, h: &mut Health, now_ns: u64) -> Result<(), NodeError> {
-        let due = match h.last_beat_ns {
-            None => true,
-            Some(last) => now_ns.saturating_sub(last) >= HEARTBEAT_PERIOD.as_nanos() as u64,
-        };
-        if due {
+        if h.beat_due(now_ns) {
             self.beat(h)?;
         }
         Ok(())
@@ -336,27 +346,7 @@ impl Process {
                     continue;
                 }
                 match c.command() {
-                    Some(RunCommand::Start) => {
-                        if c.scenario_hash != config_hash {
-                            return Err(NodeError::StartMismatch(format!(
-                                "run {} was started with role file hash {:016x}, this process loaded {:016x}",
-                                c.run_id, c.scenario_hash, config_hash
-                            )));
-                        }
-                        if c.mode().is_none() {
-                            return Err(NodeError::StartMismatch(format!(
-                                "run {} has an unknown mode {} (lockstep = {}, realtime = {})",
-                                c.run_id,
-                                c.mode,
-                                RunMode::Lockstep.to_wire(),
-                                RunMode::Realtime.to_wire()
-                            )));
-                        }
-                        return Ok(Ok(Started {
-                            control: c,
-                            deadline: Duration::from_secs_f64(c.input_deadline_s),
-                        }));
-                    }
+                    Some(RunCommand::Start) => return accept_start(&c, config_hash).map(Ok),
                     Some(RunCommand::Stop) => return Ok(Err(StopReason::Stop)),
                     Some(RunCommand::Abort) => return Ok(Err(StopReason::Abort)),
                     None => {}
@@ -458,7 +448,7 @@ impl Process {
             ));
             return err.exit_code();
         }
-        let line = format!("{}: fault at tick {}: {err}", self.role.slug(), h.tick);
+        let line = fault_line(self.role, h.tick, err);
         crate::log::stderr_line(format_args!("{line}"));
         // Written before the first `Faulted` heartbeat, so the rig finds it for fault.json.
         if let Err(e) = std::fs::write(&self.fault_file, format!("{line}\n")) {
@@ -471,6 +461,37 @@ impl Process {
         self.linger_faulted(run_id, h, crate::lockstep::FAULT_LINGER);
         err.exit_code()
     }
+}
+
+/// The rig's Start `c` taken by a process that loaded a role file of hash `config_hash`:
+/// refused when the run was started with another file, or in a mode this build does not
+/// know. **The Start's acceptance, written once** (every transport's process calls it).
+pub fn accept_start(c: &RunControl, config_hash: u64) -> Result<Started, NodeError> {
+    if c.scenario_hash != config_hash {
+        return Err(NodeError::StartMismatch(format!(
+            "run {} was started with role file hash {:016x}, this process loaded {:016x}",
+            c.run_id, c.scenario_hash, config_hash
+        )));
+    }
+    if c.mode().is_none() {
+        return Err(NodeError::StartMismatch(format!(
+            "run {} has an unknown mode {} (lockstep = {}, realtime = {})",
+            c.run_id,
+            c.mode,
+            RunMode::Lockstep.to_wire(),
+            RunMode::Realtime.to_wire()
+        )));
+    }
+    Ok(Started {
+        control: *c,
+        deadline: Duration::from_secs_f64(c.input_deadline_s),
+    })
+}
+
+/// The line a process prints, writes into its fault file and reports for a fault `err` at
+/// tick `tick`: `<role>: fault at tick <k>: <err>`.
+pub fn fault_line(role: Role, tick: u64, err: &NodeError) -> String {
+    format!("{}: fault at tick {tick}: {err}", role.slug())
 }
 
 /// Longest a process that finished its part waits for the rig's Stop.

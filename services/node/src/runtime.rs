@@ -31,7 +31,10 @@ use timing::{Clock, DeadlineMonitor, MonotonicClock, OverrunPolicy, Pacer};
 
 use crate::config::{RoleFile, RunSection};
 use crate::error::{exit, NodeError};
-use crate::lockstep::{command_due, refresh_command, tick_time_s, CommandSlot, HEARTBEAT_PERIOD};
+use crate::lockstep::{
+    check_arrived_command, command_due, is_replayed_command, no_command_in_force, refresh_command,
+    tick_time_s, CommandSlot, HEARTBEAT_PERIOD,
+};
 use crate::process::{Health, Process, Started, StopReason};
 use crate::realtime::{prepare_thread, wait_inputs_until, RealtimeSection, RtRecorder};
 use crate::role::{CommandUse, InputUse, Role, RunEnd, Tick};
@@ -233,16 +236,7 @@ fn serve_inner<R: Role>(
         tick_end: started.control.tick_end,
         restart_deadline: timeout,
     };
-    // The segment check, for every role: the Start's first tick is the role file's.
-    let seg_tick = segment.as_ref().map_or(0, |s| s.tick);
-    if started.control.tick_start != seg_tick {
-        let e = NodeError::StartMismatch(format!(
-            "run {} starts at tick {}, the role file's segment at tick {seg_tick}",
-            r.run_id, started.control.tick_start
-        ));
-        return Ok(r.fault(&mut h, &e));
-    }
-    let rt = match crate::realtime::section_for(&file, &started) {
+    let rt = match check_start(&file, segment.as_ref(), &started) {
         Ok(rt) => rt,
         Err(e) => return Ok(r.fault(&mut h, &e)),
     };
@@ -261,6 +255,25 @@ fn serve_inner<R: Role>(
         (InputUse::EveryTick, Some(rt)) => realtime(&r, &mut role, &mut h, &mut cmd, &rt),
     };
     code.or_else(|e| Ok(r.fault(&mut h, &e)))
+}
+
+/// The checks of an accepted Start against the role file `file` (its `[segment]` start
+/// `segment`), for every role and transport: the Start's first tick is the segment's (0
+/// without one), and its mode and time scale are the file's. Returns the `[realtime]`
+/// section of a real-time run.
+pub fn check_start(
+    file: &RoleFile,
+    segment: Option<&crate::segment::SegmentStart>,
+    started: &Started,
+) -> Result<Option<RealtimeSection>, NodeError> {
+    let seg_tick = segment.map_or(0, |s| s.tick);
+    if started.control.tick_start != seg_tick {
+        return Err(NodeError::StartMismatch(format!(
+            "run {} starts at tick {}, the role file's segment at tick {seg_tick}",
+            started.control.run_id, started.control.tick_start
+        )));
+    }
+    crate::realtime::section_for(file, started)
 }
 
 /// The lockstep loop of an every-tick role (see the [module docs](self) and
@@ -344,19 +357,7 @@ fn lockstep<R: Role>(
                 // was answered: guidance and attitude disagree on the sampling times.
                 let due = command_due(cmd.get(), t);
                 if take_new_command(c, h, cmd)? {
-                    let got = cmd.scratch();
-                    if got.header.tick != tick || !due {
-                        return Err(NodeError::Protocol(format!(
-                            "guidance command for tick {} (interval {}) at tick {tick}, where {}",
-                            got.header.tick,
-                            got.interval_j,
-                            if due {
-                                "one was due for this tick"
-                            } else {
-                                "none was due"
-                            }
-                        )));
-                    }
+                    check_arrived_command(cmd.scratch(), tick, due)?;
                     cmd.install();
                 } else if due {
                     let restart = role.awaits_restart(Some(&m));
@@ -376,9 +377,7 @@ fn lockstep<R: Role>(
                     }
                 }
                 if cmd.get().is_none() {
-                    return Err(NodeError::Protocol(format!(
-                        "no guidance command in force at tick {tick}"
-                    )));
+                    return Err(no_command_in_force(tick));
                 }
             }
             _ => {}
@@ -418,9 +417,9 @@ fn take_new_command(
     h: &mut Health,
     cmd: &mut CommandSlot,
 ) -> Result<bool, NodeError> {
-    let in_force = cmd.get().map(|f| f.header.tick);
     while c.take_into(h, cmd.scratch())? {
-        if in_force.is_some_and(|k| cmd.scratch().header.tick <= k) {
+        let (in_force, got) = cmd.in_force_and_scratch();
+        if is_replayed_command(in_force, got) {
             h.rejects.record_stale();
             continue;
         }

@@ -406,18 +406,10 @@ impl<'s, T: WirePayload> Input<'s, T> {
         let mut idle = waiter.idle();
         loop {
             while let Some(m) = self.try_take(h)? {
-                let hd = *m.header();
-                if hd.tick == tick {
+                if crate::lockstep::input_order(topic, m.header().tick, tick)? {
                     return Ok(Awaited::Got(m));
                 }
-                if hd.tick < tick {
-                    h.rejects.record_stale();
-                    continue;
-                }
-                return Err(NodeError::Protocol(format!(
-                    "{topic}: message for tick {} while waiting for tick {tick}",
-                    hd.tick
-                )));
+                h.rejects.record_stale();
             }
             if self.gone {
                 return Ok(Awaited::UpstreamGone);
