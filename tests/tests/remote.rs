@@ -421,17 +421,13 @@ fn a_target_of_another_wire_contract_is_refused_naming_both_hashes() {
     let r = rig_listening(&sb, &sc, &dir, &listen, &["--start-timeout-s", "60"]);
     let other = "hil/v1/0123456789abcdef";
     assert_ne!(other, ipc_types::SCHEMA_ATTRIBUTE);
-    let target_err = sb.path("target.stderr");
-    let mut target = Command::new(hil_link())
-        .args(["serve", "--role", "attitude", "--connect", &listen])
-        .args(["--pretend-schema", other, "--start-timeout-s", "60"])
-        .arg("--work-dir")
-        .arg(sb.path("target"))
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(File::create(&target_err).expect("stderr file"))
-        .spawn()
-        .expect("hil-link serve");
+    let (mut target, target_err) = spawn_serve(
+        &sb,
+        "target",
+        "--connect",
+        &listen,
+        &["--pretend-schema", other, "--start-timeout-s", "60"],
+    );
     let tst = wait_exit(&mut target, "the refused target");
     let terr = read(&target_err);
     assert_eq!(tst.code(), Some(4), "refused: exit 4\n{terr}");

@@ -57,12 +57,28 @@ impl Tmux {
         assert!(st.success(), "tmux new-session failed");
         t
     }
+    /// Opens a second window running `cmd`. tmux's own refusal is retried a few times
+    /// (once, in a clean-clone CI run, `new-window` failed while the session was there and
+    /// the next run passed); what tmux said and its sessions go into the failure.
     fn window(&self, cmd: &str) {
-        let st = Command::new("tmux")
-            .args(["-L", &self.socket, "new-window", "-t", "t", cmd])
-            .status()
-            .expect("tmux new-window");
-        assert!(st.success());
+        let mut said = String::new();
+        for _ in 0..5 {
+            let o = Command::new("tmux")
+                .args(["-L", &self.socket, "new-window", "-t", "t", cmd])
+                .output()
+                .expect("tmux new-window");
+            if o.status.success() {
+                return;
+            }
+            said = format!(
+                "{}: {}",
+                o.status,
+                String::from_utf8_lossy(&o.stderr).trim()
+            );
+            std::thread::sleep(Duration::from_millis(300));
+        }
+        let sessions = tmux(&["-L", &self.socket, "list-sessions"]);
+        panic!("tmux new-window failed 5 times ({said}); sessions: {sessions:?}");
     }
     fn capture(&self, window: u32) -> String {
         tmux(&[

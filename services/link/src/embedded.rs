@@ -129,60 +129,47 @@ impl Core {
         Ok(())
     }
 
-    fn on_state(&mut self, bytes: &[u8], stamp: Option<u64>) {
+    /// A payload of the state (`command` false) or the command arrived: decoded, validated
+    /// and its latency recorded, then held before the Start or handed to the follower, whose
+    /// output goes out at once; a follower's error is the run's fault.
+    fn on_input(&mut self, command: bool, bytes: &[u8], stamp: Option<u64>) {
         let now = self.clock.now_ns();
-        if !arrived(
-            Topic::PlantState,
-            bytes,
-            now,
-            &mut *self.state,
-            &mut self.rejects,
-            &mut self.warned[0],
-        ) {
+        let (rejects, latency) = (&mut self.rejects, &mut self.latency);
+        let ok = if command {
+            let w = &mut self.warned[1];
+            arrived(
+                Topic::GuidanceCommand,
+                bytes,
+                now,
+                &mut *self.cmd,
+                rejects,
+                w,
+            )
+        } else {
+            let w = &mut self.warned[0];
+            arrived(Topic::PlantState, bytes, now, &mut *self.state, rejects, w)
+        };
+        if !ok {
             return;
         }
         if let Some(s) = stamp {
-            self.latency.record(now.saturating_sub(s));
+            latency.record(now.saturating_sub(s));
         }
         if !self.live() {
             return;
         }
-        let r = match &mut self.phase {
-            Phase::Starting(_) => {
+        let (zout, clock) = (&self.out, &self.clock);
+        let r = match (&mut self.phase, command) {
+            (Phase::Starting(_), false) => {
                 self.held_state = Some(*self.state);
                 Ok(())
             }
-            Phase::Running(f) => Self::answer(f.on_input(&self.state, now), &self.out, &self.clock),
-        };
-        if let Err(e) = r {
-            self.set_fault(e);
-        }
-    }
-
-    fn on_command(&mut self, bytes: &[u8], stamp: Option<u64>) {
-        let now = self.clock.now_ns();
-        if !arrived(
-            Topic::GuidanceCommand,
-            bytes,
-            now,
-            &mut *self.cmd,
-            &mut self.rejects,
-            &mut self.warned[1],
-        ) {
-            return;
-        }
-        if let Some(s) = stamp {
-            self.latency.record(now.saturating_sub(s));
-        }
-        if !self.live() {
-            return;
-        }
-        let r = match &mut self.phase {
-            Phase::Starting(_) => {
+            (Phase::Starting(_), true) => {
                 self.held_cmd = Some(self.cmd.clone());
                 Ok(())
             }
-            Phase::Running(f) => Self::answer(f.on_command(&self.cmd, now), &self.out, &self.clock),
+            (Phase::Running(f), false) => Self::answer(f.on_input(&self.state, now), zout, clock),
+            (Phase::Running(f), true) => Self::answer(f.on_command(&self.cmd, now), zout, clock),
         };
         if let Err(e) = r {
             self.set_fault(e);
@@ -325,8 +312,8 @@ pub fn run(
             .map_err(|e| (exit::FAILURE, format!("zenoh subscriber {}: {e}", key(t))))
     };
     let subs = [
-        sub(Topic::PlantState, Core::on_state)?,
-        sub(Topic::GuidanceCommand, Core::on_command)?,
+        sub(Topic::PlantState, |c, b, s| c.on_input(false, b, s))?,
+        sub(Topic::GuidanceCommand, |c, b, s| c.on_input(true, b, s))?,
         sub(Topic::RunControl, |c, b, _| c.on_control(b))?,
     ];
     let c = core.clone();
@@ -463,6 +450,17 @@ fn supervise(
         if let Some(r) = c.stop {
             c.health().state = ProcessState::Stopping;
             beat(hb_pub, c.health(), role, &clock);
+            let tick = c.health().tick;
+            info!(
+                "hil-link serve: {}: {} at tick {tick} (exit {})",
+                role.slug(),
+                match r {
+                    StopReason::Stop => "the rig's Stop",
+                    StopReason::Abort => "the rig's Abort",
+                    StopReason::Signal => "stopped by a signal",
+                },
+                r.exit_code()
+            );
             return Ok(r.exit_code());
         }
         if done {

@@ -128,9 +128,18 @@ impl<R: Role> Follower<R> {
     pub fn on_input(&mut self, m: &R::Input, now_ns: u64) -> Result<Option<&R::Output>, NodeError> {
         let hd = *m.header();
         self.next_input_seq = Some(self.h.account_seq(self.next_input_seq, hd.seq, 0));
-        if self.waiting != Waiting::Input
-            || !input_order(R::INPUT_TOPIC.service_name(), hd.tick, self.tick)?
-        {
+        let topic = R::INPUT_TOPIC.service_name();
+        let this_tick = match self.waiting {
+            Waiting::Input => input_order(topic, hd.tick, self.tick)?,
+            // Its state is held: the same tick again, or an older one, is stale; a later one
+            // means the chain went on without this tick's command.
+            Waiting::Command => {
+                input_order(topic, hd.tick, self.tick)?;
+                false
+            }
+            Waiting::Done => false,
+        };
+        if !this_tick {
             self.h.rejects.record_stale();
             return Ok(None);
         }
@@ -464,6 +473,26 @@ mod tests {
             "{e}"
         );
         assert_eq!(f.h.missed_deadlines, 1);
+    }
+
+    #[test]
+    fn a_later_state_while_a_due_command_is_awaited_is_a_protocol_fault() {
+        let mut f = follower(100);
+        f.on_input(&state(0), 0).unwrap();
+        assert_eq!(f.waiting(), Waiting::Command);
+        assert!(
+            f.on_input(&state(0), 0).unwrap().is_none(),
+            "the held tick again"
+        );
+        assert_eq!(f.h.rejects.total(), 1);
+        let e = f
+            .on_input(&state(1), 0)
+            .expect_err("tick 1 before command 0");
+        assert!(
+            e.to_string()
+                .contains("message for tick 1 while waiting for tick 0"),
+            "{e}"
+        );
     }
 
     #[test]
