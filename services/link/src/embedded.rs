@@ -23,6 +23,9 @@
 //! - the end: `Stopping` heartbeats after the last tick until the rig's Stop (or
 //!   [`STOP_WAIT_MAX`]); SIGTERM/SIGINT; the rig side gone (its liveliness token) aborts.
 //!
+//! `--cpu` pins the main thread only: the session's threads exist before the role file says
+//! which path the run takes, and the role steps on Zenoh's receiving thread.
+//!
 //! Not here: real time, guidance, and scenarios that kill or restart a role (their process
 //! is killed and started again): [`applies`] sends those to the process path.
 

@@ -66,7 +66,9 @@ enum Cmd {
         /// Guidance tables cache (guidance only; computed there when missing).
         #[arg(long, default_value = "cache")]
         cache_dir: PathBuf,
-        /// CPU of the role's process (`none`: unpinned).
+        /// CPU of the role's process (`none`: unpinned). With the role inside this process,
+        /// the CPU of its main thread (heartbeats, deadlines); the role steps on Zenoh's
+        /// receiving thread, which Zenoh places.
         #[arg(long, default_value = "none")]
         cpu: node::cli::Cpu,
         /// Seconds to wait for the rig side and its Start, in (0, 86400].
