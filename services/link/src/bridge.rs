@@ -80,6 +80,29 @@ pub struct TargetStats {
     pub last: bool,
 }
 
+impl TargetStats {
+    /// The report of a target with latency `to_target` and rejections `rejected` (process
+    /// `pid`; `last`: the final one), put on `stats_pub` as JSON. **The report, written
+    /// once** for both target paths.
+    pub(crate) fn put(
+        stats_pub: &zenoh::pubsub::Publisher<'static>,
+        to_target: &Latency,
+        rejected: &LinkRejects,
+        pid: u32,
+        last: bool,
+    ) {
+        let s = Self {
+            to_target: to_target.summary(),
+            rejected: rejected.into(),
+            pid,
+            last,
+        };
+        if let Ok(text) = serde_json::to_vec(&s) {
+            let _ = stats_pub.put(text).wait();
+        }
+    }
+}
+
 pub use node::link::LinkReport;
 
 /// Slots of [`PutTimes`]: ticks in flight on the link at once, far more than lockstep's one.

@@ -82,7 +82,6 @@ struct Core {
     h: Health,
     fault: Option<NodeError>,
     stop: Option<StopReason>,
-    rig_seen: bool,
     rig_gone: bool,
     file: RoleFile,
     run: RunSection,
@@ -284,7 +283,6 @@ pub fn run(
         h: Health::default(),
         fault: None,
         stop: None,
-        rig_seen: false,
         rig_gone: false,
         file,
         run,
@@ -325,11 +323,8 @@ pub fn run(
         .declare_subscriber(keys::link_key_with(schema, "alive/rig", role))
         .history(true)
         .callback(move |s| {
-            let mut c = lock(&c);
-            if s.kind() == zenoh::sample::SampleKind::Put {
-                c.rig_seen = true;
-            } else {
-                c.rig_gone = true;
+            if s.kind() == zenoh::sample::SampleKind::Delete {
+                lock(&c).rig_gone = true;
             }
         })
         .wait()
@@ -354,15 +349,7 @@ pub fn run(
 }
 
 fn put_stats(stats_pub: &Publisher<'static>, c: &Core, last: bool) {
-    let s = TargetStats {
-        to_target: c.latency.summary(),
-        rejected: (&c.rejects).into(),
-        pid: std::process::id(),
-        last,
-    };
-    if let Ok(text) = serde_json::to_vec(&s) {
-        let _ = stats_pub.put(text).wait();
-    }
+    TargetStats::put(stats_pub, &c.latency, &c.rejects, std::process::id(), last);
 }
 
 /// The main thread: heartbeats, stats, the Start timeout, deadlines, the fault report and

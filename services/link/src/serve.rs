@@ -328,15 +328,8 @@ fn outbound_and_role(
         .attach_interval(Duration::from_millis(100))
         .map_err(|e| (exit::FAILURE, format!("attaching the interval: {e:?}")))?;
     let put_stats = |pid: u32, last: bool| {
-        let s = TargetStats {
-            to_target: latency.lock().expect("lock").summary(),
-            rejected: (&*rejects.lock().expect("lock")).into(),
-            pid,
-            last,
-        };
-        if let Ok(text) = serde_json::to_vec(&s) {
-            let _ = stats_pub.put(text).wait();
-        }
+        let (lat, rej) = (latency.lock().expect("lock"), rejects.lock().expect("lock"));
+        TargetStats::put(&stats_pub, &lat, &rej, pid, last);
     };
     let mut last_stats = Instant::now();
     let code = loop {

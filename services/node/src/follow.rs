@@ -116,11 +116,6 @@ impl<R: Role> Follower<R> {
         self.waiting
     }
 
-    /// \[tick\] the tick it answers next.
-    pub fn tick(&self) -> u64 {
-        self.tick
-    }
-
     /// The input `m` arrived at `now_ns` \[ns\] (validated by the transport). Returns the
     /// output of its tick when it could be made (a due command may still be missing), header
     /// stamped with `now_ns`; an older tick's input is stale (counted), a later one breaks the
@@ -229,31 +224,19 @@ impl<R: Role> Follower<R> {
     /// been waited for longer than the run's deadline (the restart allowance while a scripted
     /// restart up the chain is at hand). The first input is waited for without limit.
     pub fn check_deadline(&mut self, now_ns: u64) -> Result<(), NodeError> {
-        let (topic, d) = match self.waiting {
+        let (topic, restart) = match self.waiting {
             Waiting::Done => return Ok(()),
             Waiting::Input if !self.armed => return Ok(()),
-            Waiting::Input => {
-                let restart = self.role.awaits_restart(None);
-                (
-                    R::INPUT_TOPIC,
-                    if restart {
-                        self.restart_deadline
-                    } else {
-                        self.deadline
-                    },
-                )
-            }
-            Waiting::Command => {
-                let restart = self.role.awaits_restart(Some(&self.input));
-                (
-                    Topic::GuidanceCommand,
-                    if restart {
-                        self.restart_deadline
-                    } else {
-                        self.deadline
-                    },
-                )
-            }
+            Waiting::Input => (R::INPUT_TOPIC, self.role.awaits_restart(None)),
+            Waiting::Command => (
+                Topic::GuidanceCommand,
+                self.role.awaits_restart(Some(&self.input)),
+            ),
+        };
+        let d = if restart {
+            self.restart_deadline
+        } else {
+            self.deadline
         };
         if Duration::from_nanos(now_ns.saturating_sub(self.since_ns)) < d {
             return Ok(());
