@@ -69,6 +69,17 @@ pub struct RealtimeConfig {
     /// not set it, e.g. a Monte Carlo campaign's, is what it was before the key existed).
     #[serde(skip_serializing_if = "is_default_link_allowance")]
     pub link_allowance_us: f64,
+    /// \[µs\] a follower (attitude, wheels) polls for its next input from this long before
+    /// the input is due, instead of blocking until it is notified ([`ArrivalGrid`]): the
+    /// input then finds it awake, and the chain is spared a wake-up per hop. The due time
+    /// is predicted from the earlier inputs' arrivals on the tick grid. The poll (a
+    /// `sched_yield` between polls) lasts until the input arrives or the e2e budget after
+    /// its due time has passed; then the follower blocks as `input_wait` says. It costs
+    /// that CPU time each period. 0 (the default): off, the follower waits as `input_wait`
+    /// says. The plant never polls: under `SCHED_FIFO` it would keep its followers off
+    /// their CPU. Written only when not 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub poll_lead_us: f64,
     /// Real-time knobs of the plant process (default: none).
     pub plant: RtSettings,
     /// Real-time knobs of the guidance process.
@@ -88,6 +99,7 @@ impl Default for RealtimeConfig {
             interval_log_s: 1.0,
             input_wait: DEFAULT_INPUT_WAIT,
             link_allowance_us: DEFAULT_LINK_ALLOWANCE_US,
+            poll_lead_us: 0.0,
             plant: RtSettings::default(),
             guidance: RtSettings::default(),
             attitude: RtSettings::default(),
@@ -105,6 +117,10 @@ pub const DEFAULT_INPUT_WAIT: WaitStrategy = WaitStrategy::Block;
 
 fn is_default_link_allowance(us: &f64) -> bool {
     us.to_bits() == DEFAULT_LINK_ALLOWANCE_US.to_bits()
+}
+
+fn is_zero(x: &f64) -> bool {
+    x.to_bits() == 0.0f64.to_bits()
 }
 
 fn is_default_input_wait(w: &WaitStrategy) -> bool {
@@ -134,6 +150,7 @@ impl RealtimeConfig {
     /// | `input_deadline_periods` | [1, 1e6] periods |
     /// | `interval_log_s` | [0.01, 3600] s |
     /// | `link_allowance_us` | [0, 1e6] µs |
+    /// | `poll_lead_us` | [0, 1e6] µs, and below the period ([`RealtimeSection::check_waits`]) |
     /// | `<role>.sched_fifo_priority` | [1, 99] (absent: policy left alone) |
     /// | `<role>.cpu_affinity` | at least one CPU, each index in [0, 1023] (absent: left alone) |
     pub fn validate(&self) -> Result<(), String> {
@@ -151,6 +168,9 @@ impl RealtimeConfig {
             Range::closed(0.0, 1e6)
                 .unit("µs")
                 .check("link_allowance_us", self.link_allowance_us)?;
+            Range::closed(0.0, 1e6)
+                .unit("µs")
+                .check("poll_lead_us", self.poll_lead_us)?;
             if self.input_wait == WaitStrategy::Yield {
                 return Err(InvalidValue::relation(
                     "input_wait",
@@ -235,9 +255,23 @@ impl RealtimeSection {
         (self.config.command_wait_fraction * period_ns as f64) as u64 + self.link_allowance_ns()
     }
 
+    /// \[ns\] how long before its next input is due a follower starts polling for it
+    /// (`poll_lead_us`; 0: it does not poll).
+    pub fn poll_lead_ns(&self) -> u64 {
+        (self.config.poll_lead_us * 1e3) as u64
+    }
+
     /// Refuses waits that pass the next tick (a remote run's allowance on top of the
-    /// fractions), in one line naming the keys and the period.
+    /// fractions), and a poll lead of a period or more, in one line naming the keys and the
+    /// period.
     pub fn check_waits(&self, period_ns: u64) -> Result<(), String> {
+        if self.poll_lead_ns() >= period_ns {
+            return Err(format!(
+                "[realtime] poll_lead_us = {}: must be below the period ({:.0} µs), or a follower would poll all the time; lower it, or the rate",
+                self.config.poll_lead_us,
+                period_ns as f64 * 1e-3
+            ));
+        }
         for (key, wait) in [
             ("e2e_budget_fraction", self.e2e_budget_ns(period_ns)),
             ("command_wait_fraction", self.command_wait_ns(period_ns)),
@@ -303,6 +337,127 @@ pub fn prepare_thread(role: ipc_types::Role, settings: &RtSettings) -> Vec<Strin
         crate::log::stderr_line(format_args!("{}: warning: {w}", role.slug()));
     }
     out
+}
+
+/// What a follower does while its next input is not there ([`ArrivalGrid::plan`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FollowPlan {
+    /// Block (as `[realtime] input_wait` says) until the input is notified or the clock
+    /// reaches this time \[ns, CLOCK_MONOTONIC\], where the poll starts.
+    SleepUntil(u64),
+    /// Poll: the input is due within the lead, or late within the budget.
+    Poll,
+    /// Wait as `[realtime] input_wait` says: no prediction yet, polling off, or the input
+    /// is later than its budget.
+    Wait,
+}
+
+/// A follower's prediction of when its next input arrives (`[realtime] poll_lead_us`).
+///
+/// The inputs of a real-time run come on the plant's tick grid, each one some delay after
+/// its slot. Input `k`'s arrival offset is `arrival_k − k·period`, read on this host's
+/// clock (so the publisher's clock does not enter); tick `k` is predicted due at the lowest
+/// offset of the last [`ARRIVAL_WINDOW`] inputs plus `k·period`. A window rather than the
+/// lowest offset ever: when the plant falls more than a period behind, its pacer skips the
+/// slot (`KeepGrid`) and every later tick comes one period later than its number says; a
+/// clock that runs apart from the publisher's (a target computer) drifts the offsets too.
+/// The window forgets both within [`ARRIVAL_WINDOW`] inputs. One late input, not a
+/// minimum, changes nothing. Pure: no clock, no I/O, no allocation.
+#[derive(Debug, Clone, Copy)]
+pub struct ArrivalGrid {
+    period_ns: i128,
+    lead_ns: i128,
+    budget_ns: i128,
+    /// The arrival offsets of the last inputs \[ns\] (`filled` of them, a ring at `next`).
+    offsets: [i128; ARRIVAL_WINDOW],
+    filled: usize,
+    next: usize,
+    /// The highest tick seen, and the lowest offset of the window.
+    last: Option<(u64, i128)>,
+}
+
+/// Inputs over which [`ArrivalGrid`] takes its lowest arrival offset.
+pub const ARRIVAL_WINDOW: usize = 32;
+
+impl ArrivalGrid {
+    /// A grid of `period_ns`, polling from `lead_ns` before an input is due until
+    /// `budget_ns` after (`lead_ns = 0`: never polls).
+    pub fn new(period_ns: u64, lead_ns: u64, budget_ns: u64) -> Self {
+        Self {
+            period_ns: i128::from(period_ns),
+            lead_ns: i128::from(lead_ns),
+            budget_ns: i128::from(budget_ns),
+            offsets: [0; ARRIVAL_WINDOW],
+            filled: 0,
+            next: 0,
+            last: None,
+        }
+    }
+
+    /// The grid polls at all (a lead above 0).
+    pub fn polls(&self) -> bool {
+        self.lead_ns > 0
+    }
+
+    /// Input `tick` arrived at `arrived_ns` (CLOCK_MONOTONIC of this host).
+    pub fn on_arrival(&mut self, tick: u64, arrived_ns: u64) {
+        self.offsets[self.next] = i128::from(arrived_ns) - i128::from(tick) * self.period_ns;
+        self.next = (self.next + 1) % ARRIVAL_WINDOW;
+        self.filled = (self.filled + 1).min(ARRIVAL_WINDOW);
+        let lowest = self.offsets[..self.filled]
+            .iter()
+            .copied()
+            .min()
+            .unwrap_or(0);
+        let k = self.last.map_or(tick, |(k, _)| k.max(tick));
+        self.last = Some((k, lowest));
+    }
+
+    /// \[ns\] when input `tick` is due, once an input was seen (None before, or before
+    /// the clock's zero).
+    pub fn due_ns(&self, tick: u64) -> Option<u64> {
+        let (_, o) = self.last?;
+        u64::try_from(o + i128::from(tick) * self.period_ns).ok()
+    }
+
+    /// Where `at_ns` falls against input `tick`'s poll window `[due − lead, due + budget]`:
+    /// before it (`Less`), inside (`Equal`) or after (`Greater`); None when the grid does
+    /// not poll or has no prediction yet.
+    pub fn window(&self, tick: u64, at_ns: u64) -> Option<core::cmp::Ordering> {
+        if !self.polls() {
+            return None;
+        }
+        let due = i128::from(self.due_ns(tick)?);
+        let at = i128::from(at_ns);
+        Some(if at < due - self.lead_ns {
+            core::cmp::Ordering::Less
+        } else if at <= due + self.budget_ns {
+            core::cmp::Ordering::Equal
+        } else {
+            core::cmp::Ordering::Greater
+        })
+    }
+
+    /// What to do at `now_ns` while the input after the last one seen is not there.
+    pub fn plan(&self, now_ns: u64) -> FollowPlan {
+        let Some((k, _)) = self.last else {
+            return FollowPlan::Wait;
+        };
+        if self.lead_ns == 0 {
+            return FollowPlan::Wait;
+        }
+        let Some(due) = self.due_ns(k + 1) else {
+            return FollowPlan::Wait;
+        };
+        let (now, due) = (i128::from(now_ns), i128::from(due));
+        if now < due - self.lead_ns {
+            FollowPlan::SleepUntil((due - self.lead_ns) as u64)
+        } else if now <= due + self.budget_ns {
+            FollowPlan::Poll
+        } else {
+            FollowPlan::Wait
+        }
+    }
 }
 
 /// One idle step of a real-time wait after an empty poll of `inputs`, under `idle`'s
@@ -667,5 +822,128 @@ mod tests {
         );
         let back: RealtimeSection = toml::from_str(&text).expect("parse");
         assert_eq!(back, s);
+    }
+
+    #[test]
+    fn a_poll_lead_is_checked_and_written_only_when_set() {
+        let mut s = RealtimeSection {
+            time_scale: 1000.0,
+            config: RealtimeConfig::default(),
+            across_link: false,
+        };
+        let p = s.period_ns(1.0); // 1 ms
+        assert_eq!(s.poll_lead_ns(), 0);
+        assert!(!toml::to_string(&s).expect("toml").contains("poll_lead_us"));
+        s.config.poll_lead_us = 200.0;
+        assert_eq!((s.poll_lead_ns(), s.check_waits(p)), (200_000, Ok(())));
+        let text = toml::to_string(&s).expect("toml");
+        assert!(text.contains("poll_lead_us = 200"), "{text}");
+        assert_eq!(toml::from_str::<RealtimeSection>(&text).expect("parse"), s);
+        s.config.poll_lead_us = 1000.0;
+        let e = s.check_waits(p).unwrap_err();
+        assert!(
+            e.starts_with("[realtime] poll_lead_us = 1000: must be below the period (1000 µs)"),
+            "{e}"
+        );
+        for bad in [-1.0, f64::NAN, 2e6] {
+            let c = RealtimeConfig {
+                poll_lead_us: bad,
+                ..RealtimeConfig::default()
+            };
+            let e = c.validate().unwrap_err();
+            assert!(e.contains("[realtime] poll_lead_us"), "{bad}: {e}");
+        }
+    }
+
+    /// Arrivals at `origin + k·period + delay_k`: the grid predicts the next one at the
+    /// lowest delay of the window, and plans sleep, poll, wait around it.
+    #[test]
+    fn the_arrival_grid_predicts_the_next_input_from_the_lowest_offset_and_plans_around_it() {
+        const P: u64 = 10_000_000; // 100 Hz
+        let (origin, lead, budget) = (5_000_000_000u64, 200_000, 5_000_000);
+        let mut g = ArrivalGrid::new(P, lead, budget);
+        assert_eq!(
+            g.plan(origin),
+            FollowPlan::Wait,
+            "nothing seen: no prediction"
+        );
+        // Delays of 40–90 µs, the lowest 40 µs at tick 3; tick 5 arrives 2 ms late.
+        let delays = [70_000, 55_000, 90_000, 40_000, 60_000, 2_000_000, 65_000];
+        for (k, d) in delays.iter().enumerate() {
+            g.on_arrival(k as u64, origin + k as u64 * P + d);
+        }
+        let k = delays.len() as u64; // the next tick
+        let due = g.due_ns(k).expect("due");
+        assert_eq!(due, origin + k * P + 40_000);
+        assert_eq!(g.plan(due - lead - 1), FollowPlan::SleepUntil(due - lead));
+        assert_eq!(g.plan(due - lead), FollowPlan::Poll);
+        assert_eq!(g.plan(due + budget), FollowPlan::Poll);
+        assert_eq!(
+            g.plan(due + budget + 1),
+            FollowPlan::Wait,
+            "later than its budget"
+        );
+        use core::cmp::Ordering::{Equal, Greater, Less};
+        assert_eq!(g.window(k, due - lead - 1), Some(Less));
+        assert_eq!(g.window(k, due - lead), Some(Equal));
+        assert_eq!(g.window(k, due + budget), Some(Equal));
+        assert_eq!(g.window(k, due + budget + 1), Some(Greater));
+        // The lowest delay leaves the window after ARRIVAL_WINDOW inputs.
+        for j in 0..ARRIVAL_WINDOW as u64 {
+            g.on_arrival(k + j, origin + (k + j) * P + 50_000 + j);
+        }
+        let k = k + ARRIVAL_WINDOW as u64;
+        assert_eq!(g.due_ns(k), Some(origin + k * P + 50_000));
+        // Lead 0: never polls.
+        let mut off = ArrivalGrid::new(P, 0, budget);
+        off.on_arrival(0, origin);
+        assert_eq!(off.plan(origin + P), FollowPlan::Wait);
+        assert_eq!(off.window(1, origin + P), None);
+    }
+
+    /// A plant that fell behind skips a slot: every later tick comes one period later than
+    /// its number says. The grid follows within its window; before, the input comes after
+    /// the poll (a wasted poll per tick, never a wrong input).
+    #[test]
+    fn the_arrival_grid_follows_a_skipped_slot_and_a_clock_that_runs_apart() {
+        const P: u64 = 1_000_000; // 1 kHz
+        let (lead, budget) = (100_000, 500_000);
+        let mut g = ArrivalGrid::new(P, lead, budget);
+        let base = 1_000_000_000u64;
+        for k in 0..100u64 {
+            g.on_arrival(k, base + k * P + 30_000);
+        }
+        // From tick 100 on, each tick one slot later.
+        let at = |k: u64| base + (k + 1) * P + 30_000;
+        g.on_arrival(100, at(100));
+        assert_eq!(
+            g.plan(at(101) - 1),
+            FollowPlan::Wait,
+            "one period early: after the poll"
+        );
+        for k in 101..100 + ARRIVAL_WINDOW as u64 {
+            g.on_arrival(k, at(k));
+        }
+        let k = 100 + ARRIVAL_WINDOW as u64;
+        assert_eq!(g.due_ns(k), Some(at(k)), "on the new grid");
+        assert_eq!(g.plan(at(k) - lead / 2), FollowPlan::Poll);
+        // The arrivals drift 50 ns later each tick (50 ppm): the prediction stays within the
+        // window's drift of the truth, and never after it.
+        let mut d = ArrivalGrid::new(P, lead, budget);
+        for k in 0..10_000u64 {
+            d.on_arrival(k, base + k * P + 30_000 + 50 * k);
+        }
+        let truth = base + 10_000 * P + 30_000 + 50 * 10_000;
+        let due = d.due_ns(10_000).expect("due");
+        assert!(
+            due <= truth && truth - due <= 50 * ARRIVAL_WINDOW as u64,
+            "{due} {truth}"
+        );
+        // A resumed run: tick 5e6 at 1 ms is later than this clock has run (offset < 0).
+        let mut r = ArrivalGrid::new(P, lead, budget);
+        let t0 = 2_000_000_000u64; // 2 s after boot
+        r.on_arrival(5_000_000, t0);
+        assert_eq!(r.due_ns(5_000_001), Some(t0 + P));
+        assert_eq!(r.plan(t0), FollowPlan::SleepUntil(t0 + P - lead));
     }
 }

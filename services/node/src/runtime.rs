@@ -36,9 +36,11 @@ use crate::lockstep::{
     tick_time_s, CommandSlot, HEARTBEAT_PERIOD,
 };
 use crate::process::{Health, Process, Started, StopReason};
-use crate::realtime::{prepare_thread, wait_inputs_until, RealtimeSection, RtRecorder};
+use crate::realtime::{
+    prepare_thread, wait_inputs_until, ArrivalGrid, FollowPlan, RealtimeSection, RtRecorder,
+};
 use crate::role::{CommandUse, InputUse, Role, RunEnd, Tick};
-use crate::wait::{waitset, Awaited, Idle, Input, Waiter};
+use crate::wait::{waitset, Awaited, Idle, Input, WaitStrategy, Waiter};
 use crate::NodeArgs;
 
 /// Guidance: switch to per-state wake-ups when the next sampling tick is expected within this.
@@ -465,6 +467,12 @@ struct RtCounts {
     command_updates: u64,
     no_cmd: u64,
     delayed_inputs: u64,
+    /// Inputs a follower took inside their poll window (`[realtime] poll_lead_us`).
+    polled_inputs: u64,
+    /// Inputs taken before their poll window began (the prediction was late).
+    inputs_before_poll: u64,
+    /// Inputs taken after their poll window ended (the budget after the due time).
+    inputs_after_poll: u64,
 }
 
 /// The real-time loop of an every-tick role (see [`crate::realtime`]): the source paced on
@@ -530,6 +538,8 @@ fn realtime<R: Role>(
     // The follower's wait for its next input, across the loop's turns (a spin or a yield of
     // `[realtime] input_wait` goes round the loop; a taken input starts a fresh wait).
     let mut follow_idle = Idle::new(rt.config.input_wait);
+    // When the follower's next input is due, from the arrivals (`[realtime] poll_lead_us`).
+    let mut grid = ArrivalGrid::new(period_ns, rt.poll_lead_ns(), budget_ns);
     loop {
         let now = clock.now_ns();
         h.rt_misses = rec.stats.misses();
@@ -608,12 +618,35 @@ fn realtime<R: Role>(
                 newest = Some(m);
             }
             let Some(m) = newest else {
-                let o = wait_inputs_until(&[&ports.input], &mut follow_idle, now, now + hb_ns)?;
+                let o = match grid.plan(now) {
+                    FollowPlan::Poll => wait_inputs_until(
+                        &[&ports.input],
+                        &mut Idle::new(WaitStrategy::Yield),
+                        now,
+                        now,
+                    )?,
+                    FollowPlan::SleepUntil(t) => {
+                        let until = t.min(now + hb_ns);
+                        let mut block = Idle::new(WaitStrategy::Block);
+                        wait_inputs_until(&[&ports.input], &mut block, now, until)?
+                    }
+                    FollowPlan::Wait => {
+                        wait_inputs_until(&[&ports.input], &mut follow_idle, now, now + hb_ns)?
+                    }
+                };
                 if o.publisher_dropped(0) || o.publisher_dead(0) {
                     break; // the upstream is gone: wait for the rig's Stop
                 }
                 continue;
             };
+            let arrived = clock.now_ns();
+            match grid.window(m.header().tick, arrived) {
+                Some(core::cmp::Ordering::Less) => n.inputs_before_poll += 1,
+                Some(core::cmp::Ordering::Equal) => n.polled_inputs += 1,
+                Some(core::cmp::Ordering::Greater) => n.inputs_after_poll += 1,
+                None => {}
+            }
+            grid.on_arrival(m.header().tick, arrived);
             held = m;
             follow_idle = Idle::new(rt.config.input_wait);
             let hd = *m.header();
@@ -717,6 +750,11 @@ fn realtime<R: Role>(
     counters.push(("ticks_without_command", n.no_cmd));
     if !R::SOURCE {
         counters.push(("delayed_inputs", n.delayed_inputs));
+        if rt.poll_lead_ns() > 0 {
+            counters.push(("polled_inputs", n.polled_inputs));
+            counters.push(("inputs_before_poll", n.inputs_before_poll));
+            counters.push(("inputs_after_poll", n.inputs_after_poll));
+        }
     }
     counters.extend(role.counters());
     counters.push(("lost_messages", h.lost_messages));
