@@ -260,6 +260,10 @@ fn realtime_segment_through_the_processes_counts_every_tick_and_writes_its_repor
     assert_eq!(u(&plant["lateness_us"]["count"]), RT_TICKS);
     // Attitude answered every state it took (ticks) and skipped the others.
     let att = &t["roles"]["attitude"];
+    assert!(
+        att["counters"].get("polled_inputs").is_none(),
+        "no poll lead, no poll counters: {att}"
+    );
     assert!(u(&att["report"]["ticks"]) + u(&att["counters"]["skipped_states"]) <= RT_TICKS);
     assert!(u(&att["report"]["ticks"]) >= 1);
     // Guidance: the update at the checkpoint tick at least (t = 2 h is a sampling time).
@@ -503,5 +507,74 @@ fn a_scripted_link_delay_holds_each_input_of_its_window_for_its_delay() {
     assert!(
         stderr.contains("a link delay needs mode = \"realtime\""),
         "{stderr}"
+    );
+}
+
+/// `[realtime] poll_lead_us` (issue 13 item 5): attitude and the wheels predict each input
+/// from the earlier arrivals and poll for it. Truth: the plant's tick grid, through the
+/// followers' own counts: every input they took after the first (which has no prediction)
+/// falls before, inside or after its poll window, so the three counters add up to the
+/// inputs taken minus one. Inside the window must be most of them; a prediction that is off
+/// by a period or more (a grid on tick numbers after a skipped slot, a wrong origin) puts
+/// nearly all of them outside, as it did while this was built. The window here is generous
+/// (a 1 ms lead and the 2.5 ms budget of a 5 ms period), so a busy machine stays inside.
+/// A lead of a period or more is refused before anything starts.
+#[test]
+fn followers_that_poll_ahead_find_their_inputs_inside_the_predicted_window() {
+    prepare_tables();
+    let sb = Sandbox::new("rt_poll_lead");
+    const TICKS: u64 = 600; // 3 s at 200 Hz
+    let run = |name: &str, lead_us: f64| {
+        scenario(
+            &sb,
+            name,
+            &[
+                (
+                    "stop_after_days",
+                    toml::Value::Float((TICKS as f64 - 0.5) / 86400.0),
+                ),
+                ("mode", toml::Value::String("realtime".into())),
+                ("time_scale", toml::Value::Float(200.0)),
+            ],
+            &format!("\n[realtime]\npoll_lead_us = {lead_us:?}\n"),
+        )
+    };
+    let sc = run("lead", 1000.0);
+    let dir = sb.path("lead-run");
+    let r = Rig::run(&sb, "lead", &["run", s(&sc), "--json", "--out", s(&dir)]);
+    let t = r.json()["timing"].clone();
+    assert_eq!(u(&report(&t, "plant")["ticks"]), TICKS, "{t}");
+    for role in ["attitude", "wheels"] {
+        let c = &t["roles"][role]["counters"];
+        let taken = u(&report(&t, role)["ticks"]);
+        let (inside, before, after) = (
+            u(&c["polled_inputs"]),
+            u(&c["inputs_before_poll"]),
+            u(&c["inputs_after_poll"]),
+        );
+        assert_eq!(inside + before + after, taken - 1, "{role}: {c}");
+        assert!(taken > TICKS / 2, "{role} took {taken} of {TICKS}: {c}");
+        assert!(
+            inside * 4 >= taken * 3,
+            "{role}: {inside} of {taken} inside: {c}"
+        );
+    }
+    // The role file carries the lead to every process (without one it holds no key, and
+    // the counters are not written: the segment test above).
+    let roles = read(&dir.join("roles.toml"));
+    assert!(roles.contains("poll_lead_us = 1000"), "{roles}");
+    // A lead of the whole period (5 ms) is refused in one line naming the key.
+    let bad = run("bad", 5000.0);
+    let out = rig()
+        .args(["run", s(&bad), "--out", s(&sb.path("bad-run"))])
+        .output()
+        .expect("rig run");
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.lines()
+            .any(|l| l
+                .contains("[realtime] poll_lead_us = 5000: must be below the period (5000 µs)")),
+        "{err}"
     );
 }
