@@ -342,8 +342,8 @@ pub fn prepare_thread(role: ipc_types::Role, settings: &RtSettings) -> Vec<Strin
 /// What a follower does while its next input is not there ([`ArrivalGrid::plan`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FollowPlan {
-    /// Block (as `[realtime] input_wait` says) until the input is notified or the clock
-    /// reaches this time \[ns, CLOCK_MONOTONIC\], where the poll starts.
+    /// Block until the input is notified or the clock reaches this time \[ns,
+    /// CLOCK_MONOTONIC\], where the poll starts.
     SleepUntil(u64),
     /// Poll: the input is due within the lead, or late within the budget.
     Poll,
@@ -438,24 +438,18 @@ impl ArrivalGrid {
         })
     }
 
-    /// What to do at `now_ns` while the input after the last one seen is not there.
+    /// What to do at `now_ns` while the input after the last one seen is not there: its
+    /// [`Self::window`] read as a plan.
     pub fn plan(&self, now_ns: u64) -> FollowPlan {
         let Some((k, _)) = self.last else {
             return FollowPlan::Wait;
         };
-        if self.lead_ns == 0 {
-            return FollowPlan::Wait;
-        }
-        let Some(due) = self.due_ns(k + 1) else {
-            return FollowPlan::Wait;
-        };
-        let (now, due) = (i128::from(now_ns), i128::from(due));
-        if now < due - self.lead_ns {
-            FollowPlan::SleepUntil((due - self.lead_ns) as u64)
-        } else if now <= due + self.budget_ns {
-            FollowPlan::Poll
-        } else {
-            FollowPlan::Wait
+        match (self.window(k + 1, now_ns), self.due_ns(k + 1)) {
+            (Some(core::cmp::Ordering::Less), Some(due)) => {
+                FollowPlan::SleepUntil((i128::from(due) - self.lead_ns) as u64)
+            }
+            (Some(core::cmp::Ordering::Equal), _) => FollowPlan::Poll,
+            _ => FollowPlan::Wait,
         }
     }
 }
