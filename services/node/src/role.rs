@@ -136,6 +136,15 @@ pub trait Role {
         Ok(())
     }
 
+    /// Tick source only: work kept off the chain's critical path, done after the output of
+    /// [`Role::lead`] is published and before the tick's input is awaited (the plant
+    /// finishes the last tick's bookkeeping and prepares its next step here, while the
+    /// chain computes). Every loop calls it at that point, in process too, so it may change
+    /// only when a result is computed, never which. Default: nothing.
+    fn after_lead(&mut self) -> Result<(), NodeError> {
+        Ok(())
+    }
+
     /// One tick: `input` of tick `t`, the command in force `cmd` (per [`Role::COMMAND`]).
     /// Fills `out`'s body (not its header) and returns whether to publish it. A tick
     /// source returns false (its output went out in [`Role::lead`]).

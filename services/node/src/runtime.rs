@@ -328,6 +328,7 @@ fn lockstep<R: Role>(
             *out.header_mut() = Header::new(tick, t_grid, proc.now_ns(), seq);
             ports.output.publish(&out)?;
             seq += 1;
+            role.after_lead()?;
         }
         // A restart up the chain: its death is not a fault, its silence allowed for.
         let restart = role.awaits_restart(None);
@@ -573,6 +574,7 @@ fn realtime<R: Role>(
             *out.header_mut() = Header::new(tick, t, stamp, seq);
             ports.output.publish(&out)?;
             seq += 1;
+            role.after_lead()?;
             let budget_end = tk.deadline_ns.saturating_add(budget_ns);
             let (mut got, mut waited) = (false, 0u64);
             let mut idle = Idle::new(rt.config.input_wait);

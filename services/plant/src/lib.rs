@@ -216,7 +216,11 @@ pub struct Plant {
     mass_anchor_t_s: f64,
     mass_anchor_kg: f64,
     mass_anchor_p_m_s: f64,
+    /// The environment at the end of the last sub-step (the next step's first stage).
     cache: Option<Env>,
+    /// The environments of the next step's first sub-step (mid-point and end), evaluated
+    /// ahead of it by [`Plant::prepare_step`].
+    ahead: [Option<Env>; 2],
 }
 
 /// Everything a plant needs to continue bit for bit from where it was (serde), e.g. to
@@ -269,6 +273,7 @@ impl Plant {
             mass_anchor_kg: initial.mass_kg,
             mass_anchor_p_m_s: p_on,
             cache: None,
+            ahead: [None; 2],
         })
     }
 
@@ -374,19 +379,18 @@ impl Plant {
         let mut x = pack(&self.state);
         let mut t0 = t_start;
         let mut cache = self.cache;
+        let ahead = core::mem::take(&mut self.ahead);
+        // A stage's environment evaluated before (exactly the same time: the same bits).
+        let env_at = |t: f64, known: &[Option<Env>]| match known.iter().flatten().find(|e| e.t_s == t) {
+            Some(e) => *e,
+            None => self.model.env(t),
+        };
         for k in 0..n {
-            let t1 = if k + 1 == n {
-                t_end
-            } else {
-                t_start + dt_s * (k + 1) as f64 / n as f64
-            };
+            let (t1, tm) = substep_times(t_start, dt_s, n, k, t0);
             let h = t1 - t0;
-            let e0 = match cache {
-                Some(e) if e.t_s == t0 => e,
-                _ => self.model.env(t0),
-            };
-            let em = self.model.env(t0 + 0.5 * h);
-            let e1 = self.model.env(t1);
+            let e0 = env_at(t0, &[cache]);
+            let em = env_at(tm, &ahead);
+            let e1 = env_at(t1, &ahead);
             x = self.model.rk4(&x, h, &e0, &em, &e1, &inputs);
             x[IM] = self.model.mass_kg(&e1, &inputs, x[IM]);
             orthonormalize_packed(&mut x);
@@ -401,6 +405,22 @@ impl Plant {
         let xi0 = self.state.r_eci_m[1].atan2(self.state.r_eci_m[0]);
         self.xi_unwrapped_rad = frames::unwrap_near(xi0, self.xi_unwrapped_rad);
         Ok(())
+    }
+
+    /// Evaluates ahead of time what the next [`Plant::step`] over `dt_s` (s) needs that
+    /// depends on time only: the environment (Earth rotation angle, Moon and Sun positions,
+    /// thrust profile, inertia) at the mid-point and the end of its first sub-step. A caller
+    /// does this while it waits for the step's inputs (the torque and wheel momentum), so
+    /// that the step, once they are there, takes less time. The step's result is the same bit
+    /// for bit with or without it (the same function of the same times); a step over another
+    /// length than `dt_s` evaluates its own. Allocation-free.
+    pub fn prepare_step(&mut self, dt_s: f64) {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return;
+        }
+        let t0 = self.state.t_s;
+        let (t1, tm) = substep_times(t0, dt_s, self.model.substeps, 0, t0);
+        self.ahead = [Some(self.model.env(tm)), Some(self.model.env(t1))];
     }
 
     /// Thrust on or off (on at construction). Takes effect from the next step; switching
@@ -621,6 +641,18 @@ struct Inputs {
     mass_on_kg: f64,
     /// (m/s) thrust integral at the anchor.
     p_on_m_s: f64,
+}
+
+/// (s) end and mid-point of sub-step `k` of `n` of a step of `dt_s` from `t_start`, the
+/// sub-step starting at `t0`: the last one ends exactly at `t_start + dt_s`. The one place
+/// these times are computed ([`Plant::step`], [`Plant::prepare_step`]).
+fn substep_times(t_start: f64, dt_s: f64, n: u32, k: u32, t0: f64) -> (f64, f64) {
+    let t1 = if k + 1 == n {
+        t_start + dt_s
+    } else {
+        t_start + dt_s * (k + 1) as f64 / n as f64
+    };
+    (t1, t0 + 0.5 * (t1 - t0))
 }
 
 /// Everything that depends on time only, evaluated once per distinct stage time.

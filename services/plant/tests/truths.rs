@@ -428,6 +428,46 @@ fn partial_last_step_equals_dividing_step() {
 }
 
 #[test]
+fn a_step_prepared_ahead_is_the_unprepared_step_bit_for_bit() {
+    // Truth: the same plant stepped without `prepare_step`. The environment is a function
+    // of time only, so evaluating it early must not change a bit; a preparation for another
+    // length (the run's partial last step), or one left unused, must not either.
+    for substeps in [1, 3] {
+        let cfg = PlantConfig {
+            substeps,
+            ..halving_config()
+        };
+        let mut plain = Plant::new(&cfg, leo_state([1e-3, -2e-3, 5e-4])).unwrap();
+        let mut ahead = plain.clone();
+        let mut prepared_other = 0;
+        for k in 0..2_000u32 {
+            let dt = if k % 97 == 96 { 0.37 } else { 1.0 };
+            let guess = if k % 13 == 0 { 2.0 } else { dt };
+            prepared_other += u32::from(guess != dt);
+            ahead.prepare_step(guess);
+            if k % 7 == 0 {
+                ahead.prepare_step(guess); // prepared twice
+            }
+            let (tq, h) = ([1e-4, -2e-4, 5e-5], [0.5, 0.0, -0.3]);
+            plain.step(dt, tq, h).unwrap();
+            ahead.step(dt, tq, h).unwrap();
+            assert_eq!(
+                plain.state(),
+                ahead.state(),
+                "substeps {substeps}, step {k} (dt {dt} s, prepared for {guess} s)"
+            );
+        }
+        assert!(prepared_other > 100, "mismatched preparations exercised");
+        // Garbage lengths are ignored, not stored.
+        ahead.prepare_step(f64::NAN);
+        ahead.prepare_step(-1.0);
+        plain.step(1.0, [0.0; 3], [0.0; 3]).unwrap();
+        ahead.step(1.0, [0.0; 3], [0.0; 3]).unwrap();
+        assert_eq!(plain.state(), ahead.state());
+    }
+}
+
+#[test]
 fn substeps_equal_shorter_calls() {
     // Truth: `substeps = 4` with dt = 2 s is by definition four RK4 steps of 0.5 s; the
     // time grid t0 + k dt/4 equals four calls of 0.5 s for these exact binary fractions.

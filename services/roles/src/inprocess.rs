@@ -362,6 +362,10 @@ impl InProcess {
             self.plant
                 .lead(&Tick::new(k, t, self.dt, self.tick_end, None), &mut state)?;
             stamp(&mut state.header, &mut seq);
+            self.plant.after_lead()?;
+            if let Some(r) = self.plant.take_record() {
+                sink.tick(&r)?; // the last tick's, finished after this one's lead
+            }
             for (tr, e) in self.plant.take_transitions() {
                 sink.event(&tr, e)?;
             }
@@ -381,9 +385,6 @@ impl InProcess {
             self.wheels.step(&tk, &torque, cmd, &mut telemetry)?;
             stamp(&mut telemetry.header, &mut seq);
             self.plant.step(&tk, &telemetry, cmd, &mut state)?;
-            if let Some(r) = self.plant.take_record() {
-                sink.tick(&r)?;
-            }
             self.tick += 1;
             if tk.last {
                 reached_cutoff = tk.cutoff;
@@ -395,6 +396,9 @@ impl InProcess {
             ticks: self.tick,
             wall_s: wall.elapsed().as_secs_f64(),
         })?;
+        if let Some(r) = self.plant.take_record() {
+            sink.tick(&r)?; // the last tick's
+        }
         self.plant
             .result()
             .cloned()

@@ -35,6 +35,22 @@ pub fn mat(d: &[[f64; 3]; 3]) -> Matrix3<f64> {
     )
 }
 
+/// A tick's inputs to its pointing error and record, kept from [`Role::step`] until
+/// [`PlantRole::settle`] (after the next state is out, or at the end).
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    t_s: f64,
+    nav: Navigation,
+    alpha_c: f64,
+    beta_c: f64,
+    torque_b_nm: [f64; 3],
+    wheel_momentum_nms: [f64; 3],
+    events: u64,
+    nav_err: [f64; 2],
+    tracked: bool,
+    recorded: bool,
+}
+
 /// The plant role.
 pub struct PlantRole {
     plant: Plant,
@@ -59,6 +75,11 @@ pub struct PlantRole {
     transitions: Vec<Transition>,
     events_log: Option<RowFile>,
     record: Option<TickRecord>,
+    /// What the last step saw, for its pointing error and record, finished off the
+    /// critical path ([`Role::after_lead`]) or at the end.
+    pending: Option<Pending>,
+    /// \[s\] length of the last step: the guess for the next one, prepared ahead.
+    last_step_s: f64,
     records: Option<RowFile>,
     result_path: Option<std::path::PathBuf>,
     result: Option<RunResult>,
@@ -94,6 +115,8 @@ impl PlantRole {
             nav_err: [0.0; 2],
             events_log: None,
             record: None,
+            pending: None,
+            last_step_s: run.control_period_s,
             records: None,
             result_path: None,
             result: None,
@@ -141,6 +164,48 @@ impl PlantRole {
     /// Saves the model (for a checkpoint).
     pub fn save(&self) -> PlantSnapshot {
         self.plant.save()
+    }
+
+    /// Finishes the bookkeeping of the last step, if it is pending: the pointing error
+    /// (the principal angle between the truth attitude and `R_c(α_c, β_c, ξ, φ)`), its
+    /// maximum after the first hour, and the record of a recorded tick (to `records.csv`, or
+    /// for [`Self::take_record`] in process).
+    fn settle(&mut self) -> Result<(), NodeError> {
+        let Some(p) = self.pending.take() else {
+            return Ok(());
+        };
+        let r = mat(&p.nav.dcm_body_eci);
+        let (xi, phi) = (p.nav.polar[1], p.nav.polar[2]);
+        let err = frames::principal_angle(
+            &r,
+            &attitude::commanded_attitude(p.alpha_c, p.beta_c, xi, phi),
+        );
+        if p.tracked {
+            self.max_err_1h = self.max_err_1h.max(err);
+        }
+        if p.recorded {
+            let (alpha_a, beta_a) = attitude::actual_thrust_angles(&r, xi, phi);
+            let rec = TickRecord {
+                t_s: p.t_s,
+                nav: p.nav,
+                alpha_c: p.alpha_c,
+                beta_c: p.beta_c,
+                alpha_a,
+                beta_a,
+                pointing_err_rad: err,
+                torque_b_nm: p.torque_b_nm,
+                n0p_m_s2: self.plant.n0p_m_s2(p.t_s),
+                events: p.events,
+                nav_err_m: p.nav_err[0],
+                nav_err_m_s: p.nav_err[1],
+                wheel_momentum_nms: p.wheel_momentum_nms,
+            };
+            match self.records.as_mut() {
+                Some(f) => f.write(record_row, &rec)?,
+                None => self.record = Some(rec),
+            }
+        }
+        Ok(())
     }
 }
 
@@ -291,52 +356,49 @@ impl Role for PlantRole {
         for (m, h) in self.max_h_w.iter_mut().zip(w.wheel_momentum_nms) {
             *m = m.max(h.abs());
         }
-        let nav = &self.nav;
         let recorded = t.tick.is_multiple_of(self.record_every);
-        if ts >= POINTING_TRACKED_AFTER_S || recorded {
-            let r = mat(&nav.dcm_body_eci);
-            let (xi, phi) = (nav.polar[1], nav.polar[2]);
-            let err = frames::principal_angle(
-                &r,
-                &attitude::commanded_attitude(alpha_c, beta_c, xi, phi),
-            );
-            if ts >= POINTING_TRACKED_AFTER_S {
-                self.max_err_1h = self.max_err_1h.max(err);
-            }
-            if recorded {
-                let (alpha_a, beta_a) = attitude::actual_thrust_angles(&r, xi, phi);
-                let rec = TickRecord {
-                    t_s: ts,
-                    nav: *nav,
-                    alpha_c,
-                    beta_c,
-                    alpha_a,
-                    beta_a,
-                    pointing_err_rad: err,
-                    torque_b_nm: w.torque_b_nm,
-                    n0p_m_s2: self.plant.n0p_m_s2(ts),
-                    events: self.events.mask(),
-                    nav_err_m: self.nav_err[0],
-                    nav_err_m_s: self.nav_err[1],
-                    wheel_momentum_nms: w.wheel_momentum_nms,
-                };
-                match self.records.as_mut() {
-                    Some(f) => f.write(record_row, &rec)?,
-                    None => self.record = Some(rec),
-                }
-            }
+        let tracked = ts >= POINTING_TRACKED_AFTER_S;
+        if tracked || recorded {
+            // Kept for `settle`: the step of the truth state comes first (the chain waits
+            // for the state it makes), its bookkeeping after.
+            self.pending = Some(Pending {
+                t_s: ts,
+                nav: self.nav,
+                alpha_c,
+                beta_c,
+                torque_b_nm: w.torque_b_nm,
+                wheel_momentum_nms: w.wheel_momentum_nms,
+                events: self.events.mask(),
+                nav_err: self.nav_err,
+                tracked,
+                recorded,
+            });
         }
         if t.step_s > 0.0 {
-            self.plant
+            self.last_step_s = t.step_s;
+            if let Err(e) = self
+                .plant
                 .step(t.step_s, w.torque_b_nm, w.wheel_momentum_nms)
-                .map_err(|e| NodeError::Model(format!("plant at t = {ts} s: {e}")))?;
+            {
+                self.settle()?; // the tick's record is kept
+                return Err(NodeError::Model(format!("plant at t = {ts} s: {e}")));
+            }
         }
         Ok(false)
     }
 
     /// Thrust off after the cut-off, final errors from `navigation()`, `result.json` in a
     /// process. A non-finite final state is a fault.
+    /// The last tick's bookkeeping, then the next step prepared: what does not need the
+    /// telemetry is done while the chain computes it.
+    fn after_lead(&mut self) -> Result<(), NodeError> {
+        self.settle()?;
+        self.plant.prepare_step(self.last_step_s);
+        Ok(())
+    }
+
     fn finish(&mut self, end: &RunEnd) -> Result<(), NodeError> {
+        self.settle()?;
         if end.reached_cutoff {
             self.plant.set_thrust(false);
         }
