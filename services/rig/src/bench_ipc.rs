@@ -159,6 +159,13 @@ pub struct StrategyFigures {
     pub ring_cpu_us_per_cycle: f64,
     /// \[-\] lockstep tick / same-strategy ring cycle (issue 13 target ≤ 1.3).
     pub lockstep_ratio_to_ring: f64,
+    /// \[µs\] per tick of each lockstep run, in the order run.
+    pub lockstep_us_per_tick_runs: Vec<f64>,
+    /// \[µs\] per cycle of each ring run; ring run i came right after lockstep run i.
+    pub ring_us_per_cycle_runs: Vec<f64>,
+    /// \[-\] median over the runs of lockstep run i / ring run i: the ratio of runs that
+    /// saw the same seconds of the host, beside the ratio of the medians.
+    pub lockstep_ratio_to_ring_paired: f64,
     /// Every lockstep run of this strategy bit-identical to in process.
     pub bit_identical: bool,
 }
@@ -212,6 +219,11 @@ fn placement_of(a: &BenchArgs, v: Variant) -> Placement {
         (None, 0) => Placement::default_for(v.wait),
         (None, _) => Placement::All(Cpu(Some(0))),
     }
+}
+
+/// \[-\] median over the runs (at least one) of `lockstep_us[i] / ring_us[i]`.
+fn paired_ratio(lockstep_us: &[f64], ring_us: &[f64]) -> f64 {
+    median(lockstep_us.iter().zip(ring_us).map(|(l, r)| l / r).collect())
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -335,6 +347,9 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
         .into_iter()
         .zip(&strategies)
         .map(|(s, w)| {
+            let ls_runs: Vec<f64> = s.lockstep_ticks_per_s.iter().map(|r| 1e6 / r).collect();
+            let ring_runs: Vec<f64> = s.ring_cycles_per_s.iter().map(|r| 1e6 / r).collect();
+            let paired = paired_ratio(&ls_runs, &ring_runs);
             let ls_us = 1e6 / median(s.lockstep_ticks_per_s);
             let ring_us = 1e6 / median(s.ring_cycles_per_s);
             StrategyFigures {
@@ -345,6 +360,9 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
                 ring_us_per_cycle: ring_us,
                 ring_cpu_us_per_cycle: median(s.ring_cpu_us_per_cycle),
                 lockstep_ratio_to_ring: ls_us / ring_us,
+                lockstep_us_per_tick_runs: ls_runs,
+                ring_us_per_cycle_runs: ring_runs,
+                lockstep_ratio_to_ring_paired: paired,
                 bit_identical: s.bit_identical,
             }
         })
@@ -393,10 +411,10 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
         size_of::<WheelTelemetry>(),
         a.ring_validate,
     );
-    println!("strategy     cpus  lockstep us/tick  cpu us/tick  ring us/cycle  ring cpu us/cycle  lockstep/ring  bit-identical");
+    println!("strategy     cpus  lockstep us/tick  cpu us/tick  ring us/cycle  ring cpu us/cycle  lockstep/ring  paired  bit-identical");
     for f in &figures {
         println!(
-            "{:<11}  {:<4}  {:>16.3}  {:>11.3}  {:>13.3}  {:>17.3}  {:>13.3}  {}",
+            "{:<11}  {:<4}  {:>16.3}  {:>11.3}  {:>13.3}  {:>17.3}  {:>13.3}  {:>6.3}  {}",
             f.strategy,
             f.placement,
             f.lockstep_us_per_tick,
@@ -404,7 +422,17 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
             f.ring_us_per_cycle,
             f.ring_cpu_us_per_cycle,
             f.lockstep_ratio_to_ring,
+            f.lockstep_ratio_to_ring_paired,
             f.bit_identical
+        );
+    }
+    for f in &figures {
+        let runs = |v: &[f64]| v.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" ");
+        println!(
+            "{:<11}  runs: lockstep {} us/tick; ring {} us/cycle",
+            f.strategy,
+            runs(&f.lockstep_us_per_tick_runs),
+            runs(&f.ring_us_per_cycle_runs)
         );
     }
     println!(
@@ -658,4 +686,19 @@ fn ring_driver(
         bail!("{} ring messages rejected", rejects.total());
     }
     Ok((rate, cpu_s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paired_ratio_divides_each_run_by_its_own_ring_run() {
+        // Truth, by hand: runs 10, 20, 12 µs against rings 8, 10, 12 µs are the ratios
+        // 1.25, 2 and 1, median 1.25; the ratio of the medians (12 / 10) is 1.2.
+        let (ls, ring) = ([10.0, 20.0, 12.0], [8.0, 10.0, 12.0]);
+        assert_eq!(paired_ratio(&ls, &ring), 1.25);
+        assert_eq!(median(ls.to_vec()) / median(ring.to_vec()), 1.2);
+        assert_eq!(paired_ratio(&[9.0], &[6.0]), 1.5);
+    }
 }
