@@ -59,6 +59,10 @@ impl<R: Role> Role for Hooked<R> {
         self.inner.lead(t, out)
     }
 
+    fn after_lead(&mut self) -> Result<(), NodeError> {
+        self.inner.after_lead()
+    }
+
     fn step(
         &mut self,
         t: &Tick,

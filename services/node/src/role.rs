@@ -140,7 +140,8 @@ pub trait Role {
     /// [`Role::lead`] is published and before the tick's input is awaited (the plant
     /// finishes the last tick's bookkeeping and prepares its next step here, while the
     /// chain computes). Every loop calls it at that point, in process too, so it may change
-    /// only when a result is computed, never which. Default: nothing.
+    /// only when a result is computed, never which. Default: nothing (a wrapper such as
+    /// `node::hooks::Hooked` forwards it, as every method).
     fn after_lead(&mut self) -> Result<(), NodeError> {
         Ok(())
     }
