@@ -381,10 +381,11 @@ impl Plant {
         let mut cache = self.cache;
         let ahead = core::mem::take(&mut self.ahead);
         // A stage's environment evaluated before (exactly the same time: the same bits).
-        let env_at = |t: f64, known: &[Option<Env>]| match known.iter().flatten().find(|e| e.t_s == t) {
-            Some(e) => *e,
-            None => self.model.env(t),
-        };
+        let env_at =
+            |t: f64, known: &[Option<Env>]| match known.iter().flatten().find(|e| e.t_s == t) {
+                Some(e) => *e,
+                None => self.model.env(t),
+            };
         for k in 0..n {
             let (t1, tm) = substep_times(t_start, dt_s, n, k, t0);
             let h = t1 - t0;

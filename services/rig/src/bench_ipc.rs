@@ -223,7 +223,13 @@ fn placement_of(a: &BenchArgs, v: Variant) -> Placement {
 
 /// \[-\] median over the runs (at least one) of `lockstep_us[i] / ring_us[i]`.
 fn paired_ratio(lockstep_us: &[f64], ring_us: &[f64]) -> f64 {
-    median(lockstep_us.iter().zip(ring_us).map(|(l, r)| l / r).collect())
+    median(
+        lockstep_us
+            .iter()
+            .zip(ring_us)
+            .map(|(l, r)| l / r)
+            .collect(),
+    )
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -427,7 +433,12 @@ pub fn main(a: &BenchArgs, cache: &std::path::Path) -> anyhow::Result<()> {
         );
     }
     for f in &figures {
-        let runs = |v: &[f64]| v.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" ");
+        let runs = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:.2}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
         println!(
             "{:<11}  runs: lockstep {} us/tick; ring {} us/cycle",
             f.strategy,
