@@ -90,6 +90,58 @@ fn events_through_the_processes_are_bit_identical_to_the_in_process_loop() {
 }
 
 #[test]
+fn a_scripted_plant_kill_keeps_every_row_up_to_the_tick_before_it() {
+    // Truth: the in-process run of the same scenario without the kill (a kill cannot run in
+    // process). The plant finishes a tick's row after the next state is out; the kill comes
+    // in the lead of tick 3001, so the row of tick 3000 (recorded: every 60 s) must be
+    // written before it. The rows up to t = 3000 s are kept byte for byte, none after.
+    prepare_tables();
+    let sb = Sandbox::new("scripted-plant-kill-rows");
+    let ip = sb.path("ip");
+    let plain = scenario_with(&sb, "plain", 0.1, "");
+    let out = rig()
+        .args([
+            "run",
+            path_str(&plain),
+            "--inprocess",
+            "--out",
+            path_str(&ip),
+        ])
+        .output()
+        .expect("rig run --inprocess");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let kill = "[[event]]\nat_tick = 3001\naction = \"role_kill\"\nrole = \"plant\"\n";
+    let sc = scenario_with(&sb, "kill", 0.1, kill);
+    let dir = sb.path("out");
+    let out = rig()
+        .args(["run", path_str(&sc), "--out", path_str(&dir)])
+        .output()
+        .expect("rig run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let f = json(&dir.join("fault.json"));
+    assert_eq!(f["role"], "plant", "{f}");
+    let want: Vec<String> = read(&ip.join("records.csv"))
+        .lines()
+        .take(1 + 3000 / 60 + 1) // the header, t = 0, 60, ..., 3000 s
+        .map(str::to_owned)
+        .collect();
+    assert!(
+        want.last().is_some_and(|l| l.starts_with("3000,")),
+        "{want:?}"
+    );
+    let got: Vec<String> = read(&dir.join("records.csv"))
+        .lines()
+        .map(str::to_owned)
+        .collect();
+    assert_eq!(got, want, "{stderr}");
+}
+
+#[test]
 fn the_quick_suite_passes_with_junit_and_json() {
     prepare_tables();
     let sb = Sandbox::new("scripted-suite");

@@ -11,7 +11,8 @@
 //!
 //! Heartbeats, Stop/Abort, signals, faults (`Faulted` heartbeats, one line on stderr) and
 //! header stamping are done here too. The in-process driver (`roles::InProcess`) calls the
-//! same [`Role::lead`]/[`Role::step`]/[`Role::finish`] in the ring order, with the same
+//! same [`Role::lead`]/[`Role::after_lead`]/[`Role::step`]/[`Role::finish`] in the ring
+//! order, with the same
 //! [`Tick`], so a lockstep run through the processes equals it by construction.
 //!
 //! **Guidance's far/near waits.** Guidance needs the state only at its sampling ticks, and

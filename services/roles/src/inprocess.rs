@@ -4,6 +4,7 @@
 //! ```text
 //! tick k at t_k = k·Δt, while k < tick_end:
 //!   plant.lead      → state(k)                 (navigation of the truth model)
+//!   plant.after_lead                           (tick k−1's record; step k prepared)
 //!   guidance.step   (state(k))  → command(k)   (at its sampling times; the command in force)
 //!   attitude.step   (state(k), command)  → torque(k)
 //!   wheels.step     (torque(k), command) → telemetry(k)

@@ -320,6 +320,9 @@ impl Role for PlantRole {
         self.nav = self.plant.navigation();
         wire_state(&self.nav, out);
         out.events = self.events.mask();
+        if self.events.timeline().kills(out.events, Self::ID) {
+            self.settle()?; // the last tick's row survives the scripted kill
+        }
         crate::events::kill_if_scripted(self.events.timeline(), out.events, Self::ID);
         self.nav_err = [0.0; 2];
         if out.events != 0 {
@@ -380,15 +383,16 @@ impl Role for PlantRole {
                 .plant
                 .step(t.step_s, w.torque_b_nm, w.wheel_momentum_nms)
             {
-                self.settle()?; // the tick's record is kept
+                // The tick's record is kept; the model's error is the one reported.
+                if let Err(w) = self.settle() {
+                    tracing::warn!("plant: the record of t = {ts} s was not written: {w}");
+                }
                 return Err(NodeError::Model(format!("plant at t = {ts} s: {e}")));
             }
         }
         Ok(false)
     }
 
-    /// Thrust off after the cut-off, final errors from `navigation()`, `result.json` in a
-    /// process. A non-finite final state is a fault.
     /// The last tick's bookkeeping, then the next step prepared: what does not need the
     /// telemetry is done while the chain computes it.
     fn after_lead(&mut self) -> Result<(), NodeError> {
@@ -397,6 +401,8 @@ impl Role for PlantRole {
         Ok(())
     }
 
+    /// The last tick's bookkeeping, thrust off after the cut-off, final errors from
+    /// `navigation()`, `result.json` in a process. A non-finite final state is a fault.
     fn finish(&mut self, end: &RunEnd) -> Result<(), NodeError> {
         self.settle()?;
         if end.reached_cutoff {
@@ -424,5 +430,15 @@ impl Role for PlantRole {
         }
         self.result = Some(result);
         Ok(())
+    }
+}
+
+/// A run that ends without [`Role::finish`] (a Stop or a signal in real time, a fault in the
+/// loop around the role) still writes the row of its last stepped tick.
+impl Drop for PlantRole {
+    fn drop(&mut self) {
+        if let Err(e) = self.settle() {
+            tracing::warn!("plant: the last tick's record was not written: {e}");
+        }
     }
 }
