@@ -19,6 +19,19 @@ fn scenario_with(sb: &Sandbox, name: &str, days: f64, extra: &str) -> std::path:
     p
 }
 
+/// `rig run sc --inprocess --out dir`, which must succeed (its stderr otherwise).
+fn fly_in_process(sc: &std::path::Path, dir: &std::path::Path) {
+    let out = rig()
+        .args(["run", path_str(sc), "--inprocess", "--out", path_str(dir)])
+        .output()
+        .expect("rig run --inprocess");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 const EVENTS: &str = r#"
 [[event]]
 at_s = 3600.0
@@ -98,22 +111,7 @@ fn a_scripted_plant_kill_keeps_every_row_up_to_the_tick_before_it() {
     prepare_tables();
     let sb = Sandbox::new("scripted-plant-kill-rows");
     let ip = sb.path("ip");
-    let plain = scenario_with(&sb, "plain", 0.1, "");
-    let out = rig()
-        .args([
-            "run",
-            path_str(&plain),
-            "--inprocess",
-            "--out",
-            path_str(&ip),
-        ])
-        .output()
-        .expect("rig run --inprocess");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    fly_in_process(&scenario_with(&sb, "plain", 0.1, ""), &ip);
     let kill = "[[event]]\nat_tick = 3001\naction = \"role_kill\"\nrole = \"plant\"\n";
     let sc = scenario_with(&sb, "kill", 0.1, kill);
     let dir = sb.path("out");
@@ -382,21 +380,7 @@ fn restart_rejoins_the_run_bit_identical(role: &str, config: &str) {
         &format!("{config}{}", restart_events(role, at_s, "")),
     );
     let (ip, ls) = (sb.path("ip"), sb.path("ls"));
-    let out = rig()
-        .args([
-            "run",
-            path_str(&base),
-            "--inprocess",
-            "--out",
-            path_str(&ip),
-        ])
-        .output()
-        .expect("rig run");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    fly_in_process(&base, &ip);
     let out = rig()
         .args(["run", path_str(&rs), "--out", path_str(&ls)])
         .output()

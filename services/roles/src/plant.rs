@@ -383,7 +383,8 @@ impl Role for PlantRole {
                 .plant
                 .step(t.step_s, w.torque_b_nm, w.wheel_momentum_nms)
             {
-                // The tick's record is kept; the model's error is the one reported.
+                // The tick's record is written before the fault is reported (`Drop` would
+                // write it only after); the model's error is the one reported.
                 if let Err(w) = self.settle() {
                     tracing::warn!("plant: the record of t = {ts} s was not written: {w}");
                 }
